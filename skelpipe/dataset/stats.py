@@ -1,0 +1,122 @@
+"""Streaming per-episode feature statistics and their aggregation (LeRobot v3 ``stats``).
+
+Vectors: exact min, max, mean, std, count per element; quantiles q01..q99 from a deterministic
+stride subsample of at most ``MAX_SAMPLES`` frames. Videos: per channel over all pixels of a
+strided grid of every frame, scaled to [0, 1]; quantiles exact from 256-bin histograms.
+Aggregation over episodes follows lerobot: min of mins, max of maxes, count-weighted mean,
+parallel-variance std, quantiles as count-weighted means (documented as approximate).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+QUANTILES = (0.01, 0.10, 0.50, 0.90, 0.99)
+QUANTILE_NAMES = ("q01", "q10", "q50", "q90", "q99")
+MAX_SAMPLES = 2048
+
+
+class VectorStats:
+    """Accumulates stats of a (D,) feature frame by frame in O(D * MAX_SAMPLES) memory."""
+
+    def __init__(self, dim: int):
+        self.n = 0
+        self.sum = np.zeros(dim)
+        self.sumsq = np.zeros(dim)
+        self.min = np.full(dim, np.inf)
+        self.max = np.full(dim, -np.inf)
+        self._samples: list[np.ndarray] = []
+        self._stride = 1
+
+    def add(self, x: np.ndarray) -> None:
+        x = np.asarray(x, dtype=np.float64)
+        if self.n % self._stride == 0:
+            self._samples.append(x.copy())
+            if len(self._samples) > MAX_SAMPLES:
+                self._samples = self._samples[::2]
+                self._stride *= 2
+        self.n += 1
+        self.sum += x
+        self.sumsq += x * x
+        np.minimum(self.min, x, out=self.min)
+        np.maximum(self.max, x, out=self.max)
+
+    def result(self) -> dict[str, list[float]]:
+        if self.n == 0:
+            return {}
+        mean = self.sum / self.n
+        std = np.sqrt(np.maximum(self.sumsq / self.n - mean * mean, 0.0))
+        q = np.quantile(np.stack(self._samples), QUANTILES, axis=0)
+        out = {"min": self.min, "max": self.max, "mean": mean, "std": std}
+        out.update({name: q[i] for i, name in enumerate(QUANTILE_NAMES)})
+        res = {k: [float(v) for v in np.asarray(val).reshape(-1)] for k, val in out.items()}
+        res["count"] = [int(self.n)]
+        return res
+
+
+class ImageStats:
+    """Per-channel stats of RGB frames, pixels on a strided grid (about 150 px across)."""
+
+    def __init__(self, target: int = 150):
+        self.target = target
+        self.hist = np.zeros((3, 256), dtype=np.int64)
+
+    def add(self, rgb: np.ndarray) -> None:
+        step = max(1, max(rgb.shape[0], rgb.shape[1]) // self.target)
+        sub = rgb[::step, ::step].reshape(-1, 3)
+        for c in range(3):
+            self.hist[c] += np.bincount(sub[:, c], minlength=256)
+
+    def result(self) -> dict[str, list]:
+        n = int(self.hist[0].sum())
+        if n == 0:
+            return {}
+        levels = np.arange(256) / 255.0
+        mean = (self.hist * levels).sum(1) / n
+        var = (self.hist * levels**2).sum(1) / n - mean**2
+        cdf = np.cumsum(self.hist, axis=1) / n
+        out: dict[str, Any] = {
+            "min": levels[np.argmax(self.hist > 0, axis=1)],
+            "max": levels[255 - np.argmax(self.hist[:, ::-1] > 0, axis=1)],
+            "mean": mean, "std": np.sqrt(np.maximum(var, 0)),
+        }
+        for q, name in zip(QUANTILES, QUANTILE_NAMES):
+            out[name] = levels[np.argmax(cdf >= q, axis=1)]
+        res = {k: [[[float(v)]] for v in val] for k, val in out.items()}  # shape (3, 1, 1)
+        res["count"] = [n]
+        return res
+
+
+def aggregate(per_episode: list[dict[str, list]]) -> dict[str, Any]:
+    """Combine per-episode stats of one feature (any shape; count has shape (1,))."""
+    per_episode = [s for s in per_episode if s]
+    if not per_episode:
+        return {}
+    counts = np.array([s["count"][0] for s in per_episode], dtype=np.float64)
+    arr = {k: np.array([s[k] for s in per_episode], dtype=np.float64) for k in per_episode[0] if k != "count"}
+    w = (counts / counts.sum()).reshape((-1,) + (1,) * (arr["mean"].ndim - 1))
+    mean = (w * arr["mean"]).sum(0)
+    var = (w * (arr["std"] ** 2 + (arr["mean"] - mean) ** 2)).sum(0)
+    out: dict[str, Any] = {"min": arr["min"].min(0), "max": arr["max"].max(0), "mean": mean,
+                           "std": np.sqrt(np.maximum(var, 0))}
+    for name in QUANTILE_NAMES:
+        out[name] = (w * arr[name]).sum(0)
+    res = {k: np.asarray(v).tolist() for k, v in out.items()}
+    res["count"] = [int(counts.sum())]
+    return res
+
+
+def array_stats(x: np.ndarray) -> dict[str, list]:
+    """Stats of a whole (T,) or (T, D) array at once (used for the small default columns)."""
+    x = np.asarray(x, dtype=np.float64)
+    x = x.reshape(len(x), -1)
+    if len(x) == 0:
+        return {}
+    q = np.quantile(x, QUANTILES, axis=0)
+    out = {"min": x.min(0), "max": x.max(0), "mean": x.mean(0), "std": x.std(0)}
+    out.update({name: q[i] for i, name in enumerate(QUANTILE_NAMES)})
+    res = {k: [float(v) for v in val] for k, val in out.items()}
+    res["count"] = [int(len(x))]
+    return res

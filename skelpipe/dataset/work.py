@@ -1,0 +1,362 @@
+"""The dataset's work area (``DATASET/.skelpipe/``): one finished folder per episode.
+
+Layout::
+
+    .skelpipe/dataset.json          schema version, skelpipe version, DatasetSpec
+    .skelpipe/order.json            episode keys in episode-index order
+    .skelpipe/episodes/<key>/       a finished episode (renamed into place when complete):
+        episode.json                identity, task, length, per-episode metadata, stats
+        frames.parquet              the vector features, one row per frame
+        <video_key>.mp4             one video per video feature, frame i at PTS i / fps
+        <video_key>.json            identity of a video added by a later stage (e.g. overlay)
+    .skelpipe/tmp/                  episodes in progress (deleted on failure / next run)
+    .skelpipe/packs/<id>/           packed v3 layouts; ``current`` links the live one
+
+Workers only ever create ``tmp/<unique>`` folders and rename them into ``episodes/``; only the
+main process writes ``dataset.json`` and ``order.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import uuid
+from pathlib import Path
+from typing import Any, Iterable, Iterator
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from .. import __version__
+from ..errors import BadDataset, BadInput
+from ..keypoints import KEYPOINTS_FEATURE, from_flat, valid_points, KeypointStats
+from ..video import VideoWriter
+from .schema import RGB_FEATURE, SCHEMA_VERSION, WORK_DIR, DatasetSpec, Feature
+from .stats import ImageStats, VectorStats
+
+FRAME_BATCH = 256
+_PA_TYPES = {"float32": pa.float32(), "float64": pa.float64(), "int64": pa.int64()}
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write a text file under a temporary name, fsync, then rename into place."""
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
+    with open(tmp, "w") as fh:
+        fh.write(text)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def write_json(path: Path, obj: Any) -> None:
+    atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=False) + "\n")
+
+
+def vector_schema(features: Iterable[Feature]) -> pa.Schema:
+    return pa.schema([(f.key, pa.list_(_PA_TYPES[f.dtype], f.shape[0])) for f in features])
+
+
+class Dataset:
+    """A skelpipe dataset folder: the work area plus the packed LeRobot v3 layout."""
+
+    def __init__(self, root: Path, spec: DatasetSpec):
+        self.root = Path(root)
+        self.spec = spec
+
+    # ---- opening -------------------------------------------------------------------------
+    @property
+    def work(self) -> Path:
+        return self.root / WORK_DIR
+
+    @staticmethod
+    def is_dataset(root: Path) -> bool:
+        return (Path(root) / WORK_DIR / "dataset.json").is_file()
+
+    @staticmethod
+    def open(root: str | Path) -> "Dataset":
+        """Open an existing dataset; BadDataset if the folder is not one or has another version."""
+        root = Path(root)
+        marker = root / WORK_DIR / "dataset.json"
+        if not root.exists():
+            raise BadDataset(root, "dataset folder not found")
+        if not marker.is_file():
+            if (root / "meta" / "info.json").is_file():
+                raise BadDataset(root, "is a LeRobot dataset not written by skelpipe (no .skelpipe/dataset.json)")
+            raise BadDataset(root, "is not a skelpipe dataset (no .skelpipe/dataset.json)")
+        try:
+            obj = json.loads(marker.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise BadDataset(marker, f"unreadable dataset description ({exc.__class__.__name__})") from None
+        if obj.get("schema_version") != SCHEMA_VERSION:
+            raise BadDataset(root, f"dataset schema version {obj.get('schema_version')!r}; "
+                                   f"this skelpipe reads version {SCHEMA_VERSION}")
+        return Dataset(root, DatasetSpec.from_json(obj["spec"]))
+
+    @staticmethod
+    def create_or_open(root: str | Path, spec: DatasetSpec) -> "Dataset":
+        """Create a new dataset, or open an existing one whose spec matches ``spec``."""
+        root = Path(root)
+        if root.exists() and not root.is_dir():
+            raise BadDataset(root, "output exists and is not a folder")
+        if Dataset.is_dataset(root):
+            ds = Dataset.open(root)
+            diff = ds.spec.differences(spec)
+            if diff:
+                raise BadDataset(root, "existing dataset has a different schema (" + "; ".join(diff) + ")")
+            return ds
+        if root.exists() and any(root.iterdir()):
+            raise BadDataset(root, "output folder exists, is not empty and is not a skelpipe dataset")
+        (root / WORK_DIR / "episodes").mkdir(parents=True, exist_ok=True)
+        ds = Dataset(root, spec)
+        ds._write_description()
+        write_json(ds.work / "order.json", [])
+        return ds
+
+    def _write_description(self) -> None:
+        write_json(self.work / "dataset.json", {
+            "format": "skelpipe-dataset", "schema_version": SCHEMA_VERSION,
+            "skelpipe_version": __version__, "spec": self.spec.to_json()})
+
+    # ---- episodes ------------------------------------------------------------------------
+    def order(self) -> list[str]:
+        path = self.work / "order.json"
+        return json.loads(path.read_text()) if path.is_file() else []
+
+    def register(self, keys: Iterable[str]) -> None:
+        """Append unseen episode keys to the episode order (main process only)."""
+        order = self.order()
+        new = [k for k in keys if k not in order]
+        if new:
+            write_json(self.work / "order.json", order + new)
+
+    def episode_dir(self, key: str) -> Path:
+        return self.work / "episodes" / key
+
+    def record(self, key: str) -> dict[str, Any] | None:
+        """The finished episode's ``episode.json``, or None."""
+        path = self.episode_dir(key) / "episode.json"
+        try:
+            return json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError):
+            return None
+
+    def is_done(self, key: str, identity: str) -> bool:
+        rec = self.record(key)
+        return rec is not None and rec.get("identity") == identity
+
+    def done_keys(self) -> list[str]:
+        """Keys in episode order whose episodes are finished."""
+        return [k for k in self.order() if self.record(k) is not None]
+
+    def writer(self, key: str, identity: str) -> "EpisodeWriter":
+        return EpisodeWriter(self, key, identity)
+
+    def clean_tmp(self) -> None:
+        shutil.rmtree(self.work / "tmp", ignore_errors=True)
+
+    # ---- added videos (later stages) -----------------------------------------------------
+    def add_video_feature(self, key: str) -> None:
+        """Declare a new video feature (main process only)."""
+        new = self.spec.with_video(key)
+        if new != self.spec:
+            self.spec = new
+            self._write_description()
+
+    def video_identity(self, episode_key: str, video_key: str) -> str | None:
+        path = self.episode_dir(episode_key) / f"{video_key}.json"
+        try:
+            return json.loads(path.read_text())["identity"]
+        except (OSError, json.JSONDecodeError, KeyError):
+            return None
+
+    def video_path(self, episode_key: str, video_key: str) -> Path:
+        return self.episode_dir(episode_key) / f"{video_key}.mp4"
+
+    def add_video(self, episode_key: str, video_key: str, frames: Iterable[np.ndarray],
+                  identity: str, width: int | None = None, height: int | None = None) -> int:
+        """Encode ``frames`` as ``video_key`` of a finished episode, atomically; returns the count.
+
+        Frames must be (height, width, 3) uint8 RGB (default: the dataset's stored size). The
+        count must equal the episode length.
+        """
+        rec = self.record(episode_key)
+        if rec is None:
+            raise BadDataset(self.root, f"episode {episode_key!r} is not finished")
+        width = width or self.spec.image_width
+        height = height or self.spec.image_height
+        final = self.video_path(episode_key, video_key)
+        tmp = final.with_name(f".{final.name}.{uuid.uuid4().hex[:8]}.tmp.mp4")
+        stats = ImageStats()
+        try:
+            with VideoWriter(tmp, width, height, self.spec.fps, self.spec.video) as vw:
+                for frame in frames:
+                    vw.write(frame)
+                    stats.add(frame)
+            if vw.count != rec["length"]:
+                raise ValueError(f"{video_key}: {vw.count} frames for an episode of {rec['length']}")
+            os.replace(tmp, final)
+        finally:
+            tmp.unlink(missing_ok=True)
+        write_json(final.with_suffix(".json"), {"identity": identity, "width": width, "height": height,
+                                                "frames": vw.count, "stats": stats.result()})
+        return vw.count
+
+    def pack(self, progress=None) -> bool:
+        """Assemble the LeRobot v3 layout from finished episodes (see :mod:`.pack`)."""
+        from .pack import pack
+
+        return pack(self, progress)
+
+    def lock(self) -> "DatasetLock":
+        return DatasetLock(self.work / "lock")
+
+
+class DatasetLock:
+    """An exclusive advisory lock on the dataset (fcntl), held by the stage's main process."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self._fh = None
+
+    def __enter__(self) -> "DatasetLock":
+        import fcntl
+
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._fh = open(self.path, "a")
+        try:
+            fcntl.flock(self._fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self._fh.close()
+            raise BadDataset(self.path.parents[1], "another skelpipe process is writing this dataset") from None
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        import fcntl
+
+        fcntl.flock(self._fh, fcntl.LOCK_UN)
+        self._fh.close()
+
+
+class EpisodeWriter:
+    """Writes one episode into ``tmp/`` frame by frame; :meth:`commit` renames it into place.
+
+    Memory is flat in episode length: vectors are flushed to parquet every ``FRAME_BATCH`` frames
+    and frames are encoded as they arrive.
+    """
+
+    def __init__(self, ds: Dataset, key: str, identity: str):
+        if not key or "/" in key or key.startswith("."):
+            raise ValueError(f"bad episode key {key!r}")
+        self.ds, self.key, self.identity = ds, key, identity
+        self.spec = ds.spec
+        self.tmp = ds.work / "tmp" / f"{key}.{os.getpid()}.{uuid.uuid4().hex[:8]}"
+        self.tmp.mkdir(parents=True)
+        self.task = ""
+        self.meta: dict[str, Any] = {}
+        self.length = 0
+        self._features = self.spec.vector_features
+        self._schema = vector_schema(self._features)
+        self._pq = pq.ParquetWriter(self.tmp / "frames.parquet", self._schema)
+        self._buffer: dict[str, list[np.ndarray]] = {f.key: [] for f in self._features}
+        self._vstats = {f.key: VectorStats(f.shape[0]) for f in self._features}
+        self._istats = ImageStats()
+        self._kp_points: list[np.ndarray] = []
+        self._kp_stats: list[KeypointStats] = []
+        self._video = VideoWriter(self.tmp / f"{RGB_FEATURE}.mp4", self.spec.image_width,
+                                  self.spec.image_height, self.spec.fps, self.spec.video)
+        self.on_frame = None  # optional progress callback
+
+    def set_task(self, task: str) -> None:
+        self.task = str(task)
+
+    def add_frame(self, values: dict[str, np.ndarray]) -> None:
+        """One frame: the RGB image (H, W, 3) uint8 and every vector feature of the spec."""
+        rgb = values.get(RGB_FEATURE)
+        if rgb is None:
+            raise ValueError(f"frame lacks {RGB_FEATURE}")
+        self._video.write(rgb)
+        self._istats.add(rgb)
+        for f in self._features:
+            if f.key not in values:
+                raise ValueError(f"frame lacks feature {f.key!r}")
+            x = np.asarray(values[f.key], dtype=np.dtype(f.dtype)).reshape(-1)
+            if x.shape != f.shape:
+                raise ValueError(f"feature {f.key!r}: shape {x.shape}, expected {f.shape}")
+            self._buffer[f.key].append(x)
+            self._vstats[f.key].add(x)
+        kp = from_flat(self._buffer[KEYPOINTS_FEATURE][-1])
+        self._kp_points.append(valid_points(kp))
+        self.length += 1
+        if len(self._buffer[KEYPOINTS_FEATURE]) >= FRAME_BATCH:
+            self._flush()
+        if self.on_frame is not None:
+            self.on_frame()
+
+    def _flush(self) -> None:
+        if not self._buffer[KEYPOINTS_FEATURE]:
+            return
+        arrays = []
+        for f in self._features:
+            flat = np.concatenate(self._buffer[f.key])
+            arrays.append(pa.FixedSizeListArray.from_arrays(pa.array(flat, _PA_TYPES[f.dtype]), f.shape[0]))
+            self._buffer[f.key] = []
+        self._pq.write_table(pa.Table.from_arrays(arrays, schema=self._schema))
+        if self._kp_points:
+            self._kp_stats.append(KeypointStats.from_points(np.concatenate(self._kp_points)))
+            self._kp_points = []
+
+    def commit(self) -> dict[str, Any]:
+        """Finish files, write ``episode.json`` and rename the episode into place atomically."""
+        if self.length == 0:
+            self.abort()
+            raise BadInput(self.meta.get("source"), "no usable frames: the episode would be empty")
+        self._flush()
+        self._pq.close()
+        self._video.close()
+        record = {
+            "key": self.key, "identity": self.identity, "task": self.task, "length": self.length,
+            "skelpipe_version": __version__, "meta": self.meta,
+            "stats": {k: s.result() for k, s in self._vstats.items()} | {RGB_FEATURE: self._istats.result()},
+            "keypoint_stats": KeypointStats.combine(self._kp_stats).to_json(),
+        }
+        write_json(self.tmp / "episode.json", record)
+        final = self.ds.episode_dir(self.key)
+        final.parent.mkdir(parents=True, exist_ok=True)
+        if final.exists():
+            trash = self.ds.work / "tmp" / f"old-{self.key}-{uuid.uuid4().hex[:8]}"
+            os.replace(final, trash)
+            os.replace(self.tmp, final)
+            shutil.rmtree(trash, ignore_errors=True)
+        else:
+            os.replace(self.tmp, final)
+        return record
+
+    def abort(self) -> None:
+        try:
+            self._pq.close()
+        except Exception:  # noqa: BLE001
+            pass
+        try:
+            self._video.__exit__(RuntimeError, None, None)
+        except Exception:  # noqa: BLE001
+            pass
+        shutil.rmtree(self.tmp, ignore_errors=True)
+
+    def __enter__(self) -> "EpisodeWriter":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.commit()
+        else:
+            self.abort()
+
+
+def read_episode_frames(ds: Dataset, key: str) -> pa.Table:
+    return pq.read_table(ds.episode_dir(key) / "frames.parquet")
+
+
+def iter_episode_batches(ds: Dataset, key: str) -> Iterator[pa.RecordBatch]:
+    yield from pq.ParquetFile(ds.episode_dir(key) / "frames.parquet").iter_batches(FRAME_BATCH)

@@ -1,0 +1,148 @@
+"""Structured 2.5-D keypoints: the ``(T, 2, 21, 4)`` array of ``(u, v, d, valid)``.
+
+- ``u = x / W``, ``v = y / H`` in the pixel grid of the stored frames, pixel centres at
+  ``x + 0.5`` convention NOT applied: ``x`` is the OpenCV pixel coordinate (0 = centre of the
+  first pixel). Not clipped: out-of-frame points keep values outside [0, 1].
+- ``d``: camera-space depth (z along the optical axis) in metres.
+- ``valid``: 1.0 or 0.0. A point with ``d <= 0`` or any non-finite value is invalid.
+  Invalid points are stored canonically as ``(0, 0, 0, 0)``.
+
+Training normalisation (the paper): standardise u, v, d with fixed statistics shared by human
+and robot data, no clipping; zero-fill invalid points after normalisation; validity becomes
+``m = -0.5 / +0.5``. :func:`denormalise` is the exact inverse on canonical arrays.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .skeleton import HANDS, KEYPOINT_NAMES, NUM_HANDS, NUM_KEYPOINTS
+
+CHANNELS: tuple[str, ...] = ("u", "v", "d", "valid")
+KEYPOINTS_FEATURE = "observation.keypoints"
+FLAT_SIZE = NUM_HANDS * NUM_KEYPOINTS * len(CHANNELS)  # 168
+
+
+def flat_names() -> list[str]:
+    """Per-element names of the flattened (2, 21, 4) vector: ``left.wrist.u`` ..."""
+    return [f"{HANDS[h]}.{KEYPOINT_NAMES[k]}.{c}"
+            for h in range(NUM_HANDS) for k in range(NUM_KEYPOINTS) for c in CHANNELS]
+
+
+def empty(num_frames: int) -> np.ndarray:
+    """All-invalid keypoints, (T, 2, 21, 4) float32 zeros."""
+    return np.zeros((num_frames, NUM_HANDS, NUM_KEYPOINTS, 4), dtype=np.float32)
+
+
+def from_uvd(uvd: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """Assemble canonical keypoints from (..., 3) ``(u, v, d)`` and a (...,) validity mask.
+
+    Points with ``d <= 0`` or non-finite values become invalid; invalid points are zeroed.
+    Returns (..., 4) float32.
+    """
+    uvd = np.asarray(uvd, dtype=np.float64)
+    ok = np.asarray(valid, dtype=bool) & np.isfinite(uvd).all(axis=-1) & (uvd[..., 2] > 0)
+    out = np.zeros(uvd.shape[:-1] + (4,), dtype=np.float32)
+    out[..., :3] = np.where(ok[..., None], uvd, 0.0)
+    out[..., 3] = ok
+    return out
+
+
+def canonicalise(kp: np.ndarray) -> np.ndarray:
+    """Enforce the invariants on (..., 4) keypoints (d <= 0 -> invalid, invalid -> zeros)."""
+    kp = np.asarray(kp)
+    return from_uvd(kp[..., :3], kp[..., 3] > 0.5)
+
+
+def to_flat(kp: np.ndarray) -> np.ndarray:
+    """(T, 2, 21, 4) -> (T, 168) float32, the on-disk layout of ``observation.keypoints``."""
+    kp = np.asarray(kp, dtype=np.float32)
+    return kp.reshape(kp.shape[:-3] + (FLAT_SIZE,))
+
+
+def from_flat(flat: np.ndarray) -> np.ndarray:
+    """(T, 168) -> (T, 2, 21, 4) float32."""
+    flat = np.asarray(flat, dtype=np.float32)
+    return flat.reshape(flat.shape[:-1] + (NUM_HANDS, NUM_KEYPOINTS, 4))
+
+
+@dataclass(frozen=True)
+class KeypointStats:
+    """Fixed standardisation statistics for ``(u, v, d)``, shared by human and robot data.
+
+    mean, std: (3,) float64 for u (unitless), v (unitless), d (metres); count: valid points used.
+    """
+
+    mean: tuple[float, float, float]
+    std: tuple[float, float, float]
+    count: int = 0
+
+    @staticmethod
+    def from_points(uvd: np.ndarray, min_std: float = 1e-6) -> "KeypointStats":
+        """From (N, 3) valid points (u, v, d)."""
+        uvd = np.asarray(uvd, dtype=np.float64).reshape(-1, 3)
+        if len(uvd) == 0:
+            return KeypointStats((0.5, 0.5, 1.0), (1.0, 1.0, 1.0), 0)
+        mean = uvd.mean(axis=0)
+        std = np.maximum(uvd.std(axis=0), min_std)
+        return KeypointStats(tuple(map(float, mean)), tuple(map(float, std)), int(len(uvd)))
+
+    @staticmethod
+    def combine(parts: list["KeypointStats"]) -> "KeypointStats":
+        """Pool several statistics exactly (count-weighted mean, parallel variance)."""
+        parts = [p for p in parts if p.count > 0]
+        if not parts:
+            return KeypointStats.from_points(np.zeros((0, 3)))
+        n = np.array([p.count for p in parts], dtype=np.float64)
+        means = np.array([p.mean for p in parts])
+        vars_ = np.array([p.std for p in parts]) ** 2
+        total = n.sum()
+        mean = (n[:, None] * means).sum(0) / total
+        var = (n[:, None] * (vars_ + (means - mean) ** 2)).sum(0) / total
+        return KeypointStats(tuple(map(float, mean)), tuple(map(float, np.sqrt(var))), int(total))
+
+    def to_json(self) -> dict:
+        return {"channels": ["u", "v", "d"], "units": ["1", "1", "m"],
+                "mean": list(self.mean), "std": list(self.std), "count": self.count}
+
+    @staticmethod
+    def from_json(obj: dict) -> "KeypointStats":
+        return KeypointStats(tuple(obj["mean"]), tuple(obj["std"]), int(obj.get("count", 0)))
+
+    def save(self, path: str | Path) -> None:
+        Path(path).write_text(json.dumps(self.to_json(), indent=2) + "\n")
+
+    @staticmethod
+    def load(path: str | Path) -> "KeypointStats":
+        return KeypointStats.from_json(json.loads(Path(path).read_text()))
+
+
+def valid_points(kp: np.ndarray) -> np.ndarray:
+    """(..., 4) keypoints -> (N, 3) float64 ``(u, v, d)`` of the valid ones."""
+    kp = np.asarray(kp)
+    return kp[kp[..., 3] > 0.5][:, :3].astype(np.float64)
+
+
+def normalise(kp: np.ndarray, stats: KeypointStats) -> np.ndarray:
+    """(..., 4) canonical keypoints -> (..., 4) model inputs (standardised u, v, d; m = +-0.5)."""
+    kp = np.asarray(kp, dtype=np.float32)
+    valid = kp[..., 3:4] > 0.5
+    mean = np.asarray(stats.mean, dtype=np.float32)
+    std = np.asarray(stats.std, dtype=np.float32)
+    coords = np.where(valid, (kp[..., :3] - mean) / std, 0.0)
+    m = np.where(valid, 0.5, -0.5)
+    return np.concatenate([coords, m], axis=-1).astype(np.float32)
+
+
+def denormalise(x: np.ndarray, stats: KeypointStats) -> np.ndarray:
+    """Exact inverse of :func:`normalise`: m > 0 -> valid; invalid points -> zeros."""
+    x = np.asarray(x, dtype=np.float32)
+    valid = x[..., 3:4] > 0
+    mean = np.asarray(stats.mean, dtype=np.float32)
+    std = np.asarray(stats.std, dtype=np.float32)
+    coords = np.where(valid, x[..., :3] * std + mean, 0.0)
+    return np.concatenate([coords, valid.astype(np.float32)], axis=-1).astype(np.float32)

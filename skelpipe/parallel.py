@@ -1,0 +1,91 @@
+"""The executor: run per-episode jobs in a local process pool, skipping finished work.
+
+Each job writes one episode through an :class:`~skelpipe.dataset.EpisodeWriter` into the work
+area and renames it into place when complete; a job whose episode is already done under the
+same identity key is skipped. Output bytes do not depend on the number of workers: episode
+order comes from the job list, and every episode is encoded single-threaded.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from typing import Any, Callable
+
+from .dataset.work import Dataset, EpisodeWriter
+from .errors import SkelpipeError
+from .progress import progress_bar
+
+WorkerFn = Callable[[EpisodeWriter, Any], dict]
+
+
+@dataclass(frozen=True)
+class EpisodeJob:
+    """One episode to produce. key: stable episode name; identity: content+config+version hash."""
+
+    key: str
+    identity: str
+    payload: Any
+
+
+@dataclass
+class JobResult:
+    key: str
+    skipped: bool
+    report: dict
+
+
+def default_workers() -> int:
+    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+
+
+def _run_one(root: str, key: str, identity: str, fn: WorkerFn, payload: Any) -> dict:
+    ds = Dataset.open(root)
+    writer = ds.writer(key, identity)
+    try:
+        report = fn(writer, payload) or {}
+        writer.commit()
+    except BaseException:
+        writer.abort()
+        raise
+    return report
+
+
+def run_jobs(ds: Dataset, jobs: list[EpisodeJob], fn: WorkerFn, workers: int | None = None,
+             quiet: bool = False, label: str = "episodes") -> list[JobResult]:
+    """Run ``fn`` for every job whose episode is not already done; returns results in job order.
+
+    The first user error (SkelpipeError) of any job is re-raised after the pool stops; episodes
+    finished before it stay in the work area (a rerun resumes from them).
+    """
+    ds.register(j.key for j in jobs)
+    ds.clean_tmp()
+    todo = [j for j in jobs if not ds.is_done(j.key, j.identity)]
+    results = {j.key: JobResult(j.key, True, {}) for j in jobs if j not in todo}
+    workers = default_workers() if workers is None else max(1, int(workers))
+    with progress_bar(quiet) as bar:
+        task = bar.add_task(label, total=len(jobs), completed=len(jobs) - len(todo))
+        if workers == 1 or len(todo) <= 1:
+            for job in todo:
+                results[job.key] = JobResult(job.key, False, _run_one(str(ds.root), job.key, job.identity,
+                                                                    fn, job.payload))
+                bar.advance(task)
+        else:
+            ctx = mp.get_context("spawn")
+            error: BaseException | None = None
+            with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx) as pool:
+                futures = {pool.submit(_run_one, str(ds.root), j.key, j.identity, fn, j.payload): j for j in todo}
+                for fut in as_completed(futures):
+                    job = futures[fut]
+                    try:
+                        results[job.key] = JobResult(job.key, False, fut.result())
+                    except SkelpipeError as exc:
+                        error = error or exc
+                        for f in futures:
+                            f.cancel()
+                    bar.advance(task)
+            if error is not None:
+                raise error
+    return [results[j.key] for j in jobs if j.key in results]

@@ -1,0 +1,30 @@
+"""Rich progress bars on stderr; ``quiet`` turns them off."""
+
+from __future__ import annotations
+
+import sys
+from contextlib import contextmanager
+from typing import Iterator
+
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+
+@contextmanager
+def progress_bar(quiet: bool = False) -> Iterator[Progress]:
+    console = Console(file=sys.stderr)
+    bar = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                   TimeElapsedColumn(), console=console, disable=quiet, transient=False)
+    with bar:
+        yield bar
+
+
+def echo(message: str, quiet: bool = False) -> None:
+    """A line of status on stderr (suppressed by ``quiet``)."""
+    if not quiet:
+        Console(file=sys.stderr).print(message, highlight=False)
+
+
+def warn(message: str) -> None:
+    """A warning on stderr, always shown."""
+    Console(file=sys.stderr).print(f"[yellow]warning:[/yellow] {message}", highlight=False)

@@ -1,0 +1,1 @@
+"""Pipeline stages: each module holds a frozen Config dataclass and ``run(cfg)``."""

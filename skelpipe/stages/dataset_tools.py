@@ -1,0 +1,55 @@
+"""Small dataset-level stages: pack, validate, stats, view."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..dataset.reader import DatasetReader
+from ..dataset.validate import validate
+from ..dataset.work import Dataset, write_json
+from ..errors import BadDataset
+from ..keypoints import KeypointStats, valid_points
+
+
+def pack_dataset(root: Path) -> bool:
+    """Re-pack a dataset from its finished episodes. Returns False when already up to date."""
+    ds = Dataset.open(root)
+    with ds.lock():
+        return ds.pack()
+
+
+def validate_dataset(root: Path) -> list[str]:
+    if not Path(root).exists():
+        raise BadDataset(root, "dataset folder not found")
+    return validate(root)
+
+
+def keypoint_stats_of(root: Path) -> KeypointStats:
+    """Keypoint (u, v, d) stats over the valid points of one packed dataset."""
+    reader = DatasetReader(root)
+    ks = reader.skelpipe.get("keypoint_stats")
+    if ks is not None:
+        return KeypointStats.from_json(ks)
+    parts = [KeypointStats.from_points(valid_points(reader.keypoints(ep))) for ep in range(reader.num_episodes)]
+    return KeypointStats.combine(parts)
+
+
+@dataclass(frozen=True)
+class StatsConfig:
+    datasets: tuple[Path, ...]
+    out: Path
+
+
+def compute_stats(cfg: StatsConfig) -> KeypointStats:
+    """Shared normalisation statistics over several datasets (human and robot together)."""
+    parts = [keypoint_stats_of(Path(d)) for d in cfg.datasets]
+    stats = KeypointStats.combine(parts)
+    obj = stats.to_json() | {"datasets": [{"path": str(d), "count": p.count}
+                                          for d, p in zip(cfg.datasets, parts)]}
+    cfg.out.parent.mkdir(parents=True, exist_ok=True)
+    write_json(cfg.out, obj)
+    return stats

@@ -1,0 +1,214 @@
+"""PyAV video decode and encode: contiguous RGB uint8 frames in and out.
+
+Encoding: constant frame rate, time base ``1/fps``, frame ``i`` has PTS ``i`` (i.e. ``i / fps``
+seconds), no B-frames (Rerun's viewer needs that), fixed GOP, yuv420p. H.264 (libx264) by
+default, AV1 (libsvtav1) selectable. Encoder threads are fixed so output bytes are reproducible.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, asdict
+from fractions import Fraction
+from pathlib import Path
+from typing import Iterator
+
+import av
+import numpy as np
+
+from .errors import BadInput
+
+CODECS = {"h264": "libx264", "av1": "libsvtav1"}
+
+
+@dataclass(frozen=True)
+class VideoSettings:
+    """Encoder settings, identical for every video of a dataset (so files concatenate by remux).
+
+    codec: "h264" or "av1". crf: quality (lower = better). gop: keyframe interval in frames.
+    preset: libx264 preset name or SVT-AV1 preset number.
+    """
+
+    codec: str = "h264"
+    crf: int = 18
+    gop: int = 10
+    preset: str = "veryfast"
+    pix_fmt: str = "yuv420p"
+
+    def __post_init__(self) -> None:
+        if self.codec not in CODECS:
+            raise ValueError(f"codec must be one of {sorted(CODECS)}, got {self.codec!r}")
+
+    @property
+    def encoder(self) -> str:
+        return CODECS[self.codec]
+
+    def options(self) -> dict[str, str]:
+        if self.codec == "h264":
+            return {"crf": str(self.crf), "preset": self.preset, "bf": "0", "g": str(self.gop),
+                    "keyint_min": str(self.gop), "sc_threshold": "0", "threads": "1",
+                    "x264-params": "bframes=0:scenecut=0:sliced-threads=0:threads=1"}
+        preset = self.preset if self.preset.isdigit() else "12"
+        return {"crf": str(self.crf), "preset": preset, "g": str(self.gop),
+                "svtav1-params": f"keyint={self.gop}:scd=0:lp=1"}
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+    @staticmethod
+    def av1() -> "VideoSettings":
+        return VideoSettings(codec="av1", crf=30, gop=2, preset="12")
+
+
+@dataclass(frozen=True)
+class VideoInfo:
+    """What a video file holds: size in pixels, frame rate (frames/s), frame count, codec name."""
+
+    width: int
+    height: int
+    fps: float
+    num_frames: int
+    codec: str
+
+
+class VideoWriter:
+    """Streams RGB frames into an mp4. Use as a context manager; frame i gets PTS i / fps."""
+
+    def __init__(self, path: str | Path, width: int, height: int, fps: int,
+                 settings: VideoSettings = VideoSettings()):
+        if width % 2 or height % 2:
+            raise ValueError(f"yuv420p needs even frame sizes, got {width}x{height}")
+        self.path = Path(path)
+        self.width, self.height, self.fps = int(width), int(height), int(fps)
+        self._container = av.open(str(self.path), mode="w", format="mp4")
+        stream = self._container.add_stream(settings.encoder, rate=self.fps, options=settings.options())
+        stream.width, stream.height = self.width, self.height
+        stream.pix_fmt = settings.pix_fmt
+        stream.time_base = Fraction(1, self.fps)
+        stream.codec_context.time_base = Fraction(1, self.fps)
+        self._stream = stream
+        self.count = 0
+
+    def write(self, rgb: np.ndarray) -> None:
+        """Append one (H, W, 3) uint8 RGB frame."""
+        if rgb.shape != (self.height, self.width, 3) or rgb.dtype != np.uint8:
+            raise ValueError(f"expected ({self.height}, {self.width}, 3) uint8, got {rgb.shape} {rgb.dtype}")
+        frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(rgb), format="rgb24")
+        frame.pts = self.count
+        frame.time_base = Fraction(1, self.fps)
+        for packet in self._stream.encode(frame):
+            self._container.mux(packet)
+        self.count += 1
+
+    def close(self) -> None:
+        if self._container is None:
+            return
+        for packet in self._stream.encode(None):
+            self._container.mux(packet)
+        self._container.close()
+        self._container = None
+
+    def __enter__(self) -> "VideoWriter":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        elif self._container is not None:
+            self._container.close()
+            self._container = None
+
+
+def probe(path: str | Path) -> VideoInfo:
+    """Read size, frame rate and frame count of the first video stream. Raises BadInput."""
+    path = Path(path)
+    if not path.is_file():
+        raise BadInput(path, "video file not found")
+    try:
+        with av.open(str(path)) as c:
+            if not c.streams.video:
+                raise BadInput(path, "has no video stream")
+            s = c.streams.video[0]
+            n = s.frames
+            if not n:
+                n = sum(1 for p in c.demux(s) if p.size)  # packets, no decode
+            rate = s.average_rate or s.guessed_rate or 0
+            return VideoInfo(int(s.codec_context.width), int(s.codec_context.height),
+                             float(rate), int(n), s.codec_context.name)
+    except BadInput:
+        raise
+    except (av.error.FFmpegError, UnicodeDecodeError) as exc:
+        raise BadInput(path, f"not a readable video ({exc.__class__.__name__})") from None
+
+
+def iter_frames(path: str | Path, start: int = 0, count: int | None = None) -> Iterator[np.ndarray]:
+    """Decode frames ``start .. start+count`` (by decode order of a constant-rate file) as
+    contiguous (H, W, 3) uint8 RGB arrays. Streams: one frame in memory at a time."""
+    path = Path(path)
+    try:
+        container = av.open(str(path))
+    except (av.error.FFmpegError, FileNotFoundError) as exc:
+        raise BadInput(path, f"not a readable video ({exc.__class__.__name__})") from None
+    with container:
+        stream = container.streams.video[0]
+        stream.thread_type = "AUTO"
+        fps = stream.average_rate
+        if start > 0 and fps:
+            # seek to the keyframe before the wanted frame, then decode forward
+            target = int(Fraction(start, 1) / fps / stream.time_base)
+            container.seek(target, stream=stream, backward=True, any_frame=False)
+        index = None
+        emitted = 0
+        for frame in container.decode(stream):
+            if frame.pts is not None and fps and stream.time_base:
+                index = int(round(float(frame.pts * stream.time_base * fps)))
+            else:
+                index = 0 if index is None else index + 1
+            if index < start:
+                continue
+            if count is not None and emitted >= count:
+                break
+            yield np.ascontiguousarray(frame.to_ndarray(format="rgb24"))
+            emitted += 1
+
+
+def concat_remux(inputs: list[Path], output: Path) -> list[int]:
+    """Concatenate mp4s that share codec parameters into ``output`` without re-encoding.
+
+    Every input must have frame i at PTS i in time base 1/fps. Returns the frame count of each
+    input; the frames of input k start at ``sum(counts[:k]) / fps`` in the output.
+    """
+    counts: list[int] = []
+    out = av.open(str(output), mode="w", format="mp4")
+    try:
+        ostream = None
+        offset = 0
+        for path in inputs:
+            with av.open(str(path)) as inp:
+                istream = inp.streams.video[0]
+                if ostream is None:
+                    ostream = out.add_stream_from_template(istream)
+                    ostream.time_base = istream.time_base
+                n = 0
+                for packet in inp.demux(istream):
+                    if packet.dts is None and packet.pts is None:
+                        continue  # flush packet
+                    pts = packet.pts
+                    packet.pts = pts + offset
+                    packet.dts = (packet.dts if packet.dts is not None else pts) + offset
+                    packet.stream = ostream
+                    out.mux(packet)
+                    n += 1
+                tb_frames = _frames_per_tick(istream)
+                counts.append(n)
+                offset += n * tb_frames
+        return counts
+    finally:
+        out.close()
+
+
+def _frames_per_tick(stream) -> int:
+    """Ticks of the stream time base per frame (1 when time base is 1/fps)."""
+    fps = stream.average_rate or stream.guessed_rate
+    if not fps:
+        return 1
+    return max(1, int(round(1 / float(fps * stream.time_base))))

@@ -1,0 +1,158 @@
+"""Rerun logging of datasets (``skelpipe view``) and of predictions.
+
+Entity layout of one episode's recording::
+
+    world                          RIGHT_HAND_Z_UP is not assumed: everything is camera-centred
+    world/camera                   camera frame (OpenCV RDF): 3-D keypoints (Points3D, metres)
+    world/camera/image             Pinhole (K, resolution); RGB AssetVideo + VideoFrameReference;
+                                   2-D skeletons (Points2D, pixels) with the AnnotationContext
+    overlay                        the overlay video, if the dataset has one
+    series/<feature>/<name>        time series of observation.state and action (Scalars)
+
+Timelines: ``frame_index`` (sequence) and ``time`` (duration, seconds = frame_index / fps).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import rerun as rr
+
+from .camera import Intrinsics
+from .dataset.reader import DatasetReader
+from .dataset.schema import OVERLAY_FEATURE, RGB_FEATURE, WORK_DIR
+from .skeleton import BONES, HANDS, KEYPOINT_NAMES, NUM_KEYPOINTS, colour_table
+
+IMAGE_ENTITY = "world/camera/image"
+CAMERA_ENTITY = "world/camera"
+
+
+def annotation_context() -> rr.AnnotationContext:
+    """One class per hand (0 left, 1 right) with the 21 keypoint names and the 20 bones."""
+    colours = colour_table()
+    classes = []
+    for h, hand in enumerate(HANDS):
+        classes.append(rr.ClassDescription(
+            info=rr.AnnotationInfo(id=h, label=f"{hand} hand", color=tuple(int(c) for c in colours[h, 9])),
+            keypoint_annotations=[rr.AnnotationInfo(id=k, label=name, color=tuple(int(c) for c in colours[h, k]))
+                                  for k, name in enumerate(KEYPOINT_NAMES)],
+            keypoint_connections=list(BONES)))
+    return rr.AnnotationContext(classes)
+
+
+def _time_columns(frames: np.ndarray, fps: int) -> list[rr.TimeColumn]:
+    return [rr.TimeColumn("frame_index", sequence=frames),
+            rr.TimeColumn("time", duration=frames.astype(np.float64) / fps)]
+
+
+def log_keypoints(rec: rr.RecordingStream, keypoints: np.ndarray, intr: Intrinsics, fps: int,
+                  image_entity: str = IMAGE_ENTITY, camera_entity: str | None = CAMERA_ENTITY,
+                  first_frame: int = 0) -> None:
+    """Log (T, 2, 21, 4) keypoints column-wise: 2-D skeletons in pixels under ``image_entity``
+    and 3-D camera-frame points (metres) under ``camera_entity``. Invalid points are skipped."""
+    kp = np.asarray(keypoints, dtype=np.float64)
+    T = kp.shape[0]
+    frames = np.arange(first_frame, first_frame + T)
+    valid = kp[..., 3] > 0.5                                              # (T, 2, 21)
+    hand_ids = np.broadcast_to(np.arange(2)[None, :, None], valid.shape)
+    kp_ids = np.broadcast_to(np.arange(NUM_KEYPOINTS)[None, None, :], valid.shape)
+    counts = valid.reshape(T, -1).sum(1)
+    px = np.stack([kp[..., 0] * intr.width, kp[..., 1] * intr.height], axis=-1)[valid]   # (N, 2)
+    rr.send_columns(f"{image_entity}/skeleton", indexes=_time_columns(frames, fps),
+                    columns=rr.Points2D.columns(positions=px, class_ids=hand_ids[valid],
+                                                keypoint_ids=kp_ids[valid]).partition(counts),
+                    recording=rec)
+    if camera_entity is not None:
+        pts = intr.unproject(px, kp[..., 2][valid]) if len(px) else np.zeros((0, 3))
+        rr.send_columns(f"{camera_entity}/keypoints", indexes=_time_columns(frames, fps),
+                        columns=rr.Points3D.columns(positions=pts, class_ids=hand_ids[valid],
+                                                    keypoint_ids=kp_ids[valid]).partition(counts),
+                        recording=rec)
+
+
+def log_series(rec: rr.RecordingStream, entity: str, values: np.ndarray, names: Sequence[str] | None,
+               fps: int, first_frame: int = 0) -> None:
+    """Log a (T, D) series as D named Scalars lines under ``entity``."""
+    values = np.asarray(values, dtype=np.float64).reshape(len(values), -1)
+    names = list(names) if names else [str(i) for i in range(values.shape[1])]
+    rec.log(entity, rr.SeriesLines(names=names), static=True)
+    frames = np.arange(first_frame, first_frame + len(values))
+    rr.send_columns(entity, indexes=_time_columns(frames, fps),
+                    columns=rr.Scalars.columns(scalars=values), recording=rec)
+
+
+def _log_video(rec: rr.RecordingStream, entity: str, path: Path, first: int, count: int, fps: int) -> None:
+    rec.log(entity, rr.AssetVideo(path=path), static=True)
+    frames = np.arange(count)
+    nanos = ((first + frames) * 1_000_000_000) // fps
+    rr.send_columns(entity, indexes=_time_columns(frames, fps),
+                    columns=rr.VideoFrameReference.columns_nanos(nanos), recording=rec)
+
+
+def _episode_video(reader: DatasetReader, ep: int, key: str) -> tuple[Path, int]:
+    """Prefer the episode's own mp4 in the work area (small asset); else the packed file + offset."""
+    eps = reader.skelpipe.get("episodes", [])
+    if ep < len(eps):
+        own = reader.root / WORK_DIR / "episodes" / eps[ep]["key"] / f"{key}.mp4"
+        if own.is_file():
+            return own, 0
+    first, _ = reader.video_window(ep, key)
+    return reader.video_file(ep, key), first
+
+
+def log_episode(rec: rr.RecordingStream, reader: DatasetReader, ep: int) -> None:
+    """Everything of one episode: videos, Pinhole, skeletons, 3-D keypoints, state and action."""
+    fps = reader.fps
+    length = int(reader.episodes[ep]["length"])
+    intr = reader.intrinsics(ep)
+    feats = reader.info["features"]
+    if intr is None:
+        h, w = feats[RGB_FEATURE]["shape"][:2]
+        intr = Intrinsics.from_fov(w, h, 60.0)
+    rec.log("world", rr.ViewCoordinates.RDF, static=True)
+    rec.log(IMAGE_ENTITY, annotation_context(), static=True)
+    rec.log(IMAGE_ENTITY, rr.Pinhole(image_from_camera=intr.K, resolution=[intr.width, intr.height],
+                                     camera_xyz=rr.ViewCoordinates.RDF), static=True)
+    if RGB_FEATURE in reader.video_keys:
+        path, first = _episode_video(reader, ep, RGB_FEATURE)
+        _log_video(rec, f"{IMAGE_ENTITY}/rgb", path, first, length, fps)
+    if OVERLAY_FEATURE in reader.video_keys:
+        path, first = _episode_video(reader, ep, OVERLAY_FEATURE)
+        _log_video(rec, "overlay", path, first, length, fps)
+    log_keypoints(rec, reader.keypoints(ep), intr, fps)
+    for key in ("observation.state", "action"):
+        if key in feats:
+            log_series(rec, f"series/{key}", reader.column(ep, key), feats[key].get("names"), fps)
+
+
+def view(root: str | Path, episode: int | None = None, out: str | Path | None = None) -> list[Path]:
+    """Log one episode (or all, one recording each) to ``out`` (.rrd) or spawn the viewer.
+
+    With several episodes and ``out`` given, ``out`` is a folder or ``name.rrd`` becomes
+    ``name_episode_000003.rrd``. Returns the files written.
+    """
+    reader = DatasetReader(root)
+    episodes = [episode] if episode is not None else list(range(reader.num_episodes))
+    written: list[Path] = []
+    for ep in episodes:
+        rec = rr.RecordingStream("skelpipe", recording_id=f"{Path(root).name}_episode_{ep:06d}")
+        if out is not None:
+            out = Path(out)
+            if len(episodes) == 1 and out.suffix == ".rrd":
+                path = out
+            elif out.suffix == ".rrd":
+                path = out.with_name(f"{out.stem}_episode_{ep:06d}.rrd")
+            else:
+                out.mkdir(parents=True, exist_ok=True)
+                path = out / f"episode_{ep:06d}.rrd"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            rec.save(str(path))
+            written.append(path)
+        else:
+            rec.spawn()
+        log_episode(rec, reader, ep)
+        rec.flush()
+        rec.disconnect()
+    return written
