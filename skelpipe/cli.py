@@ -90,6 +90,16 @@ def view_cmd(dataset: Annotated[Path, typer.Argument(help="Dataset folder.")],
         typer.echo(str(path))
 
 
+@app.command("demo")
+@user_errors
+def demo_cmd(out: Annotated[Path, typer.Option("--out", "-o", help="Folder for the demo datasets and .rrd files.")] = Path("demo_out"),
+             workers: Workers = None, quiet: Quiet = False) -> None:
+    """Run the pipeline end-to-end on bundled fixtures (bag -> robot dataset, clip -> human dataset, overlays, training)."""
+    from .stages.demo import DemoConfig, run
+
+    run(DemoConfig(out, workers, quiet))
+
+
 def main() -> None:  # pragma: no cover - console entry
     app()
 

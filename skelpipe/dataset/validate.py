@@ -54,11 +54,10 @@ def validate(root: str | Path) -> list[str]:
         errors.append(f"total_episodes is {info['total_episodes']} but meta/episodes has {len(episodes)} rows")
     if [e["episode_index"] for e in episodes] != list(range(len(episodes))):
         errors.append("meta/episodes: episode_index must be 0..N-1 in order")
-    for col in REQUIRED_EPISODE_COLUMNS + tuple(f"videos/{k}/{c}" for k in video_keys for c in VIDEO_COLUMNS):
-        if episodes and col not in episodes[0]:
-            errors.append(f"meta/episodes: missing column {col!r}")
-    if errors:
-        return errors
+    missing = [col for col in REQUIRED_EPISODE_COLUMNS + tuple(f"videos/{k}/{c}" for k in video_keys for c in VIDEO_COLUMNS)
+               if episodes and col not in episodes[0]]
+    if missing:
+        return errors + [f"meta/episodes: missing column {col!r}" for col in missing]
     expected_from = 0
     for e in episodes:
         if e["dataset_from_index"] != expected_from or e["dataset_to_index"] - e["dataset_from_index"] != e["length"]:

@@ -1,0 +1,44 @@
+"""A pack killed at any moment (SIGKILL) leaves the previous dataset valid."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from skelpipe.dataset import Dataset, DatasetReader
+from skelpipe.dataset.synthetic import SyntheticEpisode, synthetic_spec, write_synthetic, write_synthetic_episode
+from skelpipe.dataset.validate import validate
+from skelpipe.hashing import identity_key
+from skelpipe.parallel import EpisodeJob, run_jobs
+
+PACK = "import sys; from skelpipe.dataset import Dataset; Dataset.open(sys.argv[1]).pack()"
+
+
+def test_sigkill_during_pack_leaves_previous_dataset_valid(tmp_path):
+    root = tmp_path / "d"
+    write_synthetic(root, [SyntheticEpisode(20, i) for i in range(3)])
+    assert validate(root) == [] and DatasetReader(root).num_episodes == 3
+    # add episodes to the work area, then pack them in a subprocess we kill at varied moments
+    ds = Dataset.open(root)
+    more = [SyntheticEpisode(40, i) for i in range(3, 12)]
+    run_jobs(ds, [EpisodeJob(f"synthetic-{e.seed:03d}", identity_key([str(e.seed)], e.__dict__, "synthetic"), e)
+                  for e in more], write_synthetic_episode, workers=1, quiet=True)
+    killed_midway = 0
+    for delay in (0.3, 0.6, 0.9, 1.2, 1.6, 2.0):
+        proc = subprocess.Popen([sys.executable, "-c", PACK, str(root)])
+        time.sleep(delay)
+        building = any(p.name.endswith(".building") for p in (root / ".skelpipe" / "packs").iterdir())
+        if proc.poll() is None:
+            os.kill(proc.pid, signal.SIGKILL)
+            proc.wait()
+            killed_midway += building
+        errors = validate(root)
+        assert errors == [], errors
+        assert DatasetReader(root).num_episodes in (3, 12)       # old or new, never a mix
+        if DatasetReader(root).num_episodes == 12:
+            break
+    assert killed_midway >= 1
+    Dataset.open(root).pack()
+    assert validate(root) == [] and DatasetReader(root).num_episodes == 12
