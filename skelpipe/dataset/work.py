@@ -22,6 +22,7 @@ import json
 import os
 import shutil
 import uuid
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Iterable, Iterator
 
@@ -30,7 +31,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from .. import __version__
-from ..errors import BadDataset, BadInput
+from ..errors import BadDataset, BadInput, SkelpipeError
 from ..keypoints import KEYPOINTS_FEATURE, from_flat, valid_points, KeypointStats
 from ..video import VideoWriter
 from .schema import RGB_FEATURE, SCHEMA_VERSION, WORK_DIR, DatasetSpec, Feature
@@ -352,6 +353,29 @@ class EpisodeWriter:
             self.commit()
         else:
             self.abort()
+
+
+@contextmanager
+def stage_dataset(root: str | Path, spec: DatasetSpec) -> Iterator[Dataset]:
+    """Open (or create) the output dataset of a stage and hold its lock.
+
+    If the stage fails with a user error and the dataset did not exist before, the folder is
+    removed again (no partial dataset is left behind); an existing dataset keeps its live pack
+    and its finished episodes (a rerun resumes).
+    """
+    root = Path(root)
+    existed = Dataset.is_dataset(root)
+    was_empty_dir = root.is_dir() and not any(root.iterdir())
+    ds = Dataset.create_or_open(root, spec)
+    try:
+        with ds.lock():
+            yield ds
+    except SkelpipeError:
+        if not existed:
+            shutil.rmtree(root, ignore_errors=True)
+            if was_empty_dir:
+                root.mkdir()
+        raise
 
 
 def read_episode_frames(ds: Dataset, key: str) -> pa.Table:
