@@ -53,15 +53,34 @@ def _run_one(root: str, key: str, identity: str, fn: WorkerFn, payload: Any) -> 
     return report
 
 
+def parse_shard(text: str | None) -> tuple[int, int] | None:
+    """``"I/N"`` (0 <= I < N) -> (I, N); None stays None."""
+    if text is None:
+        return None
+    try:
+        i, n = (int(x) for x in text.split("/"))
+    except ValueError:
+        raise SkelpipeError(None, f"--shard must look like I/N (e.g. 0/8), got {text!r}") from None
+    if not 0 <= i < n:
+        raise SkelpipeError(None, f"--shard {text}: need 0 <= I < N")
+    return i, n
+
+
 def run_jobs(ds: Dataset, jobs: list[EpisodeJob], fn: WorkerFn, workers: int | None = None,
-             quiet: bool = False, label: str = "episodes") -> list[JobResult]:
+             quiet: bool = False, label: str = "episodes",
+             shard: tuple[int, int] | None = None) -> list[JobResult]:
     """Run ``fn`` for every job whose episode is not already done; returns results in job order.
 
-    The first user error (SkelpipeError) of any job is re-raised after the pool stops; episodes
-    finished before it stay in the work area (a rerun resumes from them).
+    ``shard=(i, n)`` runs only jobs ``i, i+n, i+2n, ...`` (one of n machines sharing the dataset
+    folder; run ``skelpipe pack`` once all shards are done). The first user error (SkelpipeError)
+    of any job is re-raised after the pool stops; episodes finished before it stay in the work
+    area (a rerun resumes from them).
     """
     ds.register(j.key for j in jobs)
-    ds.clean_tmp()
+    if shard is None:
+        ds.clean_tmp()
+    else:
+        jobs = jobs[shard[0]::shard[1]]
     todo = [j for j in jobs if not ds.is_done(j.key, j.identity)]
     results = {j.key: JobResult(j.key, True, {}) for j in jobs if j not in todo}
     workers = default_workers() if workers is None else max(1, int(workers))

@@ -210,15 +210,17 @@ class Dataset:
 
         return pack(self, progress)
 
-    def lock(self) -> "DatasetLock":
-        return DatasetLock(self.work / "lock")
+    def lock(self, shared: bool = False) -> "DatasetLock":
+        """Exclusive (pack, normal stage runs) or shared (sharded stage runs) dataset lock."""
+        return DatasetLock(self.work / "lock", shared)
 
 
 class DatasetLock:
     """An exclusive advisory lock on the dataset (fcntl), held by the stage's main process."""
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, shared: bool = False):
         self.path = path
+        self.shared = shared
         self._fh = None
 
     def __enter__(self) -> "DatasetLock":
@@ -227,7 +229,7 @@ class DatasetLock:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._fh = open(self.path, "a")
         try:
-            fcntl.flock(self._fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fcntl.flock(self._fh, (fcntl.LOCK_SH if self.shared else fcntl.LOCK_EX) | fcntl.LOCK_NB)
         except BlockingIOError:
             self._fh.close()
             raise BadDataset(self.path.parents[1], "another skelpipe process is writing this dataset") from None
@@ -356,8 +358,8 @@ class EpisodeWriter:
 
 
 @contextmanager
-def stage_dataset(root: str | Path, spec: DatasetSpec) -> Iterator[Dataset]:
-    """Open (or create) the output dataset of a stage and hold its lock.
+def stage_dataset(root: str | Path, spec: DatasetSpec, shared: bool = False) -> Iterator[Dataset]:
+    """Open (or create) the output dataset of a stage and hold its lock (``shared`` for --shard runs).
 
     If the stage fails with a user error and the dataset did not exist before, the folder is
     removed again (no partial dataset is left behind); an existing dataset keeps its live pack
@@ -368,7 +370,7 @@ def stage_dataset(root: str | Path, spec: DatasetSpec) -> Iterator[Dataset]:
     was_empty_dir = root.is_dir() and not any(root.iterdir())
     ds = Dataset.create_or_open(root, spec)
     try:
-        with ds.lock():
+        with ds.lock(shared):
             yield ds
     except SkelpipeError:
         if not existed:

@@ -19,6 +19,7 @@ def pack_dataset(root: Path) -> bool:
     """Re-pack a dataset from its finished episodes. Returns False when already up to date."""
     ds = Dataset.open(root)
     with ds.lock():
+        ds.clean_tmp()  # debris of interrupted (or sharded) runs
         return ds.pack()
 
 

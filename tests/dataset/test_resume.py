@@ -58,3 +58,17 @@ def test_rerun_after_a_crash_mid_episode_resumes(tmp_path):
     assert not ds.episode_dir("ep-0").exists()
     res = run_jobs(ds, jobs_for([SyntheticEpisode(5, 0)]), write_synthetic_episode, workers=1, quiet=True)
     assert not res[0].skipped and not any((ds.work / "tmp").iterdir())
+
+
+def test_shards_then_pack_equal_a_single_run(tmp_path):
+    eps = [SyntheticEpisode(6 + i, i) for i in range(5)]
+    single = Dataset.create_or_open(tmp_path / "single", synthetic_spec())
+    run_jobs(single, jobs_for(eps), write_synthetic_episode, workers=1, quiet=True)
+    single.pack()
+    sharded = Dataset.create_or_open(tmp_path / "sharded", synthetic_spec())
+    for i in (1, 0):                                   # shards finish in any order
+        with sharded.lock(shared=True):
+            res = run_jobs(sharded, jobs_for(eps), write_synthetic_episode, workers=1, quiet=True, shard=(i, 2))
+        assert [r.key for r in res] == [f"ep-{k}" for k in range(i, 5, 2)]
+    sharded.pack()
+    assert tree_digest(single.root) == tree_digest(sharded.root)
