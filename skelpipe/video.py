@@ -186,7 +186,7 @@ def concat_remux(inputs: list[Path], output: Path) -> list[int]:
             with av.open(str(path)) as inp:
                 istream = inp.streams.video[0]
                 if ostream is None:
-                    ostream = out.add_stream_from_template(istream)
+                    ostream = out.add_stream_from_template(istream, opaque=True)
                     ostream.time_base = istream.time_base
                 n = 0
                 for packet in inp.demux(istream):

@@ -76,3 +76,22 @@ def test_rerun_lerobot_reader_reads_it(dataset):
         expected = synthetic_keypoints(spec.frames, spec.seed).reshape(spec.frames, 168)
         assert np.allclose(rows, expected, atol=1e-7)
         assert samples == spec.frames
+
+
+def test_av1_dataset_validates_and_reads(tmp_path):
+    from dataclasses import replace
+
+    from skelpipe.dataset import Dataset, VideoSettings
+    from skelpipe.dataset.synthetic import synthetic_spec, write_synthetic_episode
+    from skelpipe.parallel import EpisodeJob, run_jobs
+
+    ds = Dataset.create_or_open(tmp_path / "av1", replace(synthetic_spec(), video=VideoSettings.av1()))
+    run_jobs(ds, [EpisodeJob(f"e{i}", str(i), SyntheticEpisode(6, i)) for i in range(2)],
+             write_synthetic_episode, workers=1, quiet=True)
+    ds.pack()
+    assert validate(ds.root) == []
+    info = json.loads((ds.root / "meta" / "info.json").read_text())
+    assert info["features"]["observation.images.rgb"]["info"]["video.codec"] == "av1"
+    frames = list(DatasetReader(ds.root).iter_video(1))
+    assert len(frames) == 6 and abs(int(frames[3][24, 32, 0]) - (8 * 3 + 40) % 256) <= 6
+    assert LeRobotReader(ds.root).episodes() == [0, 1]
