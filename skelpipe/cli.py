@@ -90,6 +90,24 @@ def view_cmd(dataset: Annotated[Path, typer.Argument(help="Dataset folder.")],
         typer.echo(str(path))
 
 
+@app.command("render-overlay")
+@user_errors
+def render_overlay_cmd(
+        dataset: Annotated[Path, typer.Argument(help="Dataset folder (robot or human).")],
+        size: Annotated[int, typer.Option("--size", min=2, help="Overlay width and height in pixels (even; the model's input is 384).")] = 384,
+        style: Annotated[str, typer.Option("--style", help="Drawing style: default, thin, bold or joints (markers only).")] = "default",
+        frame_transform: Annotated[str, typer.Option("--frame-transform", help="How stored frames reach the overlay size: resize (whole frame) or centre_crop.")] = "resize",
+        force: Annotated[bool, typer.Option("--force", help="Re-render episodes whose overlay is already up to date.")] = False,
+        workers: Workers = None, quiet: Quiet = False) -> None:
+    """Draw each frame's 2.5-D keypoints onto its RGB frame and add the video observation.images.overlay (repacked atomically)."""
+    from .stages.render_overlay import RenderOverlayConfig, run
+
+    r = run(RenderOverlayConfig(dataset, size, size, style, frame_transform, workers, force, quiet))
+    if not quiet:
+        typer.echo(f"{dataset}: overlays {r.width}x{r.height} ({r.frame_transform}): {r.rendered} rendered, "
+                   f"{r.skipped} up to date", err=True)
+
+
 @app.command("demo")
 @user_errors
 def demo_cmd(out: Annotated[Path, typer.Option("--out", "-o", help="Folder for the demo datasets and .rrd files.")] = Path("demo_out"),

@@ -122,8 +122,7 @@ def _build(ds: Dataset, keys: list[str], out: Path, progress: Callable[[str], No
     records = [ds.record(k) for k in keys]
     n_eps = len(records)
     lengths = [int(r["length"]) for r in records]
-    video_keys = [v for v in spec.video_keys
-                  if all(ds.video_path(k, v).is_file() for k in keys)] if keys else [RGB_FEATURE]
+    video_keys = [v for v in spec.video_keys if _complete_video(ds, keys, v)] if keys else [RGB_FEATURE]
     tasks: list[str] = []
     for r in records:
         if r["task"] not in tasks:
@@ -198,7 +197,7 @@ def _build(ds: Dataset, keys: list[str], out: Path, progress: Callable[[str], No
         s = {k: v for k, v in rec["stats"].items() if k != RGB_FEATURE or RGB_FEATURE in video_keys}
         for vkey in video_keys:
             if vkey != RGB_FEATURE:
-                s[vkey] = json.loads(ds.video_path(key, vkey).with_suffix(".json").read_text())["stats"]
+                s[vkey] = ds.video_record(key, vkey)["stats"]
         s.update(default_stats[ep])
         ep_stats.append(s)
     feature_names = [f.key for f in spec.vector_features] + list(video_keys) + list(DEFAULT_FEATURES)
@@ -242,7 +241,7 @@ def _build(ds: Dataset, keys: list[str], out: Path, progress: Callable[[str], No
         if vkey == RGB_FEATURE or not keys:
             video_sizes[vkey] = (spec.image_width, spec.image_height)
         else:
-            vj = json.loads(ds.video_path(keys[0], vkey).with_suffix(".json").read_text())
+            vj = ds.video_record(keys[0], vkey)
             video_sizes[vkey] = (vj["width"], vj["height"])
     info = {
         "codebase_version": CODEBASE_VERSION,
@@ -267,7 +266,7 @@ def _build(ds: Dataset, keys: list[str], out: Path, progress: Callable[[str], No
         "keypoint_stats": KeypointStats.combine(
             [KeypointStats.from_json(r["keypoint_stats"]) for r in records]).to_json(),
         "episodes": [{"episode_index": i, "key": k, "identity": r["identity"], "task": r["task"],
-                      "length": r["length"], "meta": r["meta"],
+                      "length": r["length"], "meta": _episode_meta(ds, k, r, video_keys),
                       "videos": {v: ds.video_identity(k, v) for v in video_keys if v != RGB_FEATURE}}
                      for i, (k, r) in enumerate(zip(keys, records))],
     })
@@ -275,3 +274,25 @@ def _build(ds: Dataset, keys: list[str], out: Path, progress: Callable[[str], No
         (out / "data").mkdir(exist_ok=True)
         (out / "videos").mkdir(exist_ok=True)
 
+
+def _complete_video(ds: Dataset, keys: list[str], vkey: str) -> bool:
+    """A video feature is packed only when every episode has it, all at one frame size."""
+    if vkey == RGB_FEATURE:
+        return True
+    sizes = {(r.get("width"), r.get("height")) for r in (ds.video_record(k, vkey) for k in keys)}
+    if all(ds.video_path(k, vkey).is_file() for k in keys) and len(sizes) == 1:
+        return True
+    from ..progress import warn
+
+    warn(f"{ds.root}: {vkey} is missing or differs in size for some episodes and is left out of the "
+         "pack; run the stage that makes it again (e.g. skelpipe render-overlay)")
+    return False
+
+
+def _episode_meta(ds: Dataset, key: str, record: dict[str, Any], video_keys: list[str]) -> dict[str, Any]:
+    """The episode's metadata plus that of the videos later stages added to it."""
+    meta = dict(record["meta"])
+    for vkey in video_keys:
+        if vkey != RGB_FEATURE:
+            meta.update(ds.video_record(key, vkey).get("meta", {}))
+    return meta

@@ -175,12 +175,21 @@ class Dataset:
     def video_path(self, episode_key: str, video_key: str) -> Path:
         return self.episode_dir(episode_key) / f"{video_key}.mp4"
 
+    def video_record(self, episode_key: str, video_key: str) -> dict[str, Any]:
+        """The ``<video_key>.json`` of an added video ({} if absent)."""
+        try:
+            return json.loads((self.episode_dir(episode_key) / f"{video_key}.json").read_text())
+        except (OSError, json.JSONDecodeError):
+            return {}
+
     def add_video(self, episode_key: str, video_key: str, frames: Iterable[np.ndarray],
-                  identity: str, width: int | None = None, height: int | None = None) -> int:
+                  identity: str, width: int | None = None, height: int | None = None,
+                  meta: dict[str, Any] | None = None) -> int:
         """Encode ``frames`` as ``video_key`` of a finished episode, atomically; returns the count.
 
         Frames must be (height, width, 3) uint8 RGB (default: the dataset's stored size). The
-        count must equal the episode length.
+        count must equal the episode length. ``meta`` (json-able) is merged into the episode's
+        metadata when packed (``meta/skelpipe.json``), e.g. ``{"overlay": {...}}``.
         """
         rec = self.record(episode_key)
         if rec is None:
@@ -201,7 +210,8 @@ class Dataset:
         finally:
             tmp.unlink(missing_ok=True)
         write_json(final.with_suffix(".json"), {"identity": identity, "width": width, "height": height,
-                                                "frames": vw.count, "stats": stats.result()})
+                                                "frames": vw.count, "stats": stats.result(),
+                                                "meta": meta or {}})
         return vw.count
 
     def pack(self, progress=None) -> bool:
