@@ -27,12 +27,12 @@ import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
 
+from common import DOC, write_section  # noqa: E402  (benchmarks/common.py)
 from skelwam_model import Observation, SkelWAM, SkelWAMConfig, TrainMode, sample  # noqa: E402
 from skelwam_model.blocks import param_count  # noqa: E402
 
-DOC = ROOT / "docs" / "benchmarks.md"
-START, END = "<!-- model_step:start -->", "<!-- model_step:end -->"
 GIB = 2 ** 30
 
 
@@ -162,21 +162,6 @@ def render(cpu: list[dict], meta: list[dict], gpu: dict | None, threads: int) ->
     return "\n".join(lines)
 
 
-def write_section(text: str, path: Path = DOC) -> None:
-    """Create or replace only the text between the model_step markers."""
-    block = f"{START}\n{text}\n{END}"
-    if path.exists():
-        doc = path.read_text()
-        if START in doc and END in doc:
-            doc = doc[:doc.index(START)] + block + doc[doc.index(END) + len(END):]
-        else:
-            doc = doc.rstrip("\n") + "\n\n" + block + "\n"
-    else:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        doc = "# Benchmarks\n\n" + block + "\n"
-    path.write_text(doc)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=5, help="timed CPU steps per preset (after 2 warm-up)")
@@ -190,7 +175,7 @@ def main() -> None:
     text = render(cpu, meta, gpu, args.threads)
     print(text)
     if not args.no_write:
-        write_section(text)
+        write_section("model_step", text)
         print(f"\nwrote the model_step section of {DOC.relative_to(ROOT)}")
 
 

@@ -1,0 +1,16 @@
+"""Skel-WAM model: the Video-Keypoint Mixture-of-Transformers and the causal Action Expert.
+
+Entry points: :class:`SkelWAMConfig` (presets ``tiny``, ``small``, ``paper_real``,
+``paper_sim``), :class:`SkelWAM` (``losses(batch)``), :func:`sample` (V -> K -> A).
+"""
+
+from .config import (ActionExpertConfig, ClipConfig, FlowConfig, KeypointExpertConfig,
+                     SkelWAMConfig, VideoExpertConfig, VideoTimeAnchor)
+from .flow import FlowScheduler, LossTerms
+from .model import SkelWAM, TrainMode
+from .mot import MoT, MoTInputs, MoTOutputs
+from .sampler import Observation, Prediction, Steps, sample
+
+__all__ = ["ActionExpertConfig", "ClipConfig", "FlowConfig", "KeypointExpertConfig", "SkelWAMConfig",
+           "VideoExpertConfig", "VideoTimeAnchor", "FlowScheduler", "LossTerms", "SkelWAM", "TrainMode",
+           "MoT", "MoTInputs", "MoTOutputs", "Observation", "Prediction", "Steps", "sample"]

@@ -1,0 +1,241 @@
+"""Frozen configuration dataclasses and the presets ``tiny``, ``small``, ``paper_real``, ``paper_sim``.
+
+Stored fields are the free choices; every size that follows from them (tokens per frame, the
+joint sequence length S, latent frame time stamps) is a property.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field, replace
+
+from skelpipe.keypoints import CHANNELS
+from skelpipe.skeleton import NUM_HANDS, NUM_KEYPOINTS
+
+KEYPOINT_VALUES_PER_HAND = NUM_KEYPOINTS * len(CHANNELS)  # 84 = 21 joints x (u, v, d, m)
+
+
+class VideoTimeAnchor(enum.Enum):
+    """Which frame of a latent's 4-frame window stamps its control time in the Action Expert."""
+
+    LAST = "last"    # latent l -> frame 4l (no future leak; the default)
+    FIRST = "first"  # latent l -> frame max(0, 4l-3) (leaks up to 3 future frames; ablation)
+
+
+@dataclass(frozen=True)
+class ClipConfig:
+    """One training clip: keypoint frames, history, stride and the image / VAE geometry."""
+
+    num_frames: int = 13          # keypoint (and video) frames per clip, anchor included
+    history: int = 3              # keypoint-history frames H before the anchor
+    stride: int = 6               # control steps between two clip frames (6 real, 3 sim)
+    image_size: tuple[int, int] = (384, 384)  # (height, width) pixels of the overlay frames
+    vae_temporal: int = 4         # VAE temporal compression (causal first frame)
+    vae_spatial: int = 16         # VAE spatial compression
+
+    @property
+    def latent_frames(self) -> int:
+        """T' = 1 + (T - 1) / 4."""
+        return 1 + (self.num_frames - 1) // self.vae_temporal
+
+    @property
+    def latent_size(self) -> tuple[int, int]:
+        """(H', W') latent grid."""
+        return (self.image_size[0] // self.vae_spatial, self.image_size[1] // self.vae_spatial)
+
+    @property
+    def action_len(self) -> int:
+        """Action steps per chunk: s * (T - 1) + 1 (73 real, 37 sim)."""
+        return self.stride * (self.num_frames - 1) + 1
+
+
+@dataclass(frozen=True)
+class VideoExpertConfig:
+    """Wan2.2 DiT (the Video Expert); names and defaults follow Wan2.2-TI2V-5B."""
+
+    latent_channels: int = 48
+    patch: tuple[int, int, int] = (1, 2, 2)
+    dim: int = 3072
+    ffn_dim: int = 14336
+    num_heads: int = 24
+    head_dim: int = 128
+    num_layers: int = 30
+    text_dim: int = 4096
+    text_len: int = 128
+    freq_dim: int = 256
+    eps: float = 1e-6
+    rope_theta: float = 10000.0
+    role_embedding: bool = True   # distinct (zero-init) role embeddings for v^n / v^c
+
+    @property
+    def attn_dim(self) -> int:
+        return self.num_heads * self.head_dim
+
+
+@dataclass(frozen=True)
+class KeypointExpertConfig:
+    """Keypoint Expert: Wan blocks at its own width, heads shared with the Video Expert, no text."""
+
+    dim: int = 1024
+    ffn_dim: int = 4096
+    zero_init_head: bool = True   # initial keypoint velocity is 0 (adaLN-Zero style)
+
+
+@dataclass(frozen=True)
+class ActionExpertConfig:
+    """The causal Action Expert (robot only)."""
+
+    dim: int = 1024
+    ffn_dim: int = 4096
+    num_blocks: int = 2
+    num_heads: int = 16
+    action_dim: int = 42
+    freq_dim: int = 256
+    eps: float = 1e-6
+    video_time_anchor: VideoTimeAnchor = VideoTimeAnchor.LAST
+
+    @property
+    def head_dim(self) -> int:
+        return self.dim // self.num_heads
+
+
+@dataclass(frozen=True)
+class FlowConfig:
+    """Flow matching: time shifts, sampler steps, condition-noise augmentation, loss weights."""
+
+    shift_video: float = 5.0
+    shift_keypoint: float = 1.0
+    shift_action: float = 1.0
+    steps_video: int = 3
+    steps_keypoint: int = 3
+    steps_action: int = 5
+    num_train_timesteps: int = 1000   # the model is fed t = 1000 * tau (continuous)
+    cond_noise_prob: float = 0.5      # P(video-condition latents get noise)
+    cond_noise_max: float = 0.2       # sigma_c ~ U(0, max) when noised
+    weight_video: float = 1.0
+    weight_keypoint: float = 2.0
+    weight_action: float = 2.0
+    action_video_from_condition: bool = True  # V_t for L_a: the noise-augmented v^c latents
+
+
+@dataclass(frozen=True)
+class SkelWAMConfig:
+    """The whole model: clip geometry, three experts, flow matching."""
+
+    clip: ClipConfig = field(default_factory=ClipConfig)
+    video: VideoExpertConfig = field(default_factory=VideoExpertConfig)
+    keypoint: KeypointExpertConfig = field(default_factory=KeypointExpertConfig)
+    action: ActionExpertConfig = field(default_factory=ActionExpertConfig)
+    flow: FlowConfig = field(default_factory=FlowConfig)
+
+    def __post_init__(self) -> None:
+        c, v = self.clip, self.video
+        if (c.num_frames - 1) % c.vae_temporal:
+            raise ValueError(f"clip.num_frames - 1 must be a multiple of {c.vae_temporal}")
+        if any(s % c.vae_spatial for s in c.image_size):
+            raise ValueError(f"clip.image_size must be multiples of {c.vae_spatial}")
+        h, w = c.latent_size
+        if v.patch[0] != 1 or h % v.patch[1] or w % v.patch[2]:
+            raise ValueError("video.patch must be (1, p, q) dividing the latent grid")
+        if v.head_dim % 2 or v.head_dim < 6:
+            raise ValueError("video.head_dim must be even and >= 6 (3-D RoPE split)")
+        if self.action.dim % self.action.num_heads:
+            raise ValueError("action.dim must be a multiple of action.num_heads")
+
+    # ---- derived sizes -------------------------------------------------------------------
+    @property
+    def grid(self) -> tuple[int, int, int]:
+        """(F', H'/p, W'/q): latent frames and the patch grid."""
+        h, w = self.clip.latent_size
+        return (self.clip.latent_frames, h // self.video.patch[1], w // self.video.patch[2])
+
+    @property
+    def tokens_per_latent_frame(self) -> int:
+        return self.grid[1] * self.grid[2]
+
+    @property
+    def video_tokens(self) -> int:
+        """Tokens of one video stream (v^n or v^c)."""
+        return self.grid[0] * self.tokens_per_latent_frame
+
+    @property
+    def history_tokens(self) -> int:
+        return NUM_HANDS * self.clip.history
+
+    @property
+    def prediction_tokens(self) -> int:
+        return NUM_HANDS * self.clip.num_frames
+
+    @property
+    def seq_len(self) -> int:
+        """Joint MoT sequence S = 2 * video + 2H + 2T (1184 real, 1186 sim)."""
+        return 2 * self.video_tokens + self.history_tokens + self.prediction_tokens
+
+    @property
+    def latent_shape(self) -> tuple[int, int, int, int]:
+        """(C, F', H', W') of one clip's VAE latents."""
+        return (self.video.latent_channels, self.clip.latent_frames, *self.clip.latent_size)
+
+    @property
+    def keypoint_shape(self) -> tuple[int, int, int]:
+        return (NUM_HANDS, NUM_KEYPOINTS, len(CHANNELS))
+
+    @property
+    def latent_frame_times(self) -> tuple[int, ...]:
+        """Control-step time stamp of each latent frame (Action Expert video mask)."""
+        s, r = self.clip.stride, self.clip.vae_temporal
+        if self.action.video_time_anchor is VideoTimeAnchor.LAST:
+            return tuple(s * r * l for l in range(self.clip.latent_frames))
+        return tuple(s * max(0, r * l - (r - 1)) for l in range(self.clip.latent_frames))
+
+    def with_(self, **parts) -> "SkelWAMConfig":
+        """A copy with some parts replaced, e.g. ``cfg.with_(video=replace(cfg.video, num_layers=2))``."""
+        return replace(self, **parts)
+
+    # ---- presets -------------------------------------------------------------------------
+    @staticmethod
+    def tiny() -> "SkelWAMConfig":
+        """CPU tests: 64 px frames, 4x4 latents, 2 layers (S = 64)."""
+        return SkelWAMConfig(
+            clip=ClipConfig(image_size=(64, 64)),
+            video=VideoExpertConfig(latent_channels=4, dim=64, ffn_dim=256, num_heads=2, head_dim=32,
+                                    num_layers=2, text_dim=32, text_len=8, freq_dim=32),
+            keypoint=KeypointExpertConfig(dim=32, ffn_dim=128),
+            action=ActionExpertConfig(dim=64, ffn_dim=256, num_blocks=2, num_heads=2, freq_dim=32),
+            flow=FlowConfig(steps_video=2, steps_keypoint=2, steps_action=2),
+        )
+
+    @staticmethod
+    def small() -> "SkelWAMConfig":
+        """A mid-size CPU preset for benchmarks: 128 px frames, 8x8 latents, 4 layers (S = 160)."""
+        return SkelWAMConfig(
+            clip=ClipConfig(image_size=(128, 128)),
+            video=VideoExpertConfig(latent_channels=16, dim=256, ffn_dim=1024, num_heads=4, head_dim=64,
+                                    num_layers=4, text_dim=64, text_len=16, freq_dim=64),
+            keypoint=KeypointExpertConfig(dim=128, ffn_dim=512),
+            action=ActionExpertConfig(dim=128, ffn_dim=512, num_blocks=2, num_heads=4, freq_dim=64),
+            flow=FlowConfig(steps_video=2, steps_keypoint=2, steps_action=2),
+        )
+
+    @staticmethod
+    def paper_real() -> "SkelWAMConfig":
+        """Real robot: 384x384, stride 6, history 3, 42-D actions, 3/3/5 sampler steps."""
+        return SkelWAMConfig()
+
+    @staticmethod
+    def paper_sim() -> "SkelWAMConfig":
+        """Simulation: stride 3, history 4, 38-D actions, 10/10/5 sampler steps."""
+        return SkelWAMConfig(
+            clip=ClipConfig(history=4, stride=3),
+            action=ActionExpertConfig(action_dim=38),
+            flow=FlowConfig(steps_video=10, steps_keypoint=10, steps_action=5),
+        )
+
+    @staticmethod
+    def preset(name: str) -> "SkelWAMConfig":
+        """Look a preset up by name (``tiny``, ``small``, ``paper_real``, ``paper_sim``)."""
+        presets = {"tiny": SkelWAMConfig.tiny, "small": SkelWAMConfig.small,
+                   "paper_real": SkelWAMConfig.paper_real, "paper_sim": SkelWAMConfig.paper_sim}
+        if name not in presets:
+            raise KeyError(f"unknown preset {name!r}; choose one of {sorted(presets)}")
+        return presets[name]()

@@ -1,0 +1,109 @@
+"""Sequential Euler sampling V -> K -> A with key/value caching of the clean streams.
+
+1. prefill k^h (it only attends to itself, t = 0); 2. V: N_v Euler steps of G1 = {v^n, k^h};
+3. K: v^c := sampled V (t = 0), prefill it, N_k Euler steps of G2 = {v^c, k^n};
+4. A: N_a Euler steps of the Action Expert on (V, [K_h; K]). Anchors are re-imposed after
+every step. With ``use_cache=False`` every step recomputes the condition streams (same result).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from .flow import euler_step
+from .masks import Stream
+from .model import SkelWAM
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What the robot has now. anchor_latent: (B, C, 1, H', W') VAE latent of the current overlay
+    frame; keypoints: (B, 2, 21, 4) current normalised keypoints k_0; history: (B, H, 2, 21, 4);
+    text: (B, L, text_dim)."""
+
+    anchor_latent: torch.Tensor
+    keypoints: torch.Tensor
+    history: torch.Tensor
+    text: torch.Tensor
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """actions: (B, L_a, d_a); video_latents: (B, C, F', H', W'); keypoints: (B, T, 2, 21, 4)."""
+
+    actions: torch.Tensor
+    video_latents: torch.Tensor
+    keypoints: torch.Tensor
+
+
+@dataclass(frozen=True)
+class Steps:
+    """Euler steps per flow (real 3/3/5, sim 10/10/5)."""
+
+    video: int
+    keypoint: int
+    action: int
+
+
+def _frame_t(sigma: float, batch: int, frames: int, device) -> torch.Tensor:
+    t = torch.full((batch, frames), 1000.0 * sigma, device=device)
+    t[:, 0] = 0
+    return t
+
+
+@torch.no_grad()
+def sample(model: SkelWAM, obs: Observation, steps: Steps | None = None, use_cache: bool = True,
+           generator: torch.Generator | None = None) -> Prediction:
+    """Sample an action chunk with the intermediate video latents and keypoints."""
+    cfg, mot = model.cfg, model.mot
+    steps = steps or Steps(cfg.flow.steps_video, cfg.flow.steps_keypoint, cfg.flow.steps_action)
+    b, device, dtype = obs.keypoints.shape[0], obs.keypoints.device, obs.anchor_latent.dtype
+    randn = lambda shape: torch.randn(shape, generator=generator, device=device, dtype=dtype)  # noqa: E731
+
+    context = mot.video.embed_text(obs.text)
+    history = mot.keypoint_tokens(obs.history, torch.zeros(b, obs.history.shape[1], device=device),
+                                  Stream.KP_HISTORY)
+    history_kv = mot.run(None, history, None, record_kv=True)[2] if use_cache else None
+
+    # V: G1 = {v^n, k^h}
+    latents = randn((b, *cfg.latent_shape))
+    latents[:, :, :1] = obs.anchor_latent
+    sigmas = model.video_flow.sigmas(steps.video).tolist()
+    for sigma, sigma_next in zip(sigmas[:-1], sigmas[1:]):
+        tokens = mot.video_tokens(latents, _frame_t(sigma, b, latents.shape[2], device), Stream.VIDEO_NOISY)
+        if use_cache:
+            hidden = mot.run(tokens, None, context, cache=history_kv)[0]
+        else:
+            hidden = mot.run(tokens, history, context)[0]
+        latents = euler_step(latents, mot.video_velocity(hidden, tokens), sigma, sigma_next)
+        latents[:, :, :1] = obs.anchor_latent
+
+    # K: G2 = {v^c, k^n}, v^c = the sampled video, clean (t = 0)
+    cond = mot.video_tokens(latents, torch.zeros(b, latents.shape[2], device=device), Stream.VIDEO_COND)
+    cond_kv = mot.run(cond, None, context, record_kv=True)[2] if use_cache else None
+    keypoints = randn((b, cfg.clip.num_frames, *cfg.keypoint_shape))
+    keypoints[:, 0] = obs.keypoints
+    sigmas = model.keypoint_flow.sigmas(steps.keypoint).tolist()
+    for sigma, sigma_next in zip(sigmas[:-1], sigmas[1:]):
+        tokens = mot.keypoint_tokens(keypoints, _frame_t(sigma, b, keypoints.shape[1], device),
+                                     Stream.KP_NOISY)
+        if use_cache:
+            hidden = mot.run(None, tokens, None, cache=cond_kv)[1]
+        else:
+            hidden = mot.run(cond, tokens, context)[1]
+        keypoints = euler_step(keypoints, mot.keypoint_velocity(hidden, tokens), sigma, sigma_next)
+        keypoints[:, 0] = obs.keypoints
+
+    # A: the Action Expert on (V, [K_h; K]); conditions encoded once
+    expert = model.action_expert
+    video_tokens = expert.encode_video(latents)
+    keypoint_tokens = expert.encode_keypoints(torch.cat([obs.history, keypoints], dim=1))
+    actions = randn((b, cfg.clip.action_len, cfg.action.action_dim))
+    sigmas = model.action_flow.sigmas(steps.action).tolist()
+    for sigma, sigma_next in zip(sigmas[:-1], sigmas[1:]):
+        t = torch.full((b,), 1000.0 * sigma, device=device)
+        actions = euler_step(actions, expert.velocity(actions, t, video_tokens, keypoint_tokens),
+                             sigma, sigma_next)
+    return Prediction(actions=actions, video_latents=latents, keypoints=keypoints)

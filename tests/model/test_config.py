@@ -1,0 +1,34 @@
+"""Presets, derived sizes and paper-scale parameter counts on the meta device (config.py)."""
+
+import pytest
+import torch
+
+from skelwam_model import SkelWAM, SkelWAMConfig
+from skelwam_model.blocks import param_count
+
+
+def test_paper_presets_derived_sizes():
+    real, sim = SkelWAMConfig.paper_real(), SkelWAMConfig.paper_sim()
+    assert real.latent_shape == (48, 4, 24, 24)
+    assert real.tokens_per_latent_frame == 144 and real.video_tokens == 576
+    assert (real.clip.action_len, real.action.action_dim, real.clip.history) == (73, 42, 3)
+    assert (sim.clip.action_len, sim.action.action_dim, sim.clip.history) == (37, 38, 4)
+    assert (sim.flow.steps_video, sim.flow.steps_keypoint, sim.flow.steps_action) == (10, 10, 5)
+    assert SkelWAMConfig.tiny().seq_len == 64
+    with pytest.raises(ValueError, match="num_frames"):
+        SkelWAMConfig.tiny().with_(clip=SkelWAMConfig.tiny().clip.__class__(num_frames=12))
+
+
+def test_paper_parameter_counts_on_meta_device():
+    with torch.device("meta"):
+        model = SkelWAM(SkelWAMConfig.paper_real())
+    video, keypoint = param_count(model.mot.video), param_count(model.mot.keypoint)
+    assert video == pytest.approx(5.0e9, rel=0.01)           # Wan2.2-TI2V-5B DiT
+    assert keypoint == pytest.approx(0.64e9, rel=0.05)
+    assert param_count(model.mot.video.blocks[0]) == pytest.approx(163.7e6, rel=0.001)
+    assert param_count(model.action_expert) < 0.1e9
+
+
+def test_tiny_parameter_counts():
+    model = SkelWAM(SkelWAMConfig.tiny())
+    assert param_count(model.mot) == pytest.approx(222e3, rel=0.02)

@@ -1,0 +1,76 @@
+"""Stream mask and Action-Expert masks (skelwam_model/masks.py)."""
+
+import torch
+
+from skelwam_model import SkelWAMConfig, VideoTimeAnchor
+from skelwam_model.config import ActionExpertConfig
+from skelwam_model.masks import (Stream, action_keypoint_mask, action_self_mask, action_video_mask,
+                                 joint_meta, stream_mask, stream_meta)
+
+
+def _blocks(cfg):
+    """Joint mask and the token slice of every stream."""
+    meta = joint_meta(cfg)
+    mask = stream_mask(meta, meta)
+    sizes = [len(stream_meta(cfg, s)) for s in Stream]
+    starts = [sum(sizes[:i]) for i in range(4)]
+    return mask, {s: slice(starts[i], starts[i] + sizes[i]) for i, s in enumerate(Stream)}
+
+
+def test_stream_table_matches_the_paper(cfg):
+    mask, sl = _blocks(cfg)
+    assert mask.shape == (cfg.seq_len, cfg.seq_len) == (64, 64)
+    allowed = {(Stream.VIDEO_NOISY, Stream.VIDEO_NOISY), (Stream.VIDEO_NOISY, Stream.KP_HISTORY),
+               (Stream.VIDEO_COND, Stream.VIDEO_COND), (Stream.KP_HISTORY, Stream.KP_HISTORY),
+               (Stream.KP_NOISY, Stream.KP_NOISY), (Stream.KP_NOISY, Stream.VIDEO_COND)}
+    for q in Stream:
+        for k in Stream:
+            block = mask[sl[q], sl[k]]
+            if (q, k) not in allowed:
+                assert not block.any(), (q, k)
+            elif q != k:
+                assert block.all(), (q, k)          # cross-stream paths are full
+    assert mask.diagonal().all()                    # no all-blocked row reaches SDPA
+
+
+def test_within_stream_attention_is_block_causal_by_frame(cfg):
+    mask, sl = _blocks(cfg)
+    per_frame = cfg.tokens_per_latent_frame         # 4 tokens per latent frame in tiny
+    video = mask[sl[Stream.VIDEO_NOISY], sl[Stream.VIDEO_NOISY]]
+    frame_of = torch.arange(cfg.video_tokens) // per_frame
+    assert torch.equal(video, frame_of[None, :] <= frame_of[:, None])
+    assert video[0, 1] and not video[0, per_frame]  # same frame visible, next frame not
+    kp = mask[sl[Stream.KP_NOISY], sl[Stream.KP_NOISY]]
+    assert kp[0, 1] and kp[1, 0]                    # both hands of a frame see each other
+    assert not kp[1, 2] and kp[2, 1]                # frame 0 cannot see frame 1, frame 1 sees 0
+
+
+def test_paper_sequence_lengths():
+    assert SkelWAMConfig.paper_real().seq_len == 1184
+    assert SkelWAMConfig.paper_sim().seq_len == 1186
+
+
+def test_action_masks_real_timing():
+    cfg = SkelWAMConfig.paper_real()
+    video = action_video_mask(cfg)                  # (73, 4 * 144)
+    assert video.shape == (73, 576)
+    latent1 = slice(144, 288)
+    assert not video[23, latent1].any() and video[24, latent1].all()
+    assert video[:, :144].all()                     # the anchor latent is always visible
+    assert video[72].all()
+    kp = action_keypoint_mask(cfg)                  # (73, 2 * (3 + 13))
+    assert kp.shape == (73, 32)
+    history, frame1 = slice(0, 6), slice(8, 10)
+    assert kp[:, history].all()
+    assert not kp[5, frame1].any() and kp[6, frame1].all()
+    self_mask = action_self_mask(73)
+    assert self_mask[10, 10] and self_mask[10, 3] and not self_mask[10, 11]
+
+
+def test_action_video_time_anchor_first_and_sim():
+    real = SkelWAMConfig.paper_real()
+    assert real.latent_frame_times == (0, 24, 48, 72)
+    first = real.with_(action=ActionExpertConfig(video_time_anchor=VideoTimeAnchor.FIRST))
+    assert first.latent_frame_times == (0, 6, 30, 54)
+    assert SkelWAMConfig.paper_sim().latent_frame_times == (0, 12, 24, 36)
+    assert SkelWAMConfig.paper_sim().clip.action_len == 37
