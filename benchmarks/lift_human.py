@@ -12,8 +12,6 @@ optimisation costs more than 5 % of the estimator's time.
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import sys
 import tempfile
 import time
@@ -21,14 +19,14 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "benchmarks"))
 
 import numpy as np  # noqa: E402
 
 from skelpipe.stages.lift_human import HandSize, LiftHumanConfig, demo_clip, run  # noqa: E402
 from skelpipe.video import VideoWriter, iter_frames, probe  # noqa: E402
 
-DOC = REPO / "docs" / "benchmarks.md"
-START, END = "<!-- lift_human:start -->", "<!-- lift_human:end -->"
+from common import machine, write_section  # noqa: E402  (benchmarks/common.py)
 MAX_OPTIMISATION_SHARE = 0.05
 
 
@@ -74,18 +72,6 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def write_section(text: str) -> None:
-    DOC.parent.mkdir(parents=True, exist_ok=True)
-    body = DOC.read_text() if DOC.is_file() else "# Benchmarks\n"
-    section = f"{START}\n{text}\n{END}"
-    if START in body and END in body:
-        head, rest = body.split(START, 1)
-        body = head + section + rest.split(END, 1)[1]
-    else:
-        body = body.rstrip("\n") + "\n\n" + section + "\n"
-    DOC.write_text(body)
-
-
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="only the bundled clip")
@@ -105,8 +91,7 @@ def main() -> int:
         "## lift-human (MediaPipe Tasks HandLandmarker, VIDEO mode, 2 hands max)",
         "",
         "Frames per second of each part, measured by `benchmarks/lift_human.py` inside the stage "
-        f"(one worker). Machine: {platform.machine()}, {os.cpu_count()} logical CPUs, "
-        f"Python {platform.python_version()}; {time.strftime('%Y-%m-%d')}. Decode counts both passes "
+        f"(one worker). Machine: {machine()}; {time.strftime('%Y-%m-%d')}. Decode counts both passes "
         "(detection, then writing); writing is the h264 encode + parquet.",
         "",
         table(rows),
@@ -116,7 +101,7 @@ def main() -> int:
     ])
     print(text)
     if not args.no_doc:
-        write_section(text)
+        write_section("lift_human", text)
     worst = max(r["lift"] / r["estimator"] for r in rows)
     if worst > MAX_OPTIMISATION_SHARE:
         print(f"FAIL: optimisation is {100 * worst:.1f} % of the estimator's time", file=sys.stderr)

@@ -36,6 +36,11 @@ def run(cfg: DemoConfig) -> dict[str, Path]:
                     workers=cfg.workers or 1, quiet=cfg.quiet)
     _check(root)
     made["synthetic"] = root
+    from .lift_human import lift_demo
+
+    lift_demo(out / "human", quiet=cfg.quiet)
+    made["human"] = out / "human"
+    _check(made["human"])
     for name, root in made.items():
         view(root, 0, out / f"{name}.rrd")
         echo(f"[green]{name}[/green]: {root} (valid; open with `skelpipe view {root}`)", cfg.quiet)

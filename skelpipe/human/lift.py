@@ -1,0 +1,393 @@
+"""Metric lifting of estimated hands: the paper's two-stage camera-space optimisation (pure numpy).
+
+Input per hand-frame ``n`` (all frames and hands of a clip flattened into one batch):
+21 image keypoints in pixels, per-keypoint confidences, 21 hand-relative 3-D joints from the
+estimator (camera-aligned axes, any scale and origin) and the person's hand length in metres.
+
+1. Scale: the relative joints are rescaled so that their bone chain wrist -> middle MCP -> PIP
+   -> DIP -> tip (:func:`skelpipe.skeleton.hand_length`) equals the hand length, and re-centred
+   on the wrist: the template ``Q`` (N, 21, 3) metres.
+2. Stage 1, translation only (the estimator's rotation fixed): a closed-form, confidence-
+   weighted linear least-squares start (``t_x - x_i t_z = x_i Q_iz - Q_ix`` and the same in y,
+   for normalised rays ``(x_i, y_i)``), then Gauss-Newton on the robust (Huber) reprojection error.
+3. Stage 2, rotation and translation: ``X_i = R Q_i + t`` with ``R`` an axis-angle correction
+   about the wrist, refined by robust Gauss-Newton with a weak prior toward the estimator's
+   rotation (``R = I``) and an optional smoothness prior on the wrist's acceleration along each
+   hand track. Without smoothness the normal equations are (N, 6, 6) batched solves; with it
+   they are one sparse block-banded system, never a per-frame Python loop.
+
+Residuals are in undistorted pixels (``f * normalised ray``); the reported RMSE is measured with
+the full distortion model against the observed pixels.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import sparse
+from scipy.sparse import linalg as sparse_linalg
+from scipy.spatial.transform import Rotation
+
+from ..camera import Intrinsics, project_points
+from ..skeleton import NUM_KEYPOINTS, hand_length
+
+MIN_DEPTH_M = 0.02  # points closer than this to the camera plane are clamped inside the solver
+
+
+@dataclass(frozen=True)
+class LiftSettings:
+    """Solver settings. Units: pixels (px), metres (m), radians (rad), frames."""
+
+    pixel_sigma_px: float = 1.0
+    huber_px: float = 3.0                 # robust loss threshold on a keypoint's 2-D residual
+    rotation_prior_rad: float = 0.2       # std of the prior toward the estimator's rotation
+    smoothness_m: float | None = 0.01     # std of the wrist acceleration per frame^2; None = off
+    stage1_iterations: int = 6
+    stage2_iterations: int = 10
+    min_keypoints: int = 6                # fewer confident keypoints -> the hand-frame is not lifted
+    min_confidence: float = 0.05
+
+    def __post_init__(self) -> None:
+        if self.pixel_sigma_px <= 0 or self.huber_px <= 0 or self.rotation_prior_rad <= 0:
+            raise ValueError("pixel_sigma_px, huber_px and rotation_prior_rad must be positive")
+        if self.smoothness_m is not None and self.smoothness_m <= 0:
+            raise ValueError("smoothness_m must be positive or None")
+
+
+@dataclass(frozen=True)
+class HandObservations:
+    """A batch of N detected hand-frames.
+
+    pixels: (N, 21, 2) px in the (distorted) image. confidence: (N, 21) in [0, 1].
+    joints_rel: (N, 21, 3) estimator joints, camera-aligned axes, any scale/origin.
+    hand_size_m: (N,) metres. track: (N,) int hand-track id; frame: (N,) int frame index
+    (smoothness couples consecutive frames of one track only).
+    """
+
+    pixels: np.ndarray
+    confidence: np.ndarray
+    joints_rel: np.ndarray
+    hand_size_m: np.ndarray
+    track: np.ndarray
+    frame: np.ndarray
+
+    @staticmethod
+    def single_frames(pixels: np.ndarray, joints_rel: np.ndarray, hand_size_m: float | np.ndarray,
+                      confidence: np.ndarray | None = None) -> "HandObservations":
+        """Independent hand-frames (no temporal coupling): every one its own track."""
+        pixels = np.asarray(pixels, dtype=np.float64)
+        n = len(pixels)
+        conf = np.ones(pixels.shape[:2]) if confidence is None else np.asarray(confidence, np.float64)
+        return HandObservations(pixels, conf, np.asarray(joints_rel, dtype=np.float64),
+                                np.broadcast_to(np.asarray(hand_size_m, np.float64), (n,)).copy(),
+                                np.arange(n), np.zeros(n, dtype=np.int64))
+
+    def __len__(self) -> int:
+        return len(self.pixels)
+
+
+@dataclass(frozen=True)
+class LiftResult:
+    """Per hand-frame outputs, N of each.
+
+    points_cam: (N, 21, 3) metres, camera frame (stage 2). stage1_points_cam: the stage-1 fit.
+    rmse_px: (N,) reprojection RMSE per coordinate, px. scale: (N,) metres per estimator unit.
+    rotation_correction_rad: (N,) angle of the stage-2 correction. ok: (N,) bool, lifted.
+    """
+
+    points_cam: np.ndarray
+    stage1_points_cam: np.ndarray
+    rmse_px: np.ndarray
+    stage1_rmse_px: np.ndarray
+    scale: np.ndarray
+    rotation_correction_rad: np.ndarray
+    ok: np.ndarray
+
+
+def scaled_template(joints_rel: np.ndarray, hand_size_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Wrist-centred joints rescaled to the hand length.
+
+    joints_rel: (N, 21, 3) any unit; hand_size_m: (N,) metres -> ((N, 21, 3) metres, (N,) scale).
+    """
+    joints_rel = np.asarray(joints_rel, dtype=np.float64)
+    length = hand_length(joints_rel)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = np.where(length > 0, np.asarray(hand_size_m, np.float64) / length, np.nan)
+    template = (joints_rel - joints_rel[:, :1]) * scale[:, None, None]
+    return template, scale
+
+
+def normalised_rays(pixels: np.ndarray, intr: Intrinsics) -> np.ndarray:
+    """(N, 21, 2) distorted pixels -> (N, 21, 2) undistorted normalised image coordinates."""
+    pixels = np.asarray(pixels, dtype=np.float64)
+    flat = pixels.reshape(-1, 2)
+    if intr.dist:
+        import cv2
+
+        norm = cv2.undistortPoints(flat.reshape(-1, 1, 2), intr.K, intr.dist_array, None, None,
+                                   criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-10))
+        norm = norm.reshape(-1, 2)
+    else:
+        norm = np.stack([(flat[:, 0] - intr.cx) / intr.fx, (flat[:, 1] - intr.cy) / intr.fy], axis=-1)
+    return norm.reshape(pixels.shape)
+
+
+def lift_hands(obs: HandObservations, intr: Intrinsics,
+               settings: LiftSettings = LiftSettings()) -> LiftResult:
+    """Two-stage metric fit of every hand-frame in ``obs`` (see the module docstring)."""
+    n = len(obs)
+    focal = np.array([intr.fx, intr.fy])
+    template, scale = scaled_template(obs.joints_rel, obs.hand_size_m)
+    conf = np.where(np.isfinite(obs.pixels).all(-1), np.clip(obs.confidence, 0.0, 1.0), 0.0)
+    conf = np.where(conf >= settings.min_confidence, conf, 0.0)
+    ok = ((conf > 0).sum(-1) >= settings.min_keypoints) & np.isfinite(scale) & (scale > 0)
+    template = np.where(ok[:, None, None], template, 0.0)
+    conf = np.where(ok[:, None], conf, 0.0)
+    # observations in "ideal pixels": f * undistorted normalised ray (px)
+    rays = normalised_rays(np.where(np.isfinite(obs.pixels), obs.pixels, 0.0), intr)
+    target = rays * focal
+
+    t = _linear_translation(template, rays, conf, focal)
+    ok &= np.isfinite(t).all(-1) & (t[:, 2] > MIN_DEPTH_M)
+    t = np.where(ok[:, None], t, np.array([0.0, 0.0, 1.0]))
+    conf = np.where(ok[:, None], conf, 0.0)
+
+    # stage 1: robust refinement of the translation, rotation fixed
+    for _ in range(settings.stage1_iterations):
+        t = _translation_step(template, t, target, conf, focal, settings)
+    stage1 = template + t[:, None, :]
+
+    # stage 2: rotation (axis-angle about the wrist) and translation, jointly
+    rotvec = np.zeros((n, 3))
+    for _ in range(settings.stage2_iterations):
+        rotvec, t = _pose_step(template, rotvec, t, target, conf, focal, obs, ok, settings)
+    points = _rotate(template, rotvec) + t[:, None, :]
+
+    nan = np.full((NUM_KEYPOINTS, 3), np.nan)
+    points = np.where(ok[:, None, None], points, nan)
+    stage1 = np.where(ok[:, None, None], stage1, nan)
+    return LiftResult(points_cam=points, stage1_points_cam=stage1,
+                      rmse_px=reprojection_rmse(points, obs.pixels, conf, intr),
+                      stage1_rmse_px=reprojection_rmse(stage1, obs.pixels, conf, intr),
+                      scale=np.where(ok, scale, np.nan),
+                      rotation_correction_rad=np.where(ok, np.linalg.norm(rotvec, axis=-1), np.nan),
+                      ok=ok)
+
+
+def reprojection_rmse(points_cam: np.ndarray, pixels: np.ndarray, confidence: np.ndarray,
+                      intr: Intrinsics) -> np.ndarray:
+    """Per hand-frame RMSE per coordinate (px) over keypoints with confidence > 0 -> (N,)."""
+    n = len(points_cam)
+    if n == 0:
+        return np.zeros(0)
+    proj = project_points(points_cam.reshape(-1, 3), intr)[:, :2].reshape(n, NUM_KEYPOINTS, 2)
+    used = (confidence > 0) & np.isfinite(proj).all(-1) & np.isfinite(pixels).all(-1)
+    sq = np.where(used[..., None], (np.nan_to_num(proj) - np.nan_to_num(pixels)) ** 2, 0.0).sum((-1, -2))
+    count = 2 * used.sum(-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(count > 0, np.sqrt(sq / np.maximum(count, 1)), np.nan)
+
+
+# ---- solver pieces (all batched over N) -------------------------------------------------------
+
+def _rotate(template: np.ndarray, rotvec: np.ndarray) -> np.ndarray:
+    """Rotate (N, 21, 3) points by (N, 3) axis-angle vectors about the origin (the wrist)."""
+    if len(template) == 0:
+        return template.copy()
+    mats = Rotation.from_rotvec(rotvec).as_matrix()  # (N, 3, 3)
+    return np.einsum("nij,nkj->nki", mats, template)
+
+
+def _linear_translation(template: np.ndarray, rays: np.ndarray, conf: np.ndarray,
+                        focal: np.ndarray) -> np.ndarray:
+    """Closed-form weighted LS for the wrist translation. Returns (N, 3) metres (NaN if singular)."""
+    n = len(template)
+    x, y = rays[..., 0], rays[..., 1]
+    qx, qy, qz = template[..., 0], template[..., 1], template[..., 2]
+    zeros, ones = np.zeros_like(x), np.ones_like(x)
+    # rows scaled by the focal so both equations weigh like pixels x depth
+    ax = np.stack([ones, zeros, -x], axis=-1) * focal[0]
+    ay = np.stack([zeros, ones, -y], axis=-1) * focal[1]
+    a = np.concatenate([ax, ay], axis=1)                                 # (N, 42, 3)
+    b = np.concatenate([(x * qz - qx) * focal[0], (y * qz - qy) * focal[1]], axis=1)  # (N, 42)
+    w = np.concatenate([conf, conf], axis=1)                             # (N, 42)
+    wa = a * w[..., None]
+    ata = np.swapaxes(wa, 1, 2) @ a                                      # (N, 3, 3)
+    atb = (np.swapaxes(wa, 1, 2) @ b[..., None])[..., 0]                 # (N, 3)
+    out = np.full((n, 3), np.nan)
+    good = np.abs(np.linalg.det(ata)) > 1e-12 * np.maximum(1.0, np.abs(ata).max((-1, -2))) ** 3
+    if good.any():
+        out[good] = np.linalg.solve(ata[good], atb[good][..., None])[..., 0]
+    return out
+
+
+def _projection(points: np.ndarray, focal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Ideal-pixel projection and its Jacobian: (N, 21, 3) -> (N, 21, 2), (N, 21, 2, 3)."""
+    z = np.maximum(points[..., 2], MIN_DEPTH_M)
+    inv_z = 1.0 / z
+    proj = points[..., :2] * inv_z[..., None] * focal
+    jac = np.zeros(points.shape[:-1] + (2, 3))
+    jac[..., 0, 0] = focal[0] * inv_z
+    jac[..., 1, 1] = focal[1] * inv_z
+    jac[..., 0, 2] = -focal[0] * points[..., 0] * inv_z ** 2
+    jac[..., 1, 2] = -focal[1] * points[..., 1] * inv_z ** 2
+    return proj, jac
+
+
+def _normal_equations(jac: np.ndarray, res: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted Gauss-Newton terms: jac (N, 21, 2, P), res (N, 21, 2), w (N, 21) ->
+    (J^T W J (N, P, P), J^T W r (N, P)), as batched matrix products."""
+    n, k, _, p = jac.shape
+    j2 = jac.reshape(n, 2 * k, p)
+    w2 = np.repeat(w, 2, axis=1)[..., None]                              # (N, 42, 1)
+    jt_w = np.swapaxes(j2 * w2, 1, 2)                                    # (N, P, 42)
+    return jt_w @ j2, (jt_w @ res.reshape(n, 2 * k, 1))[..., 0]
+
+
+def _robust_weights(residual: np.ndarray, conf: np.ndarray, settings: LiftSettings) -> np.ndarray:
+    """IRLS weights of the Huber loss on each keypoint's 2-D residual: (N, 21)."""
+    norm = np.linalg.norm(residual, axis=-1)
+    huber = np.where(norm <= settings.huber_px, 1.0, settings.huber_px / np.maximum(norm, 1e-12))
+    return conf * huber / settings.pixel_sigma_px ** 2
+
+
+def _huber_cost(residual: np.ndarray, conf: np.ndarray, settings: LiftSettings) -> np.ndarray:
+    """Per hand-frame robust data cost (N,)."""
+    norm = np.linalg.norm(residual, axis=-1)
+    d = settings.huber_px
+    rho = np.where(norm <= d, 0.5 * norm ** 2, d * norm - 0.5 * d * d)
+    return (conf * rho).sum(-1) / settings.pixel_sigma_px ** 2
+
+
+def _translation_step(template, t, target, conf, focal, settings):
+    """One robust Gauss-Newton step on the translation only (N, 3) -> (N, 3)."""
+    points = template + t[:, None, :]
+    proj, jac = _projection(points, focal)
+    res = proj - target
+    h, g = _normal_equations(jac, res, _robust_weights(res, conf, settings))
+    step = -np.linalg.solve(h + 1e-9 * np.eye(3), g[..., None])[..., 0]
+    return _accept(lambda tt: _huber_cost(_projection(template + tt[:, None, :], focal)[0] - target,
+                                          conf, settings), t, step)
+
+
+def _accept(cost_fn, x, step, halvings: int = 4):
+    """Per hand-frame backtracking: take the largest of step, step/2, ... that lowers the cost."""
+    base = cost_fn(x)
+    out = x.copy()
+    pending = np.ones(len(x), dtype=bool)
+    factor = 1.0
+    for _ in range(halvings):
+        trial = x + factor * step
+        better = pending & (cost_fn(trial) <= base + 1e-12)
+        out[better] = trial[better]
+        pending &= ~better
+        if not pending.any():
+            break
+        factor *= 0.5
+    return out
+
+
+def _pose_step(template, rotvec, t, target, conf, focal, obs: HandObservations, ok, settings):
+    """One robust Gauss-Newton step on (rotation, translation) of all hand-frames."""
+    n = len(template)
+    if n == 0:
+        return rotvec, t
+    rotated = _rotate(template, rotvec)                                   # (N, 21, 3)
+    proj, jac = _projection(rotated + t[:, None, :], focal)
+    res = proj - target
+    w = _robust_weights(res, conf, settings)
+    # d X / d(delta_omega) = -[R Q]_x (left increment), d X / d t = I
+    dx = np.zeros(rotated.shape[:-1] + (3, 6))
+    dx[..., :3] = -_skew(rotated)
+    dx[..., 3:] = np.eye(3)
+    jfull = jac @ dx                                                      # (N, 21, 2, 6)
+    h, g = _normal_equations(jfull, res, w)
+    inv_var_rot = 1.0 / settings.rotation_prior_rad ** 2
+    h[:, :3, :3] += inv_var_rot * np.eye(3)
+    g[:, :3] += inv_var_rot * rotvec
+    h += 1e-9 * np.eye(6)
+    pairs = _smoothness_triples(obs, ok) if settings.smoothness_m is not None else None
+    if pairs is None or len(pairs) == 0:
+        step = -np.linalg.solve(h, g[..., None])[..., 0]
+    else:
+        step = _solve_banded_system(h, g, t, pairs, settings.smoothness_m)
+
+    def cost(params):
+        rv, tt = params[:, :3], params[:, 3:]
+        r = _projection(_rotate(template, rv) + tt[:, None, :], focal)[0] - target
+        return _huber_cost(r, conf, settings) + 0.5 * inv_var_rot * (rv ** 2).sum(-1)
+
+    params = np.concatenate([rotvec, t], axis=1)
+    # compose the rotation increment on the left: R <- exp(d) R, expressed as a combined rotvec
+    new_rot = (Rotation.from_rotvec(step[:, :3]) * Rotation.from_rotvec(rotvec)).as_rotvec()
+    combined = np.concatenate([new_rot - rotvec, step[:, 3:]], axis=1)
+    if pairs is not None and len(pairs):
+        # coupled frames: backtrack one global step length on the total cost
+        inv_var_s = 1.0 / settings.smoothness_m ** 2
+
+        def total(p):
+            acc = p[pairs[:, 0], 3:] - 2 * p[pairs[:, 1], 3:] + p[pairs[:, 2], 3:]
+            return cost(p).sum() + 0.5 * inv_var_s * (acc ** 2).sum()
+
+        base = total(params)
+        for factor in (1.0, 0.5, 0.25, 0.125):
+            trial = params + factor * combined
+            if total(trial) <= base + 1e-12:
+                params = trial
+                break
+    else:
+        params = _accept(cost, params, combined)
+    return params[:, :3], params[:, 3:]
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    """(..., 3) -> (..., 3, 3) cross-product matrices."""
+    out = np.zeros(v.shape + (3,))
+    out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
+    out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
+    out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
+    return out
+
+
+def _smoothness_triples(obs: HandObservations, ok: np.ndarray) -> np.ndarray:
+    """(M, 3) indices (prev, mid, next) of consecutive lifted frames of one track."""
+    idx = np.flatnonzero(ok)
+    if len(idx) < 3:
+        return np.zeros((0, 3), dtype=np.int64)
+    order = idx[np.lexsort((obs.frame[idx], obs.track[idx]))]
+    a, b, c = order[:-2], order[1:-1], order[2:]
+    same = (obs.track[a] == obs.track[b]) & (obs.track[b] == obs.track[c])
+    consecutive = (obs.frame[b] - obs.frame[a] == 1) & (obs.frame[c] - obs.frame[b] == 1)
+    keep = same & consecutive
+    return np.stack([a[keep], b[keep], c[keep]], axis=1)
+
+
+def _solve_banded_system(h: np.ndarray, g: np.ndarray, t: np.ndarray, triples: np.ndarray,
+                         sigma_m: float) -> np.ndarray:
+    """Solve the block system with the acceleration prior on t: returns the (N, 6) step."""
+    n = len(h)
+    coeffs = np.array([1.0, -2.0, 1.0])
+    inv_var = 1.0 / sigma_m ** 2
+    acc = (coeffs[None, :, None] * t[triples]).sum(1)                   # (M, 3) current acceleration
+    grad = g.copy()
+    rows, cols, vals = [], [], []
+    # block diagonal
+    bi = np.repeat(np.arange(n), 36)
+    r_local = np.tile(np.repeat(np.arange(6), 6), n)
+    c_local = np.tile(np.tile(np.arange(6), 6), n)
+    rows.append(bi * 6 + r_local)
+    cols.append(bi * 6 + c_local)
+    vals.append(h.reshape(-1))
+    # acceleration coupling on the translation block (indices 3..5)
+    for a in range(3):
+        np.add.at(grad[:, 3:], triples[:, a], inv_var * coeffs[a] * acc)
+        for b in range(3):
+            for axis in range(3):
+                rows.append(triples[:, a] * 6 + 3 + axis)
+                cols.append(triples[:, b] * 6 + 3 + axis)
+                vals.append(np.full(len(triples), inv_var * coeffs[a] * coeffs[b]))
+    mat = sparse.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                            shape=(6 * n, 6 * n))
+    step = sparse_linalg.spsolve(mat, -grad.reshape(-1))
+    return np.asarray(step).reshape(n, 6)

@@ -1,0 +1,391 @@
+"""``skelpipe lift-human``: human clips -> one human-dataset episode each, with metric 2.5-D hand
+keypoints from a pluggable estimator and the two-stage metric lift.
+
+Per clip (one worker job): pass 1 decodes the frames and runs the estimator (only the small
+detections are kept); hand identities are tracked; the metric lift fits all hand-frames at once;
+pass 2 decodes again and writes frames plus keypoints. Memory stays flat in clip length except
+for the detections (about 1 kB per frame).
+
+Per frame the dataset also stores ``hand_fit.rmse_px`` (reprojection RMSE per coordinate, px)
+and ``hand_fit.scale`` (metres per estimator unit), left then right; both 0 where the hand is
+invalid.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..camera import Intrinsics, load_intrinsics
+from ..dataset import RGB_FEATURE, DatasetSpec, Feature, stage_dataset
+from ..errors import BadConfig, BadInput
+from ..hashing import file_sha256, identity_key
+from ..human.estimators import EstimatorOptions, available_estimators, create_estimator
+from ..human.estimators.base import HandDetection
+from ..human.lift import HandObservations, LiftResult, LiftSettings, lift_hands
+from ..human.tracks import HandAssignment, assign_hands
+from ..keypoints import KEYPOINTS_FEATURE, empty, from_uvd, to_flat
+from ..parallel import EpisodeJob, JobResult, run_jobs
+from ..progress import echo, warn
+from ..skeleton import HANDS, NUM_KEYPOINTS
+from ..video import VideoSettings, iter_frames, probe
+
+STAGE = "lift-human"
+HAND_SIZE_RANGE_M = (0.10, 0.30)
+DEFAULT_FOV_DEG = 69.0
+FIT_RMSE_FEATURE = "hand_fit.rmse_px"
+FIT_SCALE_FEATURE = "hand_fit.scale"
+FIXTURE_CLIP = Path(__file__).resolve().parents[2] / "fixtures" / "human" / "hand_landmarker_test_video.mp4"
+
+
+@dataclass(frozen=True)
+class HandSize:
+    """The person's hand length per hand, metres: bone chain wrist -> middle MCP -> PIP -> DIP -> tip
+    (pose-invariant; measure it along the back of the straight middle finger plus the palm)."""
+
+    left_m: float
+    right_m: float
+
+    @staticmethod
+    def parse(text: str | float) -> "HandSize":
+        """``0.18`` (both hands) or ``left=0.172,right=0.185``. Raises BadConfig."""
+        raw = str(text).strip()
+        values: dict[str, float] = {}
+        try:
+            if "=" in raw:
+                for part in raw.split(","):
+                    name, _, value = part.partition("=")
+                    name = name.strip().lower()
+                    if name not in HANDS:
+                        raise BadConfig(None, f"hand-size: unknown hand {name!r} (use left=..,right=..)")
+                    values[name] = float(value)
+                if set(values) != set(HANDS):
+                    raise BadConfig(None, "hand-size: give both left= and right= (or one value for both)")
+            else:
+                values = dict.fromkeys(HANDS, float(raw))
+        except ValueError:
+            raise BadConfig(None, f"hand-size: {raw!r} is not a length in metres (e.g. 0.18 or "
+                                  "left=0.172,right=0.185)") from None
+        for name, v in values.items():
+            lo, hi = HAND_SIZE_RANGE_M
+            if not (math.isfinite(v) and lo <= v <= hi):
+                hint = f" (did you give centimetres? {v:g} cm = {v / 100:g} m)" if 10 <= v <= 30 else ""
+                which = f"{name} " if "=" in raw else ""
+                raise BadConfig(None, f"hand-size: {which}{v:g} is outside {lo:g}-{hi:g} m{hint}")
+        return HandSize(values["left"], values["right"])
+
+    def per_slot(self) -> np.ndarray:
+        return np.array([self.left_m, self.right_m])
+
+
+@dataclass(frozen=True)
+class LiftHumanConfig:
+    """Options of ``skelpipe lift-human``.
+
+    clips: input videos (each becomes one episode). out: the dataset folder. hand_size: metres.
+    intrinsics: calibration file of the clips' camera; without it ``fov_deg`` (horizontal, degrees)
+    gives an assumed pinhole. estimator: a registered estimator name. estimator_options: model,
+    replay detections, number of hands. allow_empty: keep a clip without hands as an all-invalid
+    episode instead of failing. workers: parallel clips (None = all cores). shard: (i, n) to run
+    only clips i, i+n, ... of n machines sharing ``out`` (no pack; run ``skelpipe pack`` after).
+    """
+
+    clips: tuple[Path, ...]
+    out: Path
+    hand_size: HandSize
+    intrinsics: Path | None = None
+    fov_deg: float = DEFAULT_FOV_DEG
+    estimator: str = "mediapipe"
+    estimator_options: EstimatorOptions = field(default_factory=EstimatorOptions)
+    task: str = ""
+    allow_empty: bool = False
+    workers: int | None = 1
+    lift: LiftSettings = field(default_factory=LiftSettings)
+    video: VideoSettings = field(default_factory=VideoSettings)
+    quiet: bool = False
+    shard: tuple[int, int] | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "clips", tuple(Path(c) for c in self.clips))
+        if self.shard is not None and not (0 <= self.shard[0] < self.shard[1]):
+            raise BadConfig(None, f"shard: need 0 <= I < N, got {self.shard[0]}/{self.shard[1]}")
+        if not self.clips:
+            raise BadConfig(None, "clips: give at least one video")
+        if not (1.0 <= float(self.fov_deg) <= 170.0):
+            raise BadConfig(None, f"fov-deg: {self.fov_deg:g} is not a horizontal field of view in degrees (1-170)")
+        if self.estimator not in available_estimators():
+            raise BadConfig(None, f"estimator: unknown {self.estimator!r}; available: "
+                                  f"{', '.join(sorted(available_estimators()))}")
+
+
+@dataclass(frozen=True)
+class ClipJob:
+    """Everything a worker needs for one clip (picklable)."""
+
+    clip: Path
+    clip_sha256: str
+    fps: int
+    size: tuple[int, int]            # stored (W, H), pixels
+    original_size: tuple[int, int]   # clip (W, H), pixels
+    intrinsics: Intrinsics           # of the stored frames
+    intrinsics_source: str
+    hand_size: HandSize
+    estimator: str
+    estimator_options: EstimatorOptions
+    lift: LiftSettings
+    task: str
+    allow_empty: bool
+
+
+@dataclass(frozen=True)
+class LiftHumanResult:
+    """out: the dataset folder. episodes: one JobResult per clip (report: frames, detection rates,
+    fit RMSE, timings in seconds; ``skipped`` when already done). packed: whether pack ran."""
+
+    out: Path
+    episodes: tuple[JobResult, ...]
+    packed: bool
+
+
+def dataset_spec(width: int, height: int, fps: int, video: VideoSettings) -> DatasetSpec:
+    """The human dataset spec: keypoints + RGB, plus the per-frame fit quality columns."""
+    return DatasetSpec(kind="human", fps=fps, image_width=width, image_height=height, robot_type="human",
+                       extra_features=(Feature.vector(FIT_RMSE_FEATURE, HANDS, unit="px"),
+                                       Feature.vector(FIT_SCALE_FEATURE, HANDS, unit="m per estimator unit")),
+                       video=video)
+
+
+def run(cfg: LiftHumanConfig) -> LiftHumanResult:
+    """Lift every clip (or this shard's) into ``cfg.out``, resuming finished episodes, and pack."""
+    count = len(cfg.clips)
+    mine = set(range(count) if cfg.shard is None else range(cfg.shard[0], count, cfg.shard[1]))
+    planned = _plan(cfg, sorted(mine | {0}))  # clip 0 fixes the dataset's frame size and rate
+    spec = dataset_spec(planned[0].size[0], planned[0].size[1], planned[0].fps, cfg.video)
+    keys = _episode_keys(cfg.clips)
+    # other shards' clips are only registered (episode order), never probed or hashed here
+    jobs = [EpisodeJob(keys[i], _identity(planned[i]), planned[i]) if i in mine else EpisodeJob(keys[i], "", None)
+            for i in range(count)]
+    with stage_dataset(cfg.out, spec, shared=cfg.shard is not None) as ds:
+        results = run_jobs(ds, jobs, lift_clip, workers=cfg.workers, quiet=cfg.quiet, label="lift-human",
+                           shard=cfg.shard)
+        packed = ds.pack() if cfg.shard is None else False
+    for r in results:
+        if not r.skipped and r.report.get("frames"):
+            rep = r.report
+            echo(f"{r.key}: {rep['frames']} frames, hands found left {rep['detected_fraction']['left']:.0%} "
+                 f"right {rep['detected_fraction']['right']:.0%}, fit RMSE median {rep['rmse_px_median']:.2f} px",
+                 cfg.quiet)
+    return LiftHumanResult(Path(cfg.out), tuple(results), bool(packed))
+
+
+def demo_clip() -> Path:
+    """The bundled human clip (fixtures/human, Apache-2.0; see its PROVENANCE.md)."""
+    if not FIXTURE_CLIP.is_file():
+        raise BadInput(FIXTURE_CLIP, "the bundled demo clip is missing from this checkout")
+    return FIXTURE_CLIP
+
+
+def lift_demo(out: Path, quiet: bool = True, hand_size_m: float = 0.18) -> LiftHumanResult:
+    """Lift the bundled clip with MediaPipe and an assumed 69-degree FOV into ``out``."""
+    return run(LiftHumanConfig(clips=(demo_clip(),), out=Path(out), hand_size=HandSize(hand_size_m, hand_size_m),
+                               task="raise a hand", quiet=quiet))
+
+
+# ---- planning (main process) --------------------------------------------------------------------
+
+def _plan(cfg: LiftHumanConfig, indices: list[int]) -> dict[int, ClipJob]:
+    """Probe and hash the clips ``indices`` (the first one fixes size and rate) -> {index: job}."""
+    calib = load_intrinsics(cfg.intrinsics) if cfg.intrinsics is not None else None
+    jobs: list[ClipJob] = []
+    for clip in (cfg.clips[i] for i in indices):
+        info = probe(clip)
+        if info.num_frames <= 0:
+            raise BadInput(clip, "video has no frames")
+        if info.width < 2 or info.height < 2:
+            raise BadInput(clip, f"video frames are {info.width}x{info.height}")
+        fps = int(round(info.fps)) if info.fps > 0 else 0
+        if fps <= 0:
+            raise BadInput(clip, "video has no frame rate")
+        if abs(info.fps - fps) > 0.01:
+            warn(f"{clip}: {info.fps:.3f} frames/s stored as {fps} frames/s")
+        size = (info.width - info.width % 2, info.height - info.height % 2)  # yuv420p needs even sizes
+        if jobs and (fps != jobs[0].fps or (info.width, info.height) != jobs[0].original_size):
+            raise BadInput(clip, f"{info.width}x{info.height} at {fps} frames/s, but "
+                                 f"{jobs[0].clip.name} is {jobs[0].original_size[0]}x{jobs[0].original_size[1]} "
+                                 f"at {jobs[0].fps} frames/s: lift clips of another camera into another dataset")
+        if calib is not None:
+            intr, source = _calibration_for(calib, cfg.intrinsics, info.width, info.height), \
+                f"calibration:{Path(cfg.intrinsics).name}"
+            intr = intr.cropped(0, 0, size[0], size[1])
+        else:
+            intr, source = Intrinsics.from_fov(size[0], size[1], cfg.fov_deg), f"assumed-fov:{cfg.fov_deg:g}"
+        jobs.append(ClipJob(clip, file_sha256(clip), fps, size, (info.width, info.height), intr, source,
+                            cfg.hand_size, cfg.estimator, cfg.estimator_options, cfg.lift, cfg.task,
+                            cfg.allow_empty))
+    if calib is None:
+        warn(f"no --intrinsics: assuming a pinhole with a {cfg.fov_deg:g} degree horizontal FOV; "
+             "metric depth then scales with the FOV error")
+    return dict(zip(indices, jobs))
+
+
+def _calibration_for(calib: Intrinsics, path: Path | None, width: int, height: int) -> Intrinsics:
+    if (calib.width, calib.height) == (width, height):
+        return calib
+    if abs(calib.width / calib.height - width / height) < 1e-3:
+        return calib.resized(width, height)
+    raise BadConfig(path, f"intrinsics: calibrated for {calib.width}x{calib.height}, the clip is {width}x{height} "
+                          "(another aspect ratio)")
+
+
+def _episode_keys(clips: tuple[Path, ...]) -> list[str]:
+    keys: list[str] = []
+    for clip in clips:
+        base = "".join(c if c.isalnum() or c in "-_" else "-" for c in clip.stem).strip("-.") or "clip"
+        key, n = base, 2
+        while key in keys:
+            key, n = f"{base}-{n}", n + 1
+        keys.append(key)
+    return keys
+
+
+def _identity(job: ClipJob) -> str:
+    inputs = [job.clip_sha256]
+    opts = job.estimator_options
+    if job.estimator == "replay":
+        from ..human.estimators.replay import detections_file_for
+
+        inputs.append(file_sha256(detections_file_for(job.clip, opts.detections)))
+    config = {"estimator": job.estimator, "options": {"model": None if opts.model is None else
+                                                      file_sha256(opts.model) if Path(opts.model).is_file()
+                                                      else str(opts.model),
+                                                      "num_hands": opts.num_hands,
+                                                      "min_confidence": opts.min_confidence,
+                                                      "extra": list(opts.extra)},
+              "hand_size": asdict(job.hand_size), "intrinsics": job.intrinsics.to_json(),
+              "intrinsics_source": job.intrinsics_source, "lift": asdict(job.lift), "task": job.task,
+              "allow_empty": job.allow_empty, "size": job.size, "fps": job.fps}
+    return identity_key(inputs, config, STAGE)
+
+
+# ---- the worker -----------------------------------------------------------------------------------
+
+def _stored_frames(job: ClipJob):
+    """Decode the clip as stored frames: (H, W, 3) uint8 contiguous, cropped to the even size."""
+    w, h = job.size
+    for frame in iter_frames(job.clip):
+        if frame.shape[1] != w or frame.shape[0] != h:
+            frame = np.ascontiguousarray(frame[:h, :w])
+        yield frame
+
+
+def detect_clip(job: ClipJob) -> tuple[list[list[HandDetection]], dict[str, Any], dict[str, float]]:
+    """Pass 1: decode and run the estimator. Returns (per-frame detections, estimator facts, seconds)."""
+    estimator = create_estimator(job.estimator, job.estimator_options, job.clip)
+    detections: list[list[HandDetection]] = []
+    timing = {"decode_s": 0.0, "estimator_s": 0.0}
+    try:
+        frames = _stored_frames(job)
+        t0 = time.perf_counter()
+        for index, frame in enumerate(frames):
+            t1 = time.perf_counter()
+            timing["decode_s"] += t1 - t0
+            detections.append(list(estimator.detect(frame, index, index / job.fps)))
+            t0 = time.perf_counter()
+            timing["estimator_s"] += t0 - t1
+        facts = estimator.describe()
+    finally:
+        estimator.close()
+    return detections, facts, timing
+
+
+def lift_detections(detections: list[list[HandDetection]], intr: Intrinsics, hand_size: HandSize,
+                    settings: LiftSettings) -> tuple[np.ndarray, np.ndarray, np.ndarray, HandAssignment, LiftResult]:
+    """Track and lift a clip's detections.
+
+    Returns keypoints (T, 2, 21, 4) (u, v, d metres, valid), rmse_px (T, 2), scale (T, 2) (0 where
+    invalid), the hand assignment and the raw lift result.
+    """
+    num = len(detections)
+    assign = assign_hands(detections)
+    frame_idx, slot_idx = np.nonzero(assign.detection >= 0)
+    chosen = [detections[t][assign.detection[t, s]] for t, s in zip(frame_idx, slot_idx)]
+    obs = HandObservations(
+        pixels=np.array([d.pixels for d in chosen]).reshape(-1, NUM_KEYPOINTS, 2),
+        confidence=np.array([d.confidence for d in chosen]).reshape(-1, NUM_KEYPOINTS),
+        joints_rel=np.array([d.joints_rel for d in chosen]).reshape(-1, NUM_KEYPOINTS, 3),
+        hand_size_m=hand_size.per_slot()[slot_idx],
+        track=assign.track[frame_idx, slot_idx], frame=frame_idx)
+    result = lift_hands(obs, intr, settings)
+    keypoints = empty(num)
+    rmse = np.zeros((num, 2), dtype=np.float32)
+    scale = np.zeros((num, 2), dtype=np.float32)
+    if len(obs):
+        uvd = intr.project_uvd(np.nan_to_num(result.points_cam, nan=-1.0).reshape(-1, 3))
+        uvd = uvd.reshape(len(obs), NUM_KEYPOINTS, 3)
+        valid = np.repeat(result.ok[:, None], NUM_KEYPOINTS, axis=1)
+        keypoints[frame_idx, slot_idx] = from_uvd(uvd, valid)
+        rmse[frame_idx, slot_idx] = np.where(result.ok, result.rmse_px, 0.0)
+        scale[frame_idx, slot_idx] = np.where(result.ok, result.scale, 0.0)
+    return keypoints, rmse, scale, assign, result
+
+
+def lift_clip(writer, job: ClipJob) -> dict[str, Any]:
+    """Worker: one clip -> one episode (see the module docstring). Returns a small report."""
+    detections, facts, timing = detect_clip(job)
+    num = len(detections)
+    if num == 0:
+        raise BadInput(job.clip, "video has no decodable frames")
+    t0 = time.perf_counter()
+    keypoints, rmse, scale, assign, result = lift_detections(detections, job.intrinsics, job.hand_size, job.lift)
+    timing["lift_s"] = time.perf_counter() - t0
+    valid_hands = keypoints[..., 0, 3] > 0.5                                  # (T, 2)
+    if not valid_hands.any() and not job.allow_empty:
+        raise BadInput(job.clip, f"no hands found in any of its {num} frames (pass --allow-empty to keep "
+                                 "it as an all-invalid episode)")
+    writer.set_task(job.task)
+    timing["decode2_s"] = timing["write_s"] = 0.0
+    written = 0
+    t0 = time.perf_counter()
+    for index, frame in enumerate(_stored_frames(job)):
+        t1 = time.perf_counter()
+        timing["decode2_s"] += t1 - t0
+        if index >= num:
+            break
+        writer.add_frame({RGB_FEATURE: frame, KEYPOINTS_FEATURE: to_flat(keypoints[index]),
+                          FIT_RMSE_FEATURE: rmse[index], FIT_SCALE_FEATURE: scale[index]})
+        written += 1
+        t0 = time.perf_counter()
+        timing["write_s"] += t0 - t1
+    if written != num:
+        raise BadInput(job.clip, f"decoded {written} frames on the second pass, {num} on the first")
+    ok_rmse = result.rmse_px[result.ok]
+    report = {
+        "frames": num,
+        "detected_fraction": {h: float(valid_hands[:, s].mean()) for s, h in enumerate(HANDS)},
+        "rmse_px_median": float(np.median(ok_rmse)) if len(ok_rmse) else 0.0,
+        "rmse_px_p95": float(np.percentile(ok_rmse, 95)) if len(ok_rmse) else 0.0,
+        "hand_swaps": list(assign.swaps),
+        "timing_s": {k: round(v, 4) for k, v in timing.items()},
+    }
+    writer.meta.update({
+        "source": str(job.clip), "sha256": job.clip_sha256, "kind": "human",
+        "intrinsics": job.intrinsics.to_json(), "intrinsics_source": job.intrinsics_source,
+        "extrinsics": None, "original_image_size": list(job.original_size),
+        "frame_transform": ({"kind": "identity"} if job.size == job.original_size else
+                            {"kind": "crop", "x0": 0, "y0": 0, "width": job.size[0], "height": job.size[1]}),
+        "keypoint_quality": [["estimated"] * NUM_KEYPOINTS for _ in HANDS],
+        "hand_size_m": asdict(job.hand_size), "hand_length_definition": "wrist->middle MCP->PIP->DIP->tip bone chain",
+        "estimator": facts, "lift_settings": asdict(job.lift), "lift_report": report,
+    })
+    json.dumps(writer.meta)  # fail here, not at commit, if something is not json-able
+    return report
+
+
+__all__ = ["HandSize", "LiftHumanConfig", "LiftHumanResult", "ClipJob", "run", "demo_clip", "lift_demo",
+           "lift_clip", "lift_detections", "detect_clip", "dataset_spec"]
