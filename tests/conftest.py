@@ -25,3 +25,13 @@ def shared_data() -> Path:
 @pytest.fixture(scope="session")
 def repo_root() -> Path:
     return REPO
+
+
+@pytest.fixture(scope="session")
+def human_dataset(tmp_path_factory) -> Path:
+    """A human dataset made by the lift-human stage from the bundled clip (MediaPipe)."""
+    from skelpipe.stages.lift_human import lift_demo
+
+    root = tmp_path_factory.mktemp("stage-datasets") / "human"
+    lift_demo(root, quiet=True)
+    return root
