@@ -142,6 +142,87 @@ def render_overlay_cmd(
                    f"{r.skipped} up to date", err=True)
 
 
+# ---- training (skelwam_model; imported only inside these commands) --------------------------
+
+@app.command("encode")
+@user_errors
+def encode_cmd(datasets: Annotated[list[Path], typer.Argument(help="Dataset folders with an overlay video.")],
+               preset: Annotated[str, typer.Option("--preset", help="Model preset whose clip geometry is encoded: tiny, small, paper_real, paper_sim.")] = "tiny",
+               vae: Annotated[str, typer.Option("--vae", help="'tiny' (built-in conv VAE) or a local Wan2.2 VAE folder (needs the 'wan' extra).")] = "tiny",
+               text_embeddings: Annotated[Optional[Path], typer.Option("--text-embeddings", help="Precomputed umT5 embeddings (.safetensors); default: deterministic hash encoder.")] = None,
+               latent_dtype: Annotated[str, typer.Option("--latent-dtype", help="Storage dtype of cached latents: float32, bfloat16, float16.")] = "float32",
+               anchor_stride: Annotated[int, typer.Option("--anchor-stride", min=1, help="Every n-th frame is a clip anchor (frames).")] = 1,
+               cache_dir: Annotated[Optional[Path], typer.Option("--cache-dir", help="Shared cache folder (default: DATASET/.skelpipe/cache).")] = None,
+               quiet: Quiet = False) -> None:
+    """Encode overlay clips with the frozen VAE and task strings with the text encoder, once, into content-keyed caches."""
+    from .stages.encode import EncodeConfig, run
+
+    run(EncodeConfig(tuple(datasets), preset, vae, text_embeddings, latent_dtype, anchor_stride, cache_dir, None, quiet))
+
+
+def _ratio(text: str) -> tuple[int, int]:
+    from .errors import BadConfig
+
+    try:
+        robot, human = (int(x) for x in text.split(":"))
+    except ValueError:
+        raise BadConfig(None, f"ratio: expected ROBOT:HUMAN like 2:1, got {text!r}") from None
+    return robot, human
+
+
+@app.command("train")
+@user_errors
+def train_cmd(robot: Annotated[list[Path], typer.Option("--robot", help="Robot dataset (repeat for several).")],
+              out: Annotated[Path, typer.Option("--out", "-o", help="Run folder (checkpoints, metrics.jsonl, loss_curves.png).")],
+              human: Annotated[Optional[list[Path]], typer.Option("--human", help="Human dataset (repeat; cotrain only).")] = None,
+              preset: Annotated[str, typer.Option("--preset", help="tiny, small, paper_real or paper_sim.")] = "tiny",
+              mode: Annotated[str, typer.Option("--mode", help="joint (robot only: L_V + 2 L_K + 2 L_a) or cotrain (MoT on robot+human, then the Action Expert on robot).")] = "joint",
+              steps: Annotated[int, typer.Option("--steps", min=1, help="Optimiser steps of the joint / MoT stage (count).")] = 1000,
+              action_steps: Annotated[Optional[int], typer.Option("--action-steps", min=1, help="Action-Expert steps of cotrain (count; default: --steps).")] = None,
+              ratio: Annotated[str, typer.Option("--ratio", help="Robot:human clips in the cotrain MoT stage (counts).")] = "2:1",
+              batch_size: Annotated[int, typer.Option("--batch-size", "-b", min=1, help="Clips per step and process.")] = 4,
+              lr: Annotated[float, typer.Option("--lr", help="Peak learning rate (AdamW 0.9/0.95, cosine with warm-up).")] = 1e-4,
+              warmup: Annotated[float, typer.Option("--warmup", help="Warm-up fraction of each stage (0-1).")] = 0.05,
+              seed: Annotated[int, typer.Option("--seed", help="Seed of initialisation, sampling and noise.")] = 0,
+              anchor_stride: Annotated[int, typer.Option("--anchor-stride", min=1, help="Every n-th frame is a clip anchor (frames).")] = 1,
+              checkpoint_every: Annotated[int, typer.Option("--checkpoint-every", min=1, help="Steps between checkpoints.")] = 500,
+              resume: Annotated[bool, typer.Option("--resume", help="Continue the run in --out exactly from its latest checkpoint.")] = False,
+              stop_after: Annotated[Optional[int], typer.Option("--stop-after", min=1, help="Stop after this global step (resumable), e.g. for time-limited jobs.")] = None,
+              vae: Annotated[str, typer.Option("--vae", help="'tiny' or a local Wan2.2 VAE folder.")] = "tiny",
+              text_embeddings: Annotated[Optional[Path], typer.Option("--text-embeddings", help="Precomputed umT5 embeddings (.safetensors).")] = None,
+              latent_dtype: Annotated[str, typer.Option("--latent-dtype", help="Storage dtype of cached latents: float32, bfloat16, float16 (as in `encode`).")] = "float32",
+              cache_dir: Annotated[Optional[Path], typer.Option("--cache-dir", help="Shared cache folder (default: DATASET/.skelpipe/cache).")] = None,
+              parallel: Annotated[str, typer.Option("--parallel", help="Under torchrun: auto (FSDP for paper presets, else DDP), ddp or fsdp.")] = "auto",
+              gradient_checkpointing: Annotated[bool, typer.Option("--gradient-checkpointing", help="Recompute activations in backward (less memory).")] = False,
+              loader_workers: Annotated[int, typer.Option("--loader-workers", min=0, help="Clip-loader processes (0: in-process).")] = 0,
+              quiet: Quiet = False) -> None:
+    """Train Skel-WAM on skelpipe datasets (one CPU process by default; several GPUs under torchrun)."""
+    from .stages.train import EncoderSpec, TrainConfig, run
+
+    run(TrainConfig(robot=tuple(robot), human=tuple(human or ()), out=out, preset=preset, mode=mode,
+                    steps=steps, action_steps=action_steps, ratio=_ratio(ratio), batch_size=batch_size,
+                    lr=lr, warmup=warmup, seed=seed, anchor_stride=anchor_stride,
+                    checkpoint_every=checkpoint_every, resume=resume, stop_after=stop_after,
+                    workers=loader_workers, encoders=EncoderSpec(vae, 0, text_embeddings, latent_dtype),
+                    cache_dir=cache_dir, parallel=parallel, gradient_checkpointing=gradient_checkpointing,
+                    quiet=quiet))
+
+
+@app.command("predict")
+@user_errors
+def predict_cmd(run_dir: Annotated[Path, typer.Argument(help="Training run folder.")],
+                dataset: Annotated[Path, typer.Option("--dataset", "-d", help="Dataset with an overlay video.")],
+                episode: Annotated[int, typer.Option("--episode", "-e", min=0, help="Episode index (0-based).")],
+                frame: Annotated[int, typer.Option("--frame", "-t", min=0, help="Anchor frame t (0-based, control steps).")],
+                out: Annotated[Optional[Path], typer.Option("-o", "--out", help="Rerun .rrd file; .npz/.json/_overlay.mp4 go beside it (default RUN/predictions/...).")] = None,
+                seed: Annotated[int, typer.Option("--seed", help="Sampler noise seed.")] = 0,
+                quiet: Quiet = False) -> None:
+    """Sample V -> K -> A at one frame: predicted keypoints (u, v, d [m]), the action chunk (dataset units) and the decoded overlay video, logged beside ground truth to Rerun."""
+    from .stages.predict import PredictConfig, run
+
+    run(PredictConfig(run_dir, dataset, episode, frame, out, seed, None, quiet))
+
+
 @app.command("demo")
 @user_errors
 def demo_cmd(out: Annotated[Path, typer.Option("--out", "-o", help="Folder for the demo datasets and .rrd files.")] = Path("demo_out"),

@@ -1,0 +1,45 @@
+"""``skelpipe train``: train Skel-WAM on skelpipe datasets (robot-only ``joint`` or ``cotrain``).
+
+The loop lives in :mod:`skelwam_model.train`; this stage adds the status lines and the
+``demo`` helper used by ``skelpipe demo`` (a few steps and one prediction).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from skelwam_model.cache import EncoderSpec
+from skelwam_model.predict import PredictConfig, predict
+from skelwam_model.train import Parallel, TrainConfig, TrainingMode, TrainResult, train
+
+from ..progress import echo
+
+__all__ = ["TrainConfig", "TrainResult", "TrainingMode", "Parallel", "EncoderSpec", "run", "demo"]
+
+
+def run(cfg: TrainConfig) -> TrainResult:
+    """Train (or resume) and report where the run went."""
+    result = train(cfg)
+    if result.total_steps and result.eval_last:
+        first, last = result.eval_first.get("loss", float("nan")), result.eval_last.get("loss", float("nan"))
+        echo(f"{result.run}: {result.steps_done}/{result.total_steps} steps, eval loss {first:.4f} -> {last:.4f}; "
+             f"curves in {result.run / 'loss_curves.png'}", cfg.quiet)
+    return result
+
+
+def demo(robot: Path, human: Path | None, out: Path, steps: int = 20, quiet: bool = True) -> dict[str, Path]:
+    """A few tiny-preset training steps (cotrain when ``human`` is given) and one prediction on
+    episode 0 of ``robot`` at frame 0. Returns {"run", "rrd", "npz", "json", "video"}."""
+    import torch
+
+    torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
+    out = Path(out)
+    cfg = TrainConfig(robot=(Path(robot),), human=(Path(human),) if human else (), out=out, preset="tiny",
+                      mode=TrainingMode.COTRAIN if human else TrainingMode.JOINT, steps=steps,
+                      action_steps=steps, batch_size=2, lr=1e-3, checkpoint_every=max(steps, 1),
+                      resume=(out / "run.json").is_file(), quiet=quiet)
+    result = run(cfg)
+    pred = predict(PredictConfig(out, Path(robot), 0, 0, out / "prediction.rrd", quiet=quiet))
+    echo(f"prediction: {pred.files['rrd']} (keypoints {tuple(pred.keypoints.shape)}, actions "
+         f"{tuple(pred.actions.shape)})", quiet)
+    return {"run": result.run, **pred.files}

@@ -1,0 +1,218 @@
+"""Predict one frame with a trained run: V -> K -> A, decoded, in the dataset's units, to Rerun.
+
+Inputs are taken from a dataset episode at frame ``t`` exactly as training cut them: the
+overlay frame t (VAE-encoded: the anchor latent), the keypoints k_t, the history
+``t - s H .. t - s`` and the episode's task. Outputs:
+
+- keypoints (T, 2, 21, 4): u, v (fractions of the stored frame), d (metres), valid; at frames
+  ``t + s i`` (frame 0 is the observed k_t);
+- actions (L_a, D) in the dataset's action units, one name per dimension, at steps ``t + j``;
+- the decoded overlay video (T, h, w, 3) uint8 at the preset's size;
+
+written as ``<stem>.npz`` + ``<stem>.json`` + ``<stem>_overlay.mp4`` beside the ``.rrd``, where
+prediction and ground truth are logged side by side (``pred/...`` and ``gt/...``).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+import torch
+from safetensors.torch import load_file
+
+from skelpipe.camera import Intrinsics
+from skelpipe.dataset.reader import DatasetReader
+from skelpipe.dataset.schema import OVERLAY_FEATURE
+from skelpipe.errors import BadConfig, BadInput
+from skelpipe.keypoints import KeypointStats, denormalise, normalise
+from skelpipe.video import VideoWriter
+from skelpipe.viz import CAMERA_ENTITY, IMAGE_ENTITY, annotation_context, log_keypoints, log_series
+
+from .cache import EncoderSpec, build_text_encoder, build_vae, resize_frame, state_dict_digest
+from .data import (ActionNorm, EpisodeData, action_indices, build_clip, clip_frame_indices, episode_task,
+                   invalid_keypoints)
+from .sampler import Observation, Steps, sample
+from .train import load_model
+from .vae import TinyVideoVAE, frames_to_tensor, tensor_to_frames
+
+
+@dataclass(frozen=True)
+class PredictConfig:
+    """run: a training run folder; dataset / episode / frame: where to predict (frame = anchor t,
+    0-based); out: the .rrd file (default RUN/predictions/<dataset>_ep<N>_t<T>.rrd); seed: the
+    sampler noise; steps: (V, K, A) Euler steps, default the preset's."""
+
+    run: Path
+    dataset: Path
+    episode: int
+    frame: int
+    out: Path | None = None
+    seed: int = 0
+    steps: tuple[int, int, int] | None = None
+    quiet: bool = False
+
+
+@dataclass(frozen=True)
+class PredictResult:
+    """Prediction beside ground truth (see the module docstring for shapes and units)."""
+
+    keypoints: np.ndarray
+    keypoint_frames: np.ndarray
+    actions: np.ndarray
+    action_names: tuple[str, ...]
+    action_frames: np.ndarray
+    video: np.ndarray
+    gt_keypoints: np.ndarray
+    gt_keypoint_valid: np.ndarray
+    gt_actions: np.ndarray | None
+    gt_action_valid: np.ndarray
+    gt_video: np.ndarray
+    files: dict[str, Path] = field(default_factory=dict)
+
+
+def load_vae(run: Path, info: dict):
+    """The frozen VAE the run's caches were made with (identity checked)."""
+    spec = EncoderSpec.from_json(info["config"]["encoders"])
+    channels = info["model"]["video"]["latent_channels"]
+    if spec.vae == "tiny":
+        vae = TinyVideoVAE(channels)
+        vae.load_state_dict(load_file(str(Path(run) / "vae.safetensors")))
+        vae = vae.eval().requires_grad_(False)
+        vae_id = "tiny:" + state_dict_digest(vae)
+    else:
+        vae, vae_id = build_vae(spec, channels)
+    if vae_id != info["encoders"]["vae"]:
+        raise BadInput(run, "the VAE differs from the one this run was trained with")
+    return vae
+
+
+def _default_out(cfg: PredictConfig) -> Path:
+    return Path(cfg.run) / "predictions" / f"{Path(cfg.dataset).name}_ep{cfg.episode}_t{cfg.frame}.rrd"
+
+
+@torch.no_grad()
+def predict(cfg: PredictConfig) -> PredictResult:
+    """Sample V -> K -> A at one frame, decode, de-normalise, write the files and the .rrd."""
+    model, info = load_model(cfg.run)
+    mcfg = model.cfg
+    clip_cfg = mcfg.clip
+    kp_stats = KeypointStats.from_json(info["keypoint_stats"])
+    action_norm = ActionNorm.from_json(info["action"])
+    reader = DatasetReader(cfg.dataset)
+    if not 0 <= cfg.episode < reader.num_episodes:
+        raise BadConfig(None, f"episode: {cfg.episode} is out of range; {cfg.dataset} has "
+                              f"{reader.num_episodes} episodes (0-based)")
+    length = int(reader.episodes[cfg.episode]["length"])
+    if not 0 <= cfg.frame < length:
+        raise BadConfig(None, f"frame: {cfg.frame} is out of range; episode {cfg.episode} has {length} frames")
+    if OVERLAY_FEATURE not in reader.video_keys:
+        raise BadInput(cfg.dataset, f"has no video {OVERLAY_FEATURE!r}; run `skelpipe render-overlay` first")
+    has_actions = "action" in reader.info["features"]
+    if has_actions:
+        names = tuple(reader.info["features"]["action"].get("names") or ())
+        if names != action_norm.names:
+            raise BadInput(cfg.dataset, "its action names differ from the run's; predictions would be mislabelled")
+
+    raw_kp = reader.keypoints(cfg.episode)
+    raw_actions = reader.column(cfg.episode, "action") if has_actions else None
+    episode = EpisodeData(normalise(raw_kp, kp_stats),
+                          None if raw_actions is None else action_norm.normalise(raw_actions),
+                          episode_task(reader, cfg.episode))
+    clip = build_clip(episode, cfg.frame, clip_cfg, invalid_keypoints(kp_stats), mcfg.action.action_dim)
+
+    vae = load_vae(cfg.run, info)
+    span = clip_cfg.stride * (clip_cfg.num_frames - 1) + 1
+    frames_idx = clip_frame_indices(cfg.frame, clip_cfg)
+    gt_video = [resize_frame(f, clip_cfg.image_size) for i, f in
+                enumerate(reader.iter_video(cfg.episode, OVERLAY_FEATURE, cfg.frame, span))
+                if i % clip_cfg.stride == 0]
+    anchor = vae.encode(frames_to_tensor(np.stack(gt_video[:1])))            # (1, C, 1, h, w)
+    text_enc, _ = build_text_encoder(EncoderSpec.from_json(info["config"]["encoders"]),
+                                     mcfg.video.text_dim, mcfg.video.text_len)
+    obs = Observation(anchor_latent=anchor, keypoints=torch.from_numpy(clip.keypoints[:1]),
+                      history=torch.from_numpy(clip.keypoint_history[None]), text=text_enc.encode([clip.task]))
+    steps = Steps(*cfg.steps) if cfg.steps else None
+    pred = sample(model, obs, steps, generator=torch.Generator().manual_seed(cfg.seed))
+
+    video = tensor_to_frames(vae.decode(pred.video_latents))                 # (T, h, w, 3)
+    keypoints = denormalise(pred.keypoints[0].numpy(), kp_stats)             # (T, 2, 21, 4)
+    keypoints[0] = raw_kp[cfg.frame]                                         # the observed anchor k_t
+    actions = action_norm.denormalise(pred.actions[0].numpy())               # (L_a, D)
+    gt_valid = frames_idx < length
+    gt_kp = np.zeros_like(keypoints)
+    gt_kp[gt_valid] = raw_kp[frames_idx[gt_valid]]
+    a_idx = action_indices(cfg.frame, clip_cfg)
+    a_valid = a_idx < length
+    gt_actions = None
+    if raw_actions is not None:
+        gt_actions = np.zeros_like(actions)
+        gt_actions[a_valid] = raw_actions[a_idx[a_valid]]
+
+    result = PredictResult(keypoints, frames_idx, actions, action_norm.names, a_idx, video, gt_kp, gt_valid,
+                           gt_actions, a_valid, np.stack(gt_video))
+    files = write_prediction(result, Path(cfg.out) if cfg.out else _default_out(cfg), reader, cfg, info)
+    return PredictResult(**{**result.__dict__, "files": files})
+
+
+def write_prediction(res: PredictResult, rrd: Path, reader: DatasetReader, cfg: PredictConfig, info: dict) -> dict[str, Path]:
+    """``<stem>.npz``, ``<stem>.json``, ``<stem>_overlay.mp4`` and the ``.rrd``; returns the paths."""
+    rrd = rrd if rrd.suffix == ".rrd" else rrd.with_suffix(".rrd")
+    rrd.parent.mkdir(parents=True, exist_ok=True)
+    stem = rrd.with_suffix("")
+    npz = stem.with_suffix(".npz")
+    np.savez(npz, keypoints=res.keypoints, keypoint_frames=res.keypoint_frames, actions=res.actions,
+             action_frames=res.action_frames, action_names=np.array(res.action_names), video=res.video)
+    summary = stem.with_suffix(".json")
+    summary.write_text(json.dumps({
+        "run": str(cfg.run), "dataset": str(cfg.dataset), "episode": cfg.episode, "frame": cfg.frame,
+        "seed": cfg.seed, "keypoints": {"shape": list(res.keypoints.shape), "channels": ["u", "v", "d", "valid"],
+                                        "units": ["1 (x / width)", "1 (y / height)", "m", "1"],
+                                        "frames": res.keypoint_frames.tolist()},
+        "actions": {"shape": list(res.actions.shape), "names": list(res.action_names),
+                    "unit": info["action"].get("unit"), "frames": res.action_frames.tolist(),
+                    "values": res.actions.tolist()}}, indent=2) + "\n")
+    mp4 = Path(f"{stem}_overlay.mp4")
+    stride = int(res.keypoint_frames[1] - res.keypoint_frames[0]) if len(res.keypoint_frames) > 1 else 1
+    h, w = res.video.shape[1:3]
+    with VideoWriter(mp4, w, h, max(1, round(reader.fps / stride))) as vw:
+        for frame in res.video:
+            vw.write(np.ascontiguousarray(frame))
+    log_prediction(res, rrd, reader, cfg.episode)
+    return {"rrd": rrd, "npz": npz, "json": summary, "video": mp4}
+
+
+def log_prediction(res: PredictResult, rrd: Path, reader: DatasetReader, episode: int) -> None:
+    """Prediction (``pred``) beside ground truth (``gt``): skeletons on the camera image, 3-D points,
+    overlay frames and action series, on the dataset's ``frame_index`` / ``time`` timelines."""
+    fps = reader.fps
+    intr = reader.intrinsics(episode)
+    if intr is None:
+        h, w = reader.info["features"]["observation.images.rgb"]["shape"][:2]
+        intr = Intrinsics.from_fov(w, h, 60.0)
+    rec = rr.RecordingStream("skelwam-predict", recording_id=rrd.stem)
+    rec.save(str(rrd))
+    rec.log("world", rr.ViewCoordinates.RDF, static=True)
+    rec.log(IMAGE_ENTITY, annotation_context(), static=True)
+    rec.log(IMAGE_ENTITY, rr.Pinhole(image_from_camera=intr.K, resolution=[intr.width, intr.height],
+                                     camera_xyz=rr.ViewCoordinates.RDF), static=True)
+    for i, f in enumerate(res.keypoint_frames.tolist()):
+        rec.set_time("frame_index", sequence=f)
+        rec.set_time("time", duration=f / fps)
+        rec.log("overlay/pred", rr.Image(res.video[i]))
+        if res.gt_keypoint_valid[i]:
+            rec.log("overlay/gt", rr.Image(res.gt_video[i]))
+        for name, kp, ok in (("pred", res.keypoints[i], True), ("gt", res.gt_keypoints[i], res.gt_keypoint_valid[i])):
+            if ok:
+                log_keypoints(rec, kp[None], intr, fps, image_entity=f"{IMAGE_ENTITY}/{name}",
+                              camera_entity=f"{CAMERA_ENTITY}/{name}", first_frame=f)
+    first = int(res.action_frames[0])
+    log_series(rec, "series/action/pred", res.actions, res.action_names, fps, first_frame=first)
+    if res.gt_actions is not None and res.gt_action_valid.any():
+        n = int(res.gt_action_valid.sum())
+        log_series(rec, "series/action/gt", res.gt_actions[:n], res.action_names, fps, first_frame=first)
+    rec.flush()
+    rec.disconnect()

@@ -1,0 +1,696 @@
+"""Train Skel-WAM on skelpipe datasets: robot-only ``joint`` or human-robot ``cotrain``.
+
+- joint: one stage, ``L_V + 2 L_K + 2 L_a`` over all experts, robot clips only.
+- cotrain: stage ``mot`` trains the MoT on robot and human clips mixed at ``ratio`` with
+  ``L_V + 2 L_K``; stage ``action`` copies P_v from the trained MoT into the Action Expert,
+  freezes the MoT and trains the Action Expert on robot clips with ``L_a``.
+
+Each stage: AdamW (0.9, 0.95), cosine schedule with linear warm-up, gradient clipping, bf16
+autocast on CUDA. Steps are numbered globally across stages (1-based in the logs). Every step's
+flow noise comes from a generator seeded by (seed, step, rank) and every batch is a pure
+function of the step, so resuming from a checkpoint reproduces the uninterrupted run exactly.
+
+Run folder::
+
+    run.json                 config, model config, datasets, encoder identities, stats
+    keypoint_stats.json      shared u, v, d normalisation (all training datasets)
+    action_stats.json        per-dimension action normalisation (names, units)
+    vae.safetensors          the built-in VAE's weights (tiny VAE only; predict decodes with it)
+    metrics.jsonl            one line per step ("train") and per evaluation ("eval")
+    loss_curves.png
+    checkpoints/step_0000025/{model,optimizer}.safetensors, state.json ; checkpoints/latest
+    model.safetensors        final weights
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import json
+import math
+import os
+import shutil
+import time
+import uuid
+from contextlib import nullcontext
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from safetensors import safe_open
+from safetensors.torch import load_file, save_file
+from torch import nn
+
+from skelpipe.dataset.reader import DatasetReader
+from skelpipe.dataset.schema import OVERLAY_FEATURE
+from skelpipe.errors import BadConfig, BadDataset, BadInput
+from skelpipe.keypoints import KeypointStats
+from skelpipe.progress import progress_bar
+
+from .cache import (DatasetCache, EncodeReport, EncoderSpec, build_text_encoder, build_vae, cache_dir_for,
+                    encode_datasets)
+from .config import (ActionExpertConfig, ClipConfig, FlowConfig, KeypointExpertConfig, SkelWAMConfig,
+                     VideoExpertConfig, VideoTimeAnchor)
+from .data import (ActionNorm, BatchSource, ClipSampler, DatasetSource, Domain, batches, clip_refs,
+                   invalid_keypoints, load_episodes)
+from .model import SkelWAM, TrainMode
+
+PRESETS = ("tiny", "small", "paper_real", "paper_sim")
+
+
+class TrainingMode(enum.Enum):
+    JOINT = "joint"      # robot only, all experts together
+    COTRAIN = "cotrain"  # MoT on robot + human, then the Action Expert on robot
+
+
+class Parallel(enum.Enum):
+    AUTO = "auto"   # FSDP for the paper presets under torchrun, DDP otherwise
+    DDP = "ddp"
+    FSDP = "fsdp"
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Options of ``skelpipe train``. steps: optimiser steps of the joint / MoT stage;
+    action_steps: Action-Expert steps of cotrain (default: ``steps``); ratio: robot:human clips;
+    batch_size: clips per step and process; lr: peak learning rate; warmup: warm-up fraction of a
+    stage; anchor_stride: every n-th frame is a clip anchor; workers: loader processes;
+    stop_after: end after this global step (the run stays resumable); checkpoint_every: steps."""
+
+    robot: tuple[Path, ...]
+    out: Path
+    human: tuple[Path, ...] = ()
+    preset: str = "tiny"
+    mode: TrainingMode = TrainingMode.JOINT
+    steps: int = 1000
+    action_steps: int | None = None
+    ratio: tuple[int, int] = (2, 1)
+    batch_size: int = 4
+    lr: float = 1e-4
+    weight_decay: float = 1e-2
+    warmup: float = 0.05
+    grad_clip: float = 1.0
+    seed: int = 0
+    anchor_stride: int = 1
+    checkpoint_every: int = 500
+    resume: bool = False
+    stop_after: int | None = None
+    workers: int = 0
+    encoders: EncoderSpec = field(default_factory=EncoderSpec)
+    cache_dir: Path | None = None
+    parallel: Parallel = Parallel.AUTO
+    gradient_checkpointing: bool = False
+    quiet: bool = False
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "robot", tuple(Path(p) for p in self.robot))
+        object.__setattr__(self, "human", tuple(Path(p) for p in self.human))
+        for key, kind in (("mode", TrainingMode), ("parallel", Parallel)):
+            try:
+                object.__setattr__(self, key, kind(getattr(self, key)))
+            except ValueError:
+                raise BadConfig(None, f"{key}: one of {', '.join(k.value for k in kind)}, "
+                                      f"got {getattr(self, key)!r}") from None
+        object.__setattr__(self, "ratio", tuple(int(r) for r in self.ratio))
+        checks = [("robot", bool(self.robot), "give at least one robot dataset"),
+                  ("preset", self.preset in PRESETS, f"one of {', '.join(PRESETS)}, got {self.preset!r}"),
+                  ("steps", self.steps >= 1, f"must be >= 1, got {self.steps}"),
+                  ("action_steps", self.action_steps is None or self.action_steps >= 1, "must be >= 1"),
+                  ("ratio", len(self.ratio) == 2 and min(self.ratio) >= 0 and sum(self.ratio) > 0,
+                   f"two non-negative parts, e.g. 2:1, got {self.ratio}"),
+                  ("batch_size", self.batch_size >= 1, "must be >= 1"),
+                  ("lr", self.lr > 0, "must be > 0"),
+                  ("warmup", 0 <= self.warmup < 1, "a fraction in [0, 1)"),
+                  ("anchor_stride", self.anchor_stride >= 1, "must be >= 1"),
+                  ("checkpoint_every", self.checkpoint_every >= 1, "must be >= 1")]
+        for key, ok, problem in checks:
+            if not ok:
+                raise BadConfig(None, f"{key}: {problem}")
+        if self.mode is TrainingMode.JOINT and self.human:
+            raise BadConfig(None, "human: joint mode trains on robot clips only; use --mode cotrain "
+                                  "to train with human datasets")
+        if self.mode is TrainingMode.COTRAIN and not self.human:
+            raise BadConfig(None, "human: cotrain mode needs at least one human dataset")
+
+    def identity_json(self) -> dict:
+        """Everything that changes the result (what a resumed run must match)."""
+        obj = to_json(self)
+        for k in ("out", "resume", "stop_after", "workers", "checkpoint_every", "quiet"):
+            obj.pop(k)
+        return obj
+
+
+# ---- JSON of frozen dataclasses -------------------------------------------------------------
+
+def to_json(x: Any) -> Any:
+    if dataclasses.is_dataclass(x):
+        return {f.name: to_json(getattr(x, f.name)) for f in fields(x)}
+    if isinstance(x, enum.Enum):
+        return x.value
+    if isinstance(x, (tuple, list)):
+        return [to_json(v) for v in x]
+    if isinstance(x, Path):
+        return str(x)
+    return x
+
+
+def _tuples(obj: dict) -> dict:
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in obj.items()}
+
+
+def model_config_from_json(obj: dict) -> SkelWAMConfig:
+    action = _tuples(obj["action"])
+    action["video_time_anchor"] = VideoTimeAnchor(action["video_time_anchor"])
+    return SkelWAMConfig(clip=ClipConfig(**_tuples(obj["clip"])), video=VideoExpertConfig(**_tuples(obj["video"])),
+                         keypoint=KeypointExpertConfig(**_tuples(obj["keypoint"])),
+                         action=ActionExpertConfig(**action), flow=FlowConfig(**_tuples(obj["flow"])))
+
+
+# ---- stages, schedule ---------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Stage:
+    name: str
+    mode: TrainMode
+    steps: int
+    first: int  # global index of its first step (0-based)
+
+
+def plan_stages(cfg: TrainConfig) -> list[Stage]:
+    if cfg.mode is TrainingMode.JOINT:
+        return [Stage("joint", TrainMode.JOINT, cfg.steps, 0)]
+    return [Stage("mot", TrainMode.MOT, cfg.steps, 0),
+            Stage("action", TrainMode.ACTION, cfg.action_steps or cfg.steps, cfg.steps)]
+
+
+def lr_factor(step: int, total: int, warmup: float) -> float:
+    """Linear warm-up over ``warmup * total`` steps, then cosine decay to 0 at ``total``."""
+    warm = max(1, int(round(warmup * total))) if warmup > 0 else 0
+    if step < warm:
+        return (step + 1) / warm
+    progress = (step - warm) / max(1, total - warm)
+    return 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
+
+
+def step_generator(seed: int, step: int, rank: int, device) -> torch.Generator:
+    """The flow-noise generator of one global step on one rank (seeded, order-free)."""
+    g = torch.Generator(device=device)
+    g.manual_seed(int(np.random.SeedSequence([seed, step, rank]).generate_state(1, np.uint64)[0] >> 1))
+    return g
+
+
+# ---- distributed --------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Dist:
+    rank: int = 0
+    world: int = 1
+    device: torch.device = torch.device("cpu")
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+
+def init_distributed() -> Dist:
+    """One CPU process by default; under torchrun, one process per GPU (NCCL) or CPU (gloo)."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    cuda = torch.cuda.is_available()
+    if world > 1:
+        import torch.distributed as dist
+        if not dist.is_initialized():
+            dist.init_process_group("nccl" if cuda else "gloo")
+        local = int(os.environ.get("LOCAL_RANK", "0"))
+        if cuda:
+            torch.cuda.set_device(local)
+        return Dist(dist.get_rank(), world, torch.device(f"cuda:{local}" if cuda else "cpu"))
+    return Dist(0, 1, torch.device("cuda" if cuda else "cpu"))
+
+
+def _barrier(d: Dist) -> None:
+    if d.world > 1:
+        import torch.distributed as dist
+        dist.barrier()
+
+
+def _all_mean(values: list[float], d: Dist) -> list[float]:
+    if d.world == 1:
+        return values
+    import torch.distributed as dist
+    t = torch.tensor(values, dtype=torch.float64, device=d.device)
+    dist.all_reduce(t)
+    return (t / d.world).tolist()
+
+
+class Objective(nn.Module):
+    """The module DDP / FSDP wrap: forward = the losses of one batch (total, video, kp, action)."""
+
+    def __init__(self, model: SkelWAM):
+        super().__init__()
+        self.model = model
+
+    def forward(self, batch: dict[str, torch.Tensor], mode: TrainMode, generator: torch.Generator):
+        t = self.model.losses(batch, mode, generator)
+        return t.total, t.video, t.keypoint, t.action
+
+
+def uses_fsdp(cfg: TrainConfig, d: Dist) -> bool:
+    return d.world > 1 and (cfg.parallel is Parallel.FSDP or
+                            (cfg.parallel is Parallel.AUTO and cfg.preset.startswith("paper")))
+
+
+def wrap(objective: Objective, d: Dist, cfg: TrainConfig) -> nn.Module:
+    """Plain module (one process), FSDP2 at the root (shards parameters, gradients and AdamW
+    state; applied once, stages then only toggle requires_grad) or DDP (re-wrapped per stage)."""
+    if d.world == 1:
+        return objective
+    if uses_fsdp(cfg, d):
+        from torch.distributed.fsdp import fully_shard
+        return fully_shard(objective)
+    from torch.nn.parallel import DistributedDataParallel
+    return DistributedDataParallel(objective, device_ids=[d.device.index] if d.device.type == "cuda" else None)
+
+
+# ---- preparing a run ------------------------------------------------------------------------
+
+def dataset_kind(root: Path) -> str:
+    reader = DatasetReader(root)
+    kind = reader.skelpipe.get("kind")
+    if kind is None:
+        kind = "robot" if "action" in reader.info["features"] else "human"
+    return kind
+
+
+def check_datasets(cfg: TrainConfig) -> None:
+    for root, want in [(r, "robot") for r in cfg.robot] + [(h, "human") for h in cfg.human]:
+        if not Path(root).is_dir():
+            raise BadDataset(root, "dataset folder not found")
+        kind = dataset_kind(Path(root))
+        if want == "robot" and kind != "robot":
+            raise BadInput(root, f"is a {kind} dataset; give it with --human (robot datasets need actions)")
+        if want == "human" and kind != "human":
+            raise BadInput(root, f"is a {kind} dataset; give it with --robot")
+        reader = DatasetReader(root)
+        if want == "robot" and "action" not in reader.info["features"]:
+            raise BadInput(root, "robot dataset has no 'action' feature")
+        if OVERLAY_FEATURE not in reader.video_keys:
+            raise BadInput(root, f"has no video {OVERLAY_FEATURE!r}; run `skelpipe render-overlay {root}` first")
+
+
+def keypoint_stats_over(roots: list[Path]) -> KeypointStats:
+    """Shared (u, v, d) statistics over every training dataset, human and robot together."""
+    from skelpipe.stages.dataset_tools import keypoint_stats_of
+    return KeypointStats.combine([keypoint_stats_of(Path(r)) for r in roots])
+
+
+def build_model_config(preset: str, action_dim: int) -> SkelWAMConfig:
+    base = SkelWAMConfig.preset(preset)
+    return base.with_(action=dataclasses.replace(base.action, action_dim=action_dim))
+
+
+def open_caches(cfg: TrainConfig, model_cfg: SkelWAMConfig, ids: tuple[str, str]) -> dict[Path, DatasetCache]:
+    """A cache per dataset (same VAE / text encoder / clip geometry for all)."""
+    return {root: DatasetCache(root, model_cfg.clip, ids[0], ids[1], cfg.anchor_stride, cfg.encoders.latent_dtype,
+                               cache_dir_for(root, cfg.cache_dir))
+            for root in cfg.robot + cfg.human}
+
+
+def ensure_encoded(cfg: TrainConfig, caches: dict[Path, DatasetCache], model_cfg: SkelWAMConfig,
+                   device: torch.device) -> list[EncodeReport]:
+    """Encode what the caches lack (the only place training touches the VAE / text encoder)."""
+    todo = {root: c.missing() for root, c in caches.items()}
+    roots = [root for root, (eps, prompts) in todo.items() if eps or prompts]
+    if not roots:
+        return []
+    v = model_cfg.video
+    with progress_bar(cfg.quiet) as bar:
+        task = bar.add_task("encode", total=sum(len(todo[r][0]) for r in roots))
+        return encode_datasets(roots, model_cfg.clip, v.latent_channels, v.text_dim, v.text_len, cfg.encoders,
+                               cfg.anchor_stride, cfg.cache_dir, device, progress=lambda: bar.advance(task))
+
+
+# ---- checkpoints ----------------------------------------------------------------------------
+
+def _full_state(module: nn.Module, optimizer: torch.optim.Optimizer | None):
+    from torch.distributed.checkpoint.state_dict import StateDictOptions, get_state_dict
+    return get_state_dict(module, optimizer or [], options=StateDictOptions(full_state_dict=True, cpu_offload=True))
+
+
+def _strip(sd: dict[str, torch.Tensor], prefix: str = "model.") -> dict[str, torch.Tensor]:
+    return {k[len(prefix):] if k.startswith(prefix) else k: v for k, v in sd.items()}
+
+
+def save_optimizer(path: Path, osd: dict) -> None:
+    """AdamW state (FQN-keyed, from get_state_dict) as safetensors + param groups in metadata."""
+    tensors = {f"{fqn}::{name}": t.detach().cpu().contiguous()
+               for fqn, st in osd["state"].items() for name, t in st.items() if torch.is_tensor(t)}
+    groups = [{k: (list(v) if isinstance(v, tuple) else v) for k, v in g.items()} for g in osd["param_groups"]]
+    save_file(tensors, str(path), metadata={"param_groups": json.dumps(groups)})
+
+
+def load_optimizer(path: Path) -> dict:
+    state: dict[str, dict[str, torch.Tensor]] = {}
+    with safe_open(str(path), framework="pt") as f:
+        groups = json.loads(f.metadata()["param_groups"])
+        for key in f.keys():
+            fqn, name = key.split("::")
+            state.setdefault(fqn, {})[name] = f.get_tensor(key)
+    for g in groups:
+        if "betas" in g:
+            g["betas"] = tuple(g["betas"])
+    return {"state": state, "param_groups": groups}
+
+
+def write_checkpoint(run: Path, step: int, module: nn.Module, optimizer, state: dict, d: Dist) -> Path | None:
+    """Write ``checkpoints/step_N`` atomically (all ranks gather, rank 0 writes)."""
+    msd, osd = _full_state(module, optimizer)
+    if not d.main:
+        return None
+    final = run / "checkpoints" / f"step_{step:07d}"
+    tmp = final.with_name(f".{final.name}.{uuid.uuid4().hex[:8]}.tmp")
+    tmp.mkdir(parents=True)
+    save_file({k: v.contiguous() for k, v in _strip(msd).items()}, str(tmp / "model.safetensors"))
+    save_optimizer(tmp / "optimizer.safetensors", osd)
+    (tmp / "state.json").write_text(json.dumps(state, indent=2) + "\n")
+    if final.exists():
+        shutil.rmtree(final)
+    os.replace(tmp, final)
+    _atomic_text(run / "checkpoints" / "latest", final.name + "\n")
+    return final
+
+
+def latest_checkpoint(run: Path) -> Path | None:
+    latest = run / "checkpoints" / "latest"
+    if not latest.is_file():
+        return None
+    path = run / "checkpoints" / latest.read_text().strip()
+    return path if (path / "state.json").is_file() else None
+
+
+def _atomic_text(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def load_model(run: Path, weights: Path | None = None, device="cpu") -> tuple[SkelWAM, dict]:
+    """The trained model of a run (final weights, else the latest checkpoint) and its run.json."""
+    run = Path(run)
+    info_path = run / "run.json"
+    if not info_path.is_file():
+        raise BadInput(run, "is not a training run (no run.json)")
+    info = json.loads(info_path.read_text())
+    if weights is None:
+        weights = run / "model.safetensors"
+        if not weights.is_file():
+            ckpt = latest_checkpoint(run)
+            if ckpt is None:
+                raise BadInput(run, "has no trained weights yet (no model.safetensors, no checkpoint)")
+            weights = ckpt / "model.safetensors"
+    model = SkelWAM(model_config_from_json(info["model"]))
+    model.load_state_dict(load_file(str(weights)))
+    return model.to(device).eval(), info
+
+
+# ---- metrics and plots ----------------------------------------------------------------------
+
+def read_metrics(run: Path) -> list[dict]:
+    path = Path(run) / "metrics.jsonl"
+    if not path.is_file():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def plot_losses(run: Path) -> Path:
+    """Training losses (and evaluation points) per stage against the global step -> PNG."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = read_metrics(run)
+    train = [r for r in rows if r["kind"] == "train"]
+    evals = [r for r in rows if r["kind"] == "eval"]
+    fig, ax = plt.subplots(figsize=(8, 4.5), dpi=100)
+    for term, colour in (("loss", "black"), ("video", "tab:blue"), ("keypoint", "tab:orange"),
+                         ("action", "tab:green")):
+        pts = [(r["step"], r[term]) for r in train if r[term] > 0]
+        if pts:
+            ax.plot(*zip(*pts), color=colour, lw=1.0 if term != "loss" else 1.6, label=term)
+        epts = [(r["step"], r[term]) for r in evals if r[term] > 0]
+        if epts:
+            ax.plot(*zip(*epts), "o", color=colour, ms=4)
+    for r in train:
+        if r.get("stage_start"):
+            ax.axvline(r["step"] - 0.5, color="grey", ls="--", lw=0.8)
+    ax.set_yscale("log")
+    ax.set_xlabel("step")
+    ax.set_ylabel("flow-matching loss (lines: train, dots: fixed eval batch)")
+    ax.set_title(Path(run).name)
+    ax.legend(loc="upper right")
+    fig.tight_layout()
+    out = Path(run) / "loss_curves.png"
+    fig.savefig(out)
+    plt.close(fig)
+    return out
+
+
+# ---- the loop -------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class TrainResult:
+    run: Path
+    steps_done: int
+    total_steps: int
+    final_loss: dict[str, float]
+    eval_first: dict[str, float]
+    eval_last: dict[str, float]
+    checkpoint: Path | None
+
+
+def _stage_sources(cfg: TrainConfig, stage: Stage, sources: dict[Domain, list[DatasetSource]], model_cfg,
+                   kp_stats: KeypointStats, d: Dist, stage_index: int) -> BatchSource:
+    robot = clip_refs(Domain.ROBOT, [s.episodes for s in sources[Domain.ROBOT]], cfg.anchor_stride)
+    human = clip_refs(Domain.HUMAN, [s.episodes for s in sources.get(Domain.HUMAN, [])], cfg.anchor_stride)
+    ratio = cfg.ratio if stage.mode is TrainMode.MOT else (1, 0)
+    try:
+        sampler = ClipSampler(robot, human if ratio[1] else (), ratio, seed=cfg.seed * 1000 + stage_index)
+    except ValueError as exc:
+        raise BadInput(cfg.robot[0], str(exc)) from None
+    return BatchSource(sampler, sources, model_cfg.clip, invalid_keypoints(kp_stats), cfg.batch_size,
+                       with_actions=stage.mode is not TrainMode.MOT, action_dim=model_cfg.action.action_dim,
+                       rank=d.rank, world=d.world)
+
+
+def _to(batch: dict[str, torch.Tensor], device) -> dict[str, torch.Tensor]:
+    return {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+
+
+def _prepare_stage(model: SkelWAM, stage: Stage, cfg: TrainConfig, d: Dist, sharded: nn.Module | None):
+    """Freeze what the stage does not train; returns (wrapped module, optimizer, scheduler)."""
+    if stage.mode is TrainMode.ACTION:
+        model.action_expert.copy_video_projection(model.mot.video.patch_embedding)
+    model.mot.requires_grad_(stage.mode is not TrainMode.ACTION)
+    model.action_expert.requires_grad_(stage.mode is not TrainMode.MOT)
+    model.action_expert.video_patch_embedding.requires_grad_(False)
+    module = sharded if sharded is not None else wrap(Objective(model), d, cfg)
+    params = [p for p in module.parameters() if p.requires_grad]
+    optimizer = torch.optim.AdamW(params, lr=cfg.lr, betas=(0.9, 0.95), weight_decay=cfg.weight_decay)
+    scheduler = torch.optim.lr_scheduler.LambdaLR(
+        optimizer, lambda s: lr_factor(s, stage.steps, cfg.warmup))
+    return module, optimizer, scheduler
+
+
+@torch.no_grad()
+def _evaluate(module: nn.Module, batch, mode: TrainMode, cfg: TrainConfig, d: Dist) -> dict[str, float]:
+    """Losses on a fixed batch with fixed noise: a smooth measure of progress."""
+    gen = step_generator(cfg.seed, 2 ** 40, d.rank, d.device)  # not a training step
+    batch = {k: v for k, v in batch.items() if k != "domain"}
+    with _autocast(d):
+        terms = module(_to(batch, d.device), mode, gen)
+    vals = _all_mean([float(t.detach()) for t in terms], d)
+    return dict(zip(("loss", "video", "keypoint", "action"), vals))
+
+
+def _autocast(d: Dist):
+    if d.device.type == "cuda":
+        return torch.autocast("cuda", dtype=torch.bfloat16)
+    return nullcontext()
+
+
+def prepare_run(cfg: TrainConfig, d: Dist) -> dict:
+    """Check inputs, compute the shared statistics, fill the caches and write run.json (rank 0),
+    or, on --resume, check that the stored run matches the config."""
+    run = Path(cfg.out)
+    info_path = run / "run.json"
+    if d.main:
+        check_datasets(cfg)
+        if info_path.is_file() and not cfg.resume:
+            raise BadConfig(run, "out: this run folder already holds a run; pass --resume to continue it "
+                                 "or choose another --out")
+        if cfg.resume and info_path.is_file():
+            info = json.loads(info_path.read_text())
+            if info["config"] != cfg.identity_json():
+                diff = sorted(k for k in cfg.identity_json() if info["config"].get(k) != cfg.identity_json()[k])
+                raise BadConfig(info_path, f"resume: the run was started with other options ({', '.join(diff)})")
+        else:
+            if run.exists() and not run.is_dir():
+                raise BadConfig(run, "out: exists and is not a folder")
+            action_norm = ActionNorm.from_datasets(list(cfg.robot))
+            kp_stats = keypoint_stats_over(list(cfg.robot + cfg.human))
+            model_cfg = build_model_config(cfg.preset, len(action_norm.names))
+            vae, vae_id = build_vae(cfg.encoders, model_cfg.video.latent_channels)
+            _, text_id = build_text_encoder(cfg.encoders, model_cfg.video.text_dim, model_cfg.video.text_len)
+            run.mkdir(parents=True, exist_ok=True)
+            if cfg.encoders.vae == "tiny":
+                save_file(vae.state_dict(), str(run / "vae.safetensors"))
+            kp_stats.save(run / "keypoint_stats.json")
+            (run / "action_stats.json").write_text(json.dumps(action_norm.to_json(), indent=2) + "\n")
+            info = {"format": "skelwam-run", "version": 1, "config": cfg.identity_json(),
+                    "model": to_json(model_cfg), "encoders": {"vae": vae_id, "text": text_id},
+                    "keypoint_stats": kp_stats.to_json(), "action": action_norm.to_json(),
+                    "datasets": {"robot": [_describe(r) for r in cfg.robot],
+                                 "human": [_describe(h) for h in cfg.human]},
+                    "fps": DatasetReader(cfg.robot[0]).fps}
+            _atomic_text(info_path, json.dumps(info, indent=2) + "\n")
+    _barrier(d)
+    return json.loads(info_path.read_text())
+
+
+def _describe(root: Path) -> dict:
+    r = DatasetReader(root)
+    return {"path": str(Path(root).resolve()), "episodes": r.num_episodes, "fps": r.fps,
+            "robot_type": r.info.get("robot_type")}
+
+
+def train(cfg: TrainConfig) -> TrainResult:
+    """Run (or resume) training; see the module docstring."""
+    d = init_distributed()
+    torch.manual_seed(cfg.seed)
+    info = prepare_run(cfg, d)
+    run = Path(cfg.out)
+    model_cfg = model_config_from_json(info["model"])
+    kp_stats = KeypointStats.from_json(info["keypoint_stats"])
+    action_norm = ActionNorm.from_json(info["action"])
+    caches = open_caches(cfg, model_cfg, (info["encoders"]["vae"], info["encoders"]["text"]))
+    if d.main:
+        ensure_encoded(cfg, caches, model_cfg, d.device)
+    _barrier(d)
+    sources = {Domain.ROBOT: [DatasetSource(load_episodes(r, kp_stats, action_norm), caches[r]) for r in cfg.robot],
+               Domain.HUMAN: [DatasetSource(load_episodes(h, kp_stats, None), caches[h]) for h in cfg.human]}
+
+    torch.manual_seed(cfg.seed)
+    model = SkelWAM(model_cfg).to(d.device)
+    model.mot.gradient_checkpointing = cfg.gradient_checkpointing
+    stages = plan_stages(cfg)
+    total = sum(s.steps for s in stages)
+    stop = min(total, cfg.stop_after) if cfg.stop_after is not None else total
+
+    start, ckpt_state, ckpt = 0, None, latest_checkpoint(run) if cfg.resume else None
+    if cfg.resume and ckpt is None and (run / "checkpoints").exists():
+        raise BadInput(run, "resume: no complete checkpoint to resume from")
+    if ckpt is not None:
+        ckpt_state = json.loads((ckpt / "state.json").read_text())
+        start = int(ckpt_state["step"])
+        model.load_state_dict(load_file(str(ckpt / "model.safetensors")))  # before any wrapping
+    if d.main:
+        _truncate_metrics(run, start)
+
+    sharded = wrap(Objective(model), d, cfg) if uses_fsdp(cfg, d) else None
+    metrics_fh = open(run / "metrics.jsonl", "a") if d.main else None
+    last_terms: dict[str, float] = {}
+    eval_first = eval_last = {}
+    written: Path | None = None
+    try:
+        with progress_bar(cfg.quiet or not d.main) as bar:
+            task = bar.add_task("train", total=total, completed=start)
+            for index, stage in enumerate(stages):
+                end = stage.first + stage.steps
+                if end <= start or stage.first >= stop:
+                    continue
+                module, optimizer, scheduler = _prepare_stage(model, stage, cfg, d, sharded)
+                if ckpt is not None and ckpt_state["stage"] == stage.name:
+                    _restore_optimizer(module, optimizer, scheduler, ckpt, ckpt_state)
+                ckpt = None  # a checkpoint at the end of an earlier stage needs its weights only
+                source = _stage_sources(cfg, stage, sources, model_cfg, kp_stats, d, index)
+                eval_batch = source[2 ** 40]   # a fixed batch, far beyond the steps drawn
+                local0 = max(start, stage.first) - stage.first
+                if local0 == 0:
+                    ev = _evaluate(module, eval_batch, stage.mode, cfg, d)
+                    _log(metrics_fh, {"kind": "eval", "step": stage.first, "stage": stage.name, **ev})
+                    eval_first = eval_first or ev
+                module.train()
+                stage_stop = min(stage.steps, stop - stage.first)
+                for local, batch in zip(range(local0, stage_stop),
+                                        batches(source, local0, stage_stop, cfg.workers)):
+                    g = stage.first + local
+                    t0 = time.perf_counter()
+                    domain = batch.pop("domain")
+                    with _autocast(d):
+                        terms = module(_to(batch, d.device), stage.mode, step_generator(cfg.seed, g, d.rank, d.device))
+                    terms[0].backward()
+                    params = [p for p in module.parameters() if p.requires_grad]
+                    grad_norm = float(torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip))
+                    lr = optimizer.param_groups[0]["lr"]
+                    optimizer.step()
+                    scheduler.step()
+                    optimizer.zero_grad(set_to_none=True)
+                    vals = _all_mean([float(t.detach()) for t in terms], d)
+                    counts = _all_mean([float((domain == 0).sum()), float((domain == 1).sum())], d)
+                    last_terms = dict(zip(("loss", "video", "keypoint", "action"), vals))
+                    _log(metrics_fh, {"kind": "train", "step": g + 1, "stage": stage.name, "lr": lr, **last_terms,
+                                      "grad_norm": grad_norm, "robot_clips": round(counts[0] * d.world),
+                                      "human_clips": round(counts[1] * d.world),
+                                      "stage_start": local == 0 and index > 0,
+                                      "wall_s": round(time.perf_counter() - t0, 5)})
+                    bar.update(task, advance=1, description=f"{stage.name} loss {vals[0]:.4f}")
+                    done = g + 1
+                    if done % cfg.checkpoint_every == 0 or done == stop or local + 1 == stage.steps:
+                        ev = _evaluate(module, eval_batch, stage.mode, cfg, d)
+                        _log(metrics_fh, {"kind": "eval", "step": done, "stage": stage.name, **ev})
+                        eval_last = ev
+                        state = {"step": done, "stage": stage.name, "stage_step": local + 1,
+                                 "scheduler": scheduler.state_dict(),
+                                 "sampler": {"seed": source.sampler.seed, "ratio": list(source.sampler.ratio),
+                                             "draws": (local + 1) * cfg.batch_size * d.world},
+                                 "eval": ev, "world_size": d.world}
+                        written = write_checkpoint(run, done, module, optimizer, state, d) or written
+                        if d.main:
+                            metrics_fh.flush()
+                            plot_losses(run)
+        if d.main and stop == total:
+            final = latest_checkpoint(run)
+            if final is not None and json.loads((final / "state.json").read_text())["step"] == total:
+                shutil.copyfile(final / "model.safetensors", run / "model.safetensors")
+    finally:
+        if metrics_fh is not None:
+            metrics_fh.close()
+    if d.main and (run / "metrics.jsonl").is_file():
+        plot_losses(run)
+    rows = read_metrics(run) if d.main else []
+    evals = [r for r in rows if r["kind"] == "eval"]
+    strip = lambda r: {k: r[k] for k in ("loss", "video", "keypoint", "action")}  # noqa: E731
+    return TrainResult(run, stop, total, last_terms, strip(evals[0]) if evals else eval_first,
+                       strip(evals[-1]) if evals else eval_last, written or latest_checkpoint(run))
+
+
+def _restore_optimizer(module, optimizer, scheduler, ckpt: Path, state: dict) -> None:
+    from torch.distributed.checkpoint.state_dict import StateDictOptions, set_optimizer_state_dict
+    set_optimizer_state_dict(module, optimizer, load_optimizer(ckpt / "optimizer.safetensors"),
+                             options=StateDictOptions(full_state_dict=True))
+    scheduler.load_state_dict(state["scheduler"])
+
+
+def _truncate_metrics(run: Path, step: int) -> None:
+    """Drop log lines after ``step`` (a resumed run continues the log exactly)."""
+    path = run / "metrics.jsonl"
+    if path.is_file():
+        keep = [line for line in path.read_text().splitlines()
+                if step > 0 and line.strip() and json.loads(line)["step"] <= step]
+        _atomic_text(path, "".join(k + "\n" for k in keep))
+
+
+def _log(fh, row: dict) -> None:
+    if fh is not None:
+        fh.write(json.dumps(row) + "\n")
