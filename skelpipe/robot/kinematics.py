@@ -1,0 +1,172 @@
+"""Batched forward kinematics with pytorch-kinematics, and URDF facts the config is checked against.
+
+pytorch-kinematics ignores ``<mimic>``: coupled joints are expanded here before FK
+(``q = multiplier * q_source + offset``). Its bundled URDF parser rejects old ``<transmission>``
+tags and prints notes about unknown tags: transmissions are stripped, notes silenced.
+All transforms are float64 ``T_a_b`` matrices (see ``skelpipe.camera``), metres.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+import torch
+
+from ..errors import BadInput
+from .embodiment import Coupling, Embodiment
+
+
+@dataclass(frozen=True)
+class UrdfFacts:
+    """What the config validation needs from a URDF: links, movable joints, mimic couplings, root."""
+
+    path: Path
+    root_link: str
+    links: frozenset[str]
+    movable_joints: tuple[str, ...]
+    mimic: tuple[Coupling, ...]
+    xml: bytes
+
+
+@lru_cache(maxsize=64)
+def urdf_facts(path: Path) -> UrdfFacts:
+    """Parse a URDF file (transmissions stripped). Raises BadInput if it is not a URDF."""
+    try:
+        root = ET.fromstring(Path(path).read_bytes())
+    except (ET.ParseError, OSError) as exc:
+        raise BadInput(path, f"not a readable URDF ({exc})") from None
+    if root.tag != "robot":
+        raise BadInput(path, "not a URDF (top element is not <robot>)")
+    for t in root.findall("transmission"):
+        root.remove(t)
+    links = frozenset(l.get("name") for l in root.findall("link"))
+    children = {j.find("child").get("link") for j in root.findall("joint") if j.find("child") is not None}
+    roots = sorted(links - children)
+    if len(roots) != 1:
+        raise BadInput(path, f"URDF must have exactly one root link, found {roots}")
+    movable, mimic = [], []
+    for j in root.findall("joint"):
+        if j.get("type") in ("revolute", "continuous", "prismatic"):
+            movable.append(j.get("name"))
+            m = j.find("mimic")
+            if m is not None:
+                mimic.append(Coupling(j.get("name"), m.get("joint"), float(m.get("multiplier", 1.0)),
+                                      float(m.get("offset", 0.0))))
+    return UrdfFacts(Path(path), roots[0], links, tuple(movable), tuple(mimic), ET.tostring(root))
+
+
+def _quiet_parser() -> None:
+    from pytorch_kinematics.urdf_parser_py.xml_reflection import core
+
+    core.on_error = lambda *a, **k: None
+
+
+class KinematicChain:
+    """One URDF as a batched FK function for a fixed set of links, relative to ``root_link``.
+
+    joint_names: the order of the ``q`` columns (all movable URDF joints, pk order).
+    """
+
+    def __init__(self, urdf: Path, links: Sequence[str], root_link: str = ""):
+        import pytorch_kinematics as pk
+
+        _quiet_parser()
+        self.facts = urdf_facts(Path(urdf))
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+            self.chain = pk.build_chain_from_urdf(self.facts.xml).to(dtype=torch.float64)
+        self.joint_names: list[str] = list(self.chain.get_joint_parameter_names())
+        self.root_link = root_link or self.facts.root_link
+        self.links = list(dict.fromkeys(list(links) + [self.root_link]))
+        missing = [l for l in self.links if l not in self.facts.links]
+        if missing:
+            raise BadInput(urdf, f"URDF has no link {missing[0]!r}")
+        self._frame_indices = self.chain.get_frame_indices(*self.links)
+
+    def forward(self, q: np.ndarray) -> dict[str, np.ndarray]:
+        """q: (B, n_joints) radians in ``joint_names`` order -> link -> (B, 4, 4) ``T_root_link``."""
+        q = np.asarray(q, dtype=np.float64)
+        if q.ndim != 2 or q.shape[1] != len(self.joint_names):
+            raise ValueError(f"expected (B, {len(self.joint_names)}) joints, got {q.shape}")
+        if len(q) == 0:
+            return {l: np.zeros((0, 4, 4)) for l in self.links}
+        with torch.no_grad():
+            out = self.chain.forward_kinematics(torch.from_numpy(q), frame_indices=self._frame_indices)
+        mats = {name: tf.get_matrix().numpy() for name, tf in out.items()}
+        mats = {l: np.broadcast_to(mats[l], (len(q), 4, 4)) for l in self.links}
+        if self.root_link != self.facts.root_link:
+            inv_root = np.linalg.inv(mats[self.root_link])
+            mats = {l: inv_root @ m for l, m in mats.items()}
+        return mats
+
+
+def expand_couplings(q_actuated: np.ndarray, actuated: Sequence[str], all_joints: Sequence[str],
+                     couplings: Sequence[Coupling]) -> np.ndarray:
+    """(B, len(actuated)) -> (B, len(all_joints)): actuated values copied, coupled joints filled as
+    ``multiplier * q[source] + offset``. Joints neither actuated nor coupled get NaN."""
+    q_actuated = np.asarray(q_actuated, dtype=np.float64)
+    out = np.full((q_actuated.shape[0], len(all_joints)), np.nan)
+    col = {n: i for i, n in enumerate(all_joints)}
+    for i, n in enumerate(actuated):
+        out[:, col[n]] = q_actuated[:, i]
+    pending = [c for c in couplings if c.joint in col and c.joint not in actuated]
+    for _ in range(len(pending) + 1):  # chains of mimics resolve in a few sweeps
+        for c in pending:
+            out[:, col[c.joint]] = c.multiplier * out[:, col[c.source]] + c.offset
+    return out
+
+
+def hand_couplings(facts: UrdfFacts, extra: Sequence[Coupling]) -> list[Coupling]:
+    """URDF mimic couplings, overridden/extended by the config's ``coupled`` entries."""
+    by_joint = {c.joint: c for c in facts.mimic}
+    by_joint.update({c.joint: c for c in extra})
+    return list(by_joint.values())
+
+
+def validate_embodiment_urdfs(emb: Embodiment, fail: Callable[[str, str], Exception]) -> None:
+    """Check every joint and link the config names against its URDF; raise ``fail(key, problem)``."""
+    for side, arm in emb.arms.items():
+        facts = urdf_facts(arm.urdf)
+        for i, j in enumerate(arm.joint_names):
+            if j not in facts.movable_joints:
+                raise fail(f"arms.{side}.joint_names[{i}]", f"{j!r} is not a movable joint of {arm.urdf.name}")
+        missing = [j for j in facts.movable_joints if j not in arm.joint_names]
+        if missing:
+            raise fail(f"arms.{side}.joint_names", f"{arm.urdf.name} joint {missing[0]!r} is not listed")
+        for key, link in (("flange_link", arm.flange_link), ("root_link", arm.root_link)):
+            if link and link not in facts.links:
+                raise fail(f"arms.{side}.{key}", f"{arm.urdf.name} has no link {link!r}")
+    for side, hand in emb.hands.items():
+        facts = urdf_facts(hand.urdf)
+        if hand.root_link not in facts.links:
+            raise fail(f"hands.{side}.root_link", f"{hand.urdf.name} has no link {hand.root_link!r}")
+        couplings = hand_couplings(facts, hand.couplings)
+        coupled = {c.joint for c in couplings}
+        for i, j in enumerate(hand.joint_names):
+            if j not in facts.movable_joints:
+                raise fail(f"hands.{side}.joint_names[{i}]", f"{j!r} is not a movable joint of {hand.urdf.name}")
+            if j in coupled:
+                raise fail(f"hands.{side}.joint_names[{i}]", f"{j!r} is a coupled (mimic) joint; list its source")
+        for c in couplings:
+            if c.source not in facts.movable_joints:
+                raise fail(f"hands.{side}.coupled.{c.joint}", f"source {c.source!r} is not a joint")
+        uncovered = [j for j in facts.movable_joints if j not in hand.joint_names and j not in coupled]
+        if uncovered:
+            raise fail(f"hands.{side}.joint_names", f"{hand.urdf.name} joint {uncovered[0]!r} is neither listed nor coupled")
+        from ..skeleton import KEYPOINT_NAMES
+
+        for name, src in zip(KEYPOINT_NAMES, hand.keypoints):
+            for link in (src.link, src.link_b):
+                if link and link not in facts.links:
+                    raise fail(f"hands.{side}.keypoints.{name}", f"{hand.urdf.name} has no link {link!r}")
+        ee = emb.actions.ee_frame
+        if ee not in ("hand_root", "flange") and ee not in facts.links:
+            raise fail("actions.ee_frame", f"{hand.urdf.name} has no link {ee!r}")
+    if emb.actions.ee_frame not in ("hand_root", "flange") and not emb.hands:
+        raise fail("actions.ee_frame", "a hand link needs hands")

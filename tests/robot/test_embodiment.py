@@ -1,0 +1,84 @@
+"""Embodiment configs: the bundled ones load with the expected dimensions; errors name the key."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from skelpipe.errors import BadConfig
+from skelpipe.robot.actions import action_names
+from skelpipe.robot.embodiment import bundled_names, load_embodiment
+from skelpipe.robot.rig import RigModel
+
+from robot_helpers import SHARED_DATA
+
+
+@pytest.fixture
+def urdf_path(monkeypatch):
+    if not (SHARED_DATA / "urdf").is_dir():
+        pytest.skip("../shared/data is not present")
+    monkeypatch.setenv("SKELPIPE_URDF_PATH", str(SHARED_DATA / "urdf"))
+
+
+@pytest.mark.parametrize("name,state,action,quality", [
+    ("fr3_xhand", 2 * (7 + 12), 42, (16, 5, 0)),
+    ("fr3_inspire", 2 * (7 + 6), 38, (17, 4, 0)),
+    ("fr3_allegro", 2 * (7 + 16), 2 * (9 + 16), (17, 0, 4)),
+    ("fr3_shadow", 2 * (7 + 24), 2 * (9 + 24), (21, 0, 0)),
+])
+def test_bundled_configs(urdf_path, name, state, action, quality):
+    assert name in bundled_names()
+    emb = load_embodiment(name)
+    rig = RigModel(emb)
+    assert len(emb.state_names()) == state
+    assert len(action_names(emb, rig.hand_joint_names)) == action
+    q = emb.hands["left"].quality()
+    assert (q.count("physical"), q.count("interpolated"), q.count("missing")) == quality
+    pose = rig.forward(np.zeros((2, state)))
+    missing = np.isnan(pose.keypoints_base[0, 1, :, 0])
+    assert missing.sum() == quality[2]  # missing points stay NaN, never invented
+    if name == "fr3_allegro":
+        assert missing[17:].all()
+
+
+def test_inspire_coupled_joints_are_expanded(urdf_path):
+    emb = load_embodiment("fr3_inspire")
+    rig = RigModel(emb)
+    q = np.zeros((1, 26))
+    q[0, 7 + 2] = 1.0  # left index_proximal_joint
+    pose = rig.forward(q)
+    names = rig.hand_joint_names["left"]
+    q_all = pose.hand_joints_all["left"][0]
+    # URDF mimic: index_intermediate = 1.06399 * index_proximal - 0.04545
+    assert np.isclose(q_all[names.index("index_intermediate_joint")], 1.06399 - 0.04545)
+
+
+def test_typo_and_structure_errors(tmp_path):
+    base = (load_embodiment("fr3_xhand").path).read_text()
+    cases = {
+        "arms.right.flange_lnk": ("flange_link: fr3_link8\n    joint_names", "flange_lnk: fr3_link8\n    joint_names", 1),
+        "camera.resize.mode": ("camera:\n", "camera:\n  resize: {width: 100, height: 100, mode: squash}\n", 1),
+        "sync.clock": ("clock: auto", "clock: gps", 1),
+        "hands.left.keypoints.wrist": ("      wrist: left_hand_link\n", "", 1),
+    }
+    for key, (old, new, count) in cases.items():
+        p = tmp_path / f"{key}.yaml"
+        text = base.replace(old, new, count)
+        assert text != base
+        p.write_text(text.replace("urdf/", str(load_embodiment("fr3_xhand").path.parent / "urdf") + "/"))
+        with pytest.raises(BadConfig) as info:
+            load_embodiment(p)
+        assert key in info.value.one_line(), (key, info.value.one_line())
+
+
+def test_missing_urdf_file_names_the_key(monkeypatch):
+    monkeypatch.delenv("SKELPIPE_URDF_PATH", raising=False)
+    with pytest.raises(BadConfig, match=r"hands\.left\.urdf: file not found"):
+        load_embodiment("fr3_inspire")
+
+
+def test_coupled_joint_listed_as_actuated_is_rejected(urdf_path):
+    with pytest.raises(BadConfig, match=r"hands\.left\.joint_names\[2\].*coupled"):
+        load_embodiment("fr3_inspire", {"hands.left.joint_names": [
+            "thumb_proximal_yaw_joint", "thumb_proximal_pitch_joint", "index_intermediate_joint",
+            "index_proximal_joint", "middle_proximal_joint", "ring_proximal_joint", "pinky_proximal_joint"]})
