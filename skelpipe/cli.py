@@ -90,6 +90,33 @@ def view_cmd(dataset: Annotated[Path, typer.Argument(help="Dataset folder.")],
         typer.echo(str(path))
 
 
+@app.command("ingest-robot")
+@user_errors
+def ingest_robot_cmd(
+        bags: Annotated[list[Path], typer.Argument(help="Recordings, one episode each: rosbag2 folders (mcap or sqlite3 storage), .mcap files (ROS 2 CDR or JSON), ROS 1 .bag files.")],
+        embodiment: Annotated[str, typer.Option("--embodiment", "-e", help="Bundled config (fr3_xhand, fr3_inspire, fr3_allegro, fr3_shadow) or a YAML path (docs/embodiment.md).")],
+        out: Annotated[Path, typer.Option("--out", "-o", help="Dataset folder: created, or appended to when its schema matches.")],
+        task: Annotated[str, typer.Option("--task", help="Language instruction stored with every episode.")] = "",
+        set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override a config key, KEY=VALUE (dotted key, YAML value; units as in the config); repeatable, e.g. --set hands.right.urdf=/opt/xhand_right.urdf.")] = None,
+        fps: Annotated[Optional[int], typer.Option("--fps", min=1, help="Dataset frame rate in frames/s (default: the camera's nominal rate, rounded).")] = None,
+        codec: Annotated[str, typer.Option("--codec", help="Video codec of the dataset: h264 (default; plays in Rerun) or av1.")] = "h264",
+        shard: Annotated[Optional[str], typer.Option("--shard", help="I/N: process recordings I, I+N, ... of a shared dataset, without packing (see docs/scaling.md).")] = None,
+        workers: Workers = None, quiet: Quiet = False) -> None:
+    """Robot recordings -> 2.5-D hand keypoints (FK + camera projection), actions, state and RGB video, one episode per recording."""
+    from .parallel import parse_shard
+    from .stages.ingest_robot import IngestRobotConfig, run
+    from .video import VideoSettings
+
+    video = VideoSettings.av1() if codec == "av1" else VideoSettings() if codec == "h264" else None
+    if video is None:
+        from .errors import BadConfig
+
+        raise BadConfig(None, f"--codec must be h264 or av1, got {codec!r}")
+    run(IngestRobotConfig(bags=tuple(bags), embodiment=embodiment, out=out, task=task,
+                          overrides=tuple(set_ or ()), fps=fps, workers=workers, quiet=quiet,
+                          video=video, shard=parse_shard(shard)))
+
+
 @app.command("lift-human")
 @user_errors
 def lift_human_cmd(

@@ -177,7 +177,7 @@ def _check_data(root: Path, info: dict[str, Any], episodes: list[dict], tasks: l
             if f["shape"] != [1]:
                 if not (pa.types.is_fixed_size_list(typ) and typ.list_size == f["shape"][0]):
                     errors.append(f"{path.relative_to(root)}: column {name} must be fixed_size_list[{f['shape'][0]}], is {typ}")
-            elif str(typ) not in (f["dtype"], {"float32": "float"}.get(f["dtype"], "")):
+            elif str(typ) not in (f["dtype"], {"float32": "float", "float64": "double"}.get(f["dtype"], "")):
                 errors.append(f"{path.relative_to(root)}: column {name} has type {typ}, expected {f['dtype']}")
         if pf.metadata.num_row_groups != len(eps):
             errors.append(f"{path.relative_to(root)}: {pf.metadata.num_row_groups} row groups for {len(eps)} episodes "

@@ -56,7 +56,10 @@ def write_json(path: Path, obj: Any) -> None:
 
 
 def vector_schema(features: Iterable[Feature]) -> pa.Schema:
-    return pa.schema([(f.key, pa.list_(_PA_TYPES[f.dtype], f.shape[0])) for f in features])
+    """Arrow schema of vector features: fixed-size lists, or plain scalars for shape (1,)
+    (as LeRobot / HF datasets store them)."""
+    return pa.schema([(f.key, _PA_TYPES[f.dtype] if f.shape == (1,) else pa.list_(_PA_TYPES[f.dtype], f.shape[0]))
+                      for f in features])
 
 
 class Dataset:
@@ -312,8 +315,8 @@ class EpisodeWriter:
             return
         arrays = []
         for f in self._features:
-            flat = np.concatenate(self._buffer[f.key])
-            arrays.append(pa.FixedSizeListArray.from_arrays(pa.array(flat, _PA_TYPES[f.dtype]), f.shape[0]))
+            flat = pa.array(np.concatenate(self._buffer[f.key]), _PA_TYPES[f.dtype])
+            arrays.append(flat if f.shape == (1,) else pa.FixedSizeListArray.from_arrays(flat, f.shape[0]))
             self._buffer[f.key] = []
         self._pq.write_table(pa.Table.from_arrays(arrays, schema=self._schema))
         if self._kp_points:

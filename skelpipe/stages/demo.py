@@ -1,4 +1,11 @@
-"""``skelpipe demo``: the whole pipeline end-to-end on bundled fixtures, in a few minutes on CPU."""
+"""``skelpipe demo``: the whole pipeline end-to-end on bundled fixtures, in a few minutes on CPU.
+
+1. generate a 3 s bimanual FR3 + XHand ROS 2 MCAP and ingest it (``ingest-robot``);
+2. lift the bundled human clip with MediaPipe (``lift-human``);
+3. draw skeleton overlays on both (``render-overlay``);
+4. validate both datasets and save one Rerun recording each;
+5. cotrain the tiny model for a few steps and predict once (``train``, ``predict``).
+"""
 
 from __future__ import annotations
 
@@ -13,9 +20,12 @@ from ..viz import view
 
 @dataclass(frozen=True)
 class DemoConfig:
+    """out: folder for everything the demo makes. workers: processes per stage (None: cores)."""
+
     out: Path
     workers: int | None = None
     quiet: bool = False
+    train_steps: int = 20
 
 
 def _check(root: Path) -> None:
@@ -25,23 +35,35 @@ def _check(root: Path) -> None:
 
 
 def run(cfg: DemoConfig) -> dict[str, Path]:
-    """Write the demo datasets under ``cfg.out``, validate them and save one .rrd per dataset."""
-    from ..dataset.synthetic import SyntheticEpisode, write_synthetic
+    """Make the demo datasets and run under ``cfg.out``; returns name -> path."""
+    from .ingest_robot import IngestRobotConfig, make_demo_bag
+    from .ingest_robot import run as ingest_robot
+    from .lift_human import lift_demo
+    from .render_overlay import RenderOverlayConfig
+    from .render_overlay import run as render_overlay
+    from .train import demo as train_demo
 
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    made: dict[str, Path] = {}
-    root = out / "synthetic"
-    write_synthetic(root, [SyntheticEpisode(30, 0), SyntheticEpisode(24, 1, "clap")],
-                    workers=cfg.workers or 1, quiet=cfg.quiet)
-    _check(root)
-    made["synthetic"] = root
-    from .lift_human import lift_demo
-
-    lift_demo(out / "human", quiet=cfg.quiet)
-    made["human"] = out / "human"
-    _check(made["human"])
+    robot, human = out / "robot", out / "human"
+    echo("[bold]1/5[/bold] ingest-robot: generated FR3 + XHand bag -> robot dataset", cfg.quiet)
+    bag = make_demo_bag(out / "bags" / "demo_fr3_xhand")
+    ingest_robot(IngestRobotConfig(bags=(bag,), embodiment="fr3_xhand", out=robot, task="wave both hands",
+                                   workers=cfg.workers, quiet=cfg.quiet))
+    echo("[bold]2/5[/bold] lift-human: bundled clip -> human dataset", cfg.quiet)
+    lift_demo(human, quiet=cfg.quiet)
+    echo("[bold]3/5[/bold] render-overlay on both datasets", cfg.quiet)
+    for root in (robot, human):
+        render_overlay(RenderOverlayConfig(root, workers=cfg.workers, quiet=cfg.quiet))
+    echo("[bold]4/5[/bold] validate and write Rerun recordings", cfg.quiet)
+    made = {"robot": robot, "human": human}
     for name, root in made.items():
+        _check(root)
         view(root, 0, out / f"{name}.rrd")
-        echo(f"[green]{name}[/green]: {root} (valid; open with `skelpipe view {root}`)", cfg.quiet)
+    echo("[bold]5/5[/bold] train (tiny preset, cotrain) and predict", cfg.quiet)
+    made["run"] = out / "run"
+    train_demo(robot, human, made["run"], steps=cfg.train_steps, quiet=cfg.quiet)
+    for name, root in made.items():
+        echo(f"[green]{name}[/green]: {root}", cfg.quiet)
+    echo(f"open with: skelpipe view {robot}   (or: rerun {out}/robot.rrd)", cfg.quiet)
     return made

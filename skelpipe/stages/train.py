@@ -6,6 +6,7 @@ The loop lives in :mod:`skelwam_model.train`; this stage adds the status lines a
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from skelwam_model.cache import EncoderSpec
@@ -18,12 +19,18 @@ __all__ = ["TrainConfig", "TrainResult", "TrainingMode", "Parallel", "EncoderSpe
 
 
 def run(cfg: TrainConfig) -> TrainResult:
-    """Train (or resume) and report where the run went."""
+    """Train (or resume) and report, per stage, the fixed-batch eval loss at its first and last check."""
     result = train(cfg)
-    if result.total_steps and result.eval_last:
-        first, last = result.eval_first.get("loss", float("nan")), result.eval_last.get("loss", float("nan"))
-        echo(f"{result.run}: {result.steps_done}/{result.total_steps} steps, eval loss {first:.4f} -> {last:.4f}; "
-             f"curves in {result.run / 'loss_curves.png'}", cfg.quiet)
+    evals: dict[str, list[float]] = {}
+    metrics = result.run / "metrics.jsonl"
+    if metrics.is_file():
+        for line in metrics.read_text().splitlines():
+            row = json.loads(line)
+            if row.get("kind") == "eval":
+                evals.setdefault(row["stage"], []).append(row["loss"])
+    stages = ", ".join(f"{stage} {v[0]:.4f} -> {v[-1]:.4f}" for stage, v in evals.items())
+    echo(f"{result.run}: {result.steps_done}/{result.total_steps} steps; eval loss {stages or 'n/a'}; "
+         f"curves in {result.run / 'loss_curves.png'}", cfg.quiet)
     return result
 
 
