@@ -22,9 +22,9 @@ def progress_bar(quiet: bool = False) -> Iterator[Progress]:
 def echo(message: str, quiet: bool = False) -> None:
     """A line of status on stderr (suppressed by ``quiet``)."""
     if not quiet:
-        Console(file=sys.stderr).print(message, highlight=False)
+        Console(file=sys.stderr, soft_wrap=True).print(message, highlight=False)
 
 
 def warn(message: str) -> None:
     """A warning on stderr, always shown."""
-    Console(file=sys.stderr).print(f"[yellow]warning:[/yellow] {message}", highlight=False)
+    Console(file=sys.stderr, soft_wrap=True).print(f"[yellow]warning:[/yellow] {message}", highlight=False)

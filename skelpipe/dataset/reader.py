@@ -15,6 +15,7 @@ from ..camera import Intrinsics
 from ..errors import BadDataset
 from ..keypoints import KEYPOINTS_FEATURE, from_flat
 from ..video import iter_frames
+from .schema import SCHEMA_VERSION, WORK_DIR
 
 
 class DatasetReader:
@@ -22,6 +23,14 @@ class DatasetReader:
 
     def __init__(self, root: str | Path):
         self.root = Path(root)
+        if not self.root.exists():
+            raise BadDataset(self.root, "dataset folder not found")
+        desc = self.root / WORK_DIR / "dataset.json"
+        if desc.is_file():
+            version = json.loads(desc.read_text()).get("schema_version")
+            if version != SCHEMA_VERSION:
+                raise BadDataset(self.root, f"dataset schema version {version!r}; "
+                                            f"this skelpipe reads version {SCHEMA_VERSION}")
         info = self.root / "meta" / "info.json"
         if not info.is_file():
             raise BadDataset(self.root, "has no meta/info.json (not packed, or not a dataset)")

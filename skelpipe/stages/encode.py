@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import BadConfig, BadDataset
+from ..dataset import OVERLAY_FEATURE, DatasetReader
 from ..progress import echo, progress_bar
 
 
@@ -47,9 +48,9 @@ def run(cfg: EncodeConfig) -> list:
         raise BadConfig(None, f"preset: one of {', '.join(PRESETS)}, got {cfg.preset!r}")
     if cfg.anchor_stride < 1:
         raise BadConfig(None, "anchor-stride: must be >= 1")
-    for d in cfg.datasets:
-        if not Path(d).is_dir():
-            raise BadDataset(d, "dataset folder not found")
+    for d in cfg.datasets:  # fail before any work: missing, foreign, other version, no overlay
+        if OVERLAY_FEATURE not in DatasetReader(d).video_keys:
+            raise BadDataset(d, f"has no video {OVERLAY_FEATURE!r}; run `skelpipe render-overlay {d}` first")
     model_cfg = SkelWAMConfig.preset(cfg.preset)
     spec = EncoderSpec(cfg.vae, 0, cfg.text_embeddings, cfg.latent_dtype)
     device = cfg.device or ("cuda" if torch.cuda.is_available() else "cpu")

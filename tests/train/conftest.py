@@ -13,7 +13,6 @@ from pathlib import Path
 import pytest
 import torch
 
-from skelpipe.errors import MissingDependency
 
 torch.set_num_threads(1)  # the test machine is shared: one thread avoids oversubscription
 
@@ -39,22 +38,16 @@ def cotrain_config(robot: Path, human: Path, out: Path, **kw):
 
 
 @pytest.fixture(scope="session")
-def datasets(tmp_path_factory) -> dict[str, Path]:
-    from skelpipe.stages.ingest_robot import IngestRobotConfig, make_demo_bag
-    from skelpipe.stages.ingest_robot import run as ingest
-    from skelpipe.stages.lift_human import lift_demo
+def datasets(_stage_datasets, tmp_path_factory) -> dict[str, Path]:
+    """Copies of the session's stage-made datasets with 128 x 128 overlays."""
+    import shutil
+
     from skelpipe.stages.render_overlay import RenderOverlayConfig
     from skelpipe.stages.render_overlay import run as render
 
     root = tmp_path_factory.mktemp("train_data")
-    bag = make_demo_bag(root / "bag", duration_s=3.0)
-    ingest(IngestRobotConfig(bags=(bag,), embodiment="fr3_xhand", out=root / "robot", task="stack cups",
-                             quiet=True))
-    try:
-        lift_demo(root / "human", quiet=True)
-    except MissingDependency as exc:
-        pytest.skip(f"human lift needs the hands extra: {exc}")
     for name in ("robot", "human"):
+        shutil.copytree(_stage_datasets[name], root / name, symlinks=True)
         render(RenderOverlayConfig(root / name, width=128, height=128, quiet=True))
     return {"robot": root / "robot", "human": root / "human"}
 
