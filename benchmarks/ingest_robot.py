@@ -122,7 +122,7 @@ def table(rows: list[dict], size: tuple[int, int]) -> str:
         "|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
-        ing, flo, fred = r["ingest"], r["floor"], r["floor_reduced"]
+        ing, flo = r["ingest"], r["floor"]
         t = ing["timings_s"]
         total = ing["wall_s"]
         fps = {k: r[k]["frames"] / r[k]["wall_s"] for k in ("ingest", "floor", "floor_reduced")}

@@ -129,7 +129,7 @@ def gpu_smoke() -> dict | None:
 
 
 def render(cpu: list[dict], meta: list[dict], gpu: dict | None, threads: int) -> str:
-    lines = [f"### Model step (`benchmarks/model_step.py`)", "",
+    lines = ["### Model step (`benchmarks/model_step.py`)", "",
              f"Run {dt.datetime.now(dt.timezone.utc):%Y-%m-%d %H:%M} UTC; torch {torch.__version__}; "
              f"{platform.machine()}, {os.cpu_count()} CPUs visible, {threads} torch threads (shared machine: "
              "CPU times are indicative).", "",

@@ -36,7 +36,7 @@ from .cache import EncoderSpec, build_text_encoder, build_vae, resize_frame, sta
 from .data import (ActionNorm, EpisodeData, action_indices, build_clip, clip_frame_indices, episode_task,
                    invalid_keypoints)
 from .sampler import Observation, Steps, sample
-from .train import load_model
+from .checkpoints import load_model
 from .vae import TinyVideoVAE, frames_to_tensor, tensor_to_frames
 
 

@@ -10,7 +10,7 @@ autocast on CUDA. Steps are numbered globally across stages (1-based in the logs
 flow noise comes from a generator seeded by (seed, step, rank) and every batch is a pure
 function of the step, so resuming from a checkpoint reproduces the uninterrupted run exactly.
 
-Run folder::
+Run folder (files: :mod:`.checkpoints`, :mod:`.metrics`; processes: :mod:`.distributed`)::
 
     run.json                 config, model config, datasets, encoder identities, stats
     keypoint_stats.json      shared u, v, d normalisation (all training datasets)
@@ -28,10 +28,8 @@ import dataclasses
 import enum
 import json
 import math
-import os
 import shutil
 import time
-import uuid
 from contextlib import nullcontext
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -39,11 +37,11 @@ from typing import Any
 
 import numpy as np
 import torch
-from safetensors import safe_open
 from safetensors.torch import load_file, save_file
 from torch import nn
 
 from skelpipe.dataset.reader import DatasetReader
+from skelpipe.dataset.work import atomic_write_text as atomic_text
 from skelpipe.dataset.schema import OVERLAY_FEATURE
 from skelpipe.errors import BadConfig, BadDataset, BadInput
 from skelpipe.keypoints import KeypointStats
@@ -51,10 +49,12 @@ from skelpipe.progress import progress_bar
 
 from .cache import (DatasetCache, EncodeReport, EncoderSpec, build_text_encoder, build_vae, cache_dir_for,
                     encode_datasets)
-from .config import (ActionExpertConfig, ClipConfig, FlowConfig, KeypointExpertConfig, SkelWAMConfig,
-                     VideoExpertConfig, VideoTimeAnchor)
+from .config import SkelWAMConfig
 from .data import (ActionNorm, BatchSource, ClipSampler, DatasetSource, Domain, batches, clip_refs,
                    invalid_keypoints, load_episodes)
+from .checkpoints import latest_checkpoint, load_optimizer, model_config_from_json, write_checkpoint
+from .distributed import Dist, all_mean, barrier, init_distributed
+from .metrics import log_row, plot_losses, read_metrics, truncate_metrics
 from .model import SkelWAM, TrainMode
 
 PRESETS = ("tiny", "small", "paper_real", "paper_sim")
@@ -156,18 +156,6 @@ def to_json(x: Any) -> Any:
     return x
 
 
-def _tuples(obj: dict) -> dict:
-    return {k: tuple(v) if isinstance(v, list) else v for k, v in obj.items()}
-
-
-def model_config_from_json(obj: dict) -> SkelWAMConfig:
-    action = _tuples(obj["action"])
-    action["video_time_anchor"] = VideoTimeAnchor(action["video_time_anchor"])
-    return SkelWAMConfig(clip=ClipConfig(**_tuples(obj["clip"])), video=VideoExpertConfig(**_tuples(obj["video"])),
-                         keypoint=KeypointExpertConfig(**_tuples(obj["keypoint"])),
-                         action=ActionExpertConfig(**action), flow=FlowConfig(**_tuples(obj["flow"])))
-
-
 # ---- stages, schedule ---------------------------------------------------------------------
 
 @dataclass(frozen=True)
@@ -203,46 +191,6 @@ def step_generator(seed: int, step: int, rank: int, device) -> torch.Generator:
 
 # ---- distributed --------------------------------------------------------------------------
 
-@dataclass(frozen=True)
-class Dist:
-    rank: int = 0
-    world: int = 1
-    device: torch.device = torch.device("cpu")
-
-    @property
-    def main(self) -> bool:
-        return self.rank == 0
-
-
-def init_distributed() -> Dist:
-    """One CPU process by default; under torchrun, one process per GPU (NCCL) or CPU (gloo)."""
-    world = int(os.environ.get("WORLD_SIZE", "1"))
-    cuda = torch.cuda.is_available()
-    if world > 1:
-        import torch.distributed as dist
-        if not dist.is_initialized():
-            dist.init_process_group("nccl" if cuda else "gloo")
-        local = int(os.environ.get("LOCAL_RANK", "0"))
-        if cuda:
-            torch.cuda.set_device(local)
-        return Dist(dist.get_rank(), world, torch.device(f"cuda:{local}" if cuda else "cpu"))
-    return Dist(0, 1, torch.device("cuda" if cuda else "cpu"))
-
-
-def _barrier(d: Dist) -> None:
-    if d.world > 1:
-        import torch.distributed as dist
-        dist.barrier()
-
-
-def _all_mean(values: list[float], d: Dist) -> list[float]:
-    if d.world == 1:
-        return values
-    import torch.distributed as dist
-    t = torch.tensor(values, dtype=torch.float64, device=d.device)
-    dist.all_reduce(t)
-    return (t / d.world).tolist()
-
 
 class Objective(nn.Module):
     """The module DDP / FSDP wrap: forward = the losses of one batch (total, video, kp, action)."""
@@ -255,6 +203,8 @@ class Objective(nn.Module):
         t = self.model.losses(batch, mode, generator)
         return t.total, t.video, t.keypoint, t.action
 
+
+# ---- preparing a run ------------------------------------------------------------------------
 
 def uses_fsdp(cfg: TrainConfig, d: Dist) -> bool:
     return d.world > 1 and (cfg.parallel is Parallel.FSDP or
@@ -272,8 +222,6 @@ def wrap(objective: Objective, d: Dist, cfg: TrainConfig) -> nn.Module:
     from torch.nn.parallel import DistributedDataParallel
     return DistributedDataParallel(objective, device_ids=[d.device.index] if d.device.type == "cuda" else None)
 
-
-# ---- preparing a run ------------------------------------------------------------------------
 
 def dataset_kind(root: Path) -> str:
     reader = DatasetReader(root)
@@ -333,127 +281,8 @@ def ensure_encoded(cfg: TrainConfig, caches: dict[Path, DatasetCache], model_cfg
 
 # ---- checkpoints ----------------------------------------------------------------------------
 
-def _full_state(module: nn.Module, optimizer: torch.optim.Optimizer | None):
-    from torch.distributed.checkpoint.state_dict import StateDictOptions, get_state_dict
-    return get_state_dict(module, optimizer or [], options=StateDictOptions(full_state_dict=True, cpu_offload=True))
-
-
-def _strip(sd: dict[str, torch.Tensor], prefix: str = "model.") -> dict[str, torch.Tensor]:
-    return {k[len(prefix):] if k.startswith(prefix) else k: v for k, v in sd.items()}
-
-
-def save_optimizer(path: Path, osd: dict) -> None:
-    """AdamW state (FQN-keyed, from get_state_dict) as safetensors + param groups in metadata."""
-    tensors = {f"{fqn}::{name}": t.detach().cpu().contiguous()
-               for fqn, st in osd["state"].items() for name, t in st.items() if torch.is_tensor(t)}
-    groups = [{k: (list(v) if isinstance(v, tuple) else v) for k, v in g.items()} for g in osd["param_groups"]]
-    save_file(tensors, str(path), metadata={"param_groups": json.dumps(groups)})
-
-
-def load_optimizer(path: Path) -> dict:
-    state: dict[str, dict[str, torch.Tensor]] = {}
-    with safe_open(str(path), framework="pt") as f:
-        groups = json.loads(f.metadata()["param_groups"])
-        for key in f.keys():
-            fqn, name = key.split("::")
-            state.setdefault(fqn, {})[name] = f.get_tensor(key)
-    for g in groups:
-        if "betas" in g:
-            g["betas"] = tuple(g["betas"])
-    return {"state": state, "param_groups": groups}
-
-
-def write_checkpoint(run: Path, step: int, module: nn.Module, optimizer, state: dict, d: Dist) -> Path | None:
-    """Write ``checkpoints/step_N`` atomically (all ranks gather, rank 0 writes)."""
-    msd, osd = _full_state(module, optimizer)
-    if not d.main:
-        return None
-    final = run / "checkpoints" / f"step_{step:07d}"
-    tmp = final.with_name(f".{final.name}.{uuid.uuid4().hex[:8]}.tmp")
-    tmp.mkdir(parents=True)
-    save_file({k: v.contiguous() for k, v in _strip(msd).items()}, str(tmp / "model.safetensors"))
-    save_optimizer(tmp / "optimizer.safetensors", osd)
-    (tmp / "state.json").write_text(json.dumps(state, indent=2) + "\n")
-    if final.exists():
-        shutil.rmtree(final)
-    os.replace(tmp, final)
-    _atomic_text(run / "checkpoints" / "latest", final.name + "\n")
-    return final
-
-
-def latest_checkpoint(run: Path) -> Path | None:
-    latest = run / "checkpoints" / "latest"
-    if not latest.is_file():
-        return None
-    path = run / "checkpoints" / latest.read_text().strip()
-    return path if (path / "state.json").is_file() else None
-
-
-def _atomic_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
-def load_model(run: Path, weights: Path | None = None, device="cpu") -> tuple[SkelWAM, dict]:
-    """The trained model of a run (final weights, else the latest checkpoint) and its run.json."""
-    run = Path(run)
-    info_path = run / "run.json"
-    if not info_path.is_file():
-        raise BadInput(run, "is not a training run (no run.json)")
-    info = json.loads(info_path.read_text())
-    if weights is None:
-        weights = run / "model.safetensors"
-        if not weights.is_file():
-            ckpt = latest_checkpoint(run)
-            if ckpt is None:
-                raise BadInput(run, "has no trained weights yet (no model.safetensors, no checkpoint)")
-            weights = ckpt / "model.safetensors"
-    model = SkelWAM(model_config_from_json(info["model"]))
-    model.load_state_dict(load_file(str(weights)))
-    return model.to(device).eval(), info
-
 
 # ---- metrics and plots ----------------------------------------------------------------------
-
-def read_metrics(run: Path) -> list[dict]:
-    path = Path(run) / "metrics.jsonl"
-    if not path.is_file():
-        return []
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
-
-
-def plot_losses(run: Path) -> Path:
-    """Training losses (and evaluation points) per stage against the global step -> PNG."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    rows = read_metrics(run)
-    train = [r for r in rows if r["kind"] == "train"]
-    evals = [r for r in rows if r["kind"] == "eval"]
-    fig, ax = plt.subplots(figsize=(8, 4.5), dpi=100)
-    for term, colour in (("loss", "black"), ("video", "tab:blue"), ("keypoint", "tab:orange"),
-                         ("action", "tab:green")):
-        pts = [(r["step"], r[term]) for r in train if r[term] > 0]
-        if pts:
-            ax.plot(*zip(*pts), color=colour, lw=1.0 if term != "loss" else 1.6, label=term)
-        epts = [(r["step"], r[term]) for r in evals if r[term] > 0]
-        if epts:
-            ax.plot(*zip(*epts), "o", color=colour, ms=4)
-    for r in train:
-        if r.get("stage_start"):
-            ax.axvline(r["step"] - 0.5, color="grey", ls="--", lw=0.8)
-    ax.set_yscale("log")
-    ax.set_xlabel("step")
-    ax.set_ylabel("flow-matching loss (lines: train, dots: fixed eval batch)")
-    ax.set_title(Path(run).name)
-    ax.legend(loc="upper right")
-    fig.tight_layout()
-    out = Path(run) / "loss_curves.png"
-    fig.savefig(out)
-    plt.close(fig)
-    return out
 
 
 # ---- the loop -------------------------------------------------------------------------------
@@ -509,7 +338,7 @@ def _evaluate(module: nn.Module, batch, mode: TrainMode, cfg: TrainConfig, d: Di
     batch = {k: v for k, v in batch.items() if k != "domain"}
     with _autocast(d):
         terms = module(_to(batch, d.device), mode, gen)
-    vals = _all_mean([float(t.detach()) for t in terms], d)
+    vals = all_mean([float(t.detach()) for t in terms], d)
     return dict(zip(("loss", "video", "keypoint", "action"), vals))
 
 
@@ -553,8 +382,8 @@ def prepare_run(cfg: TrainConfig, d: Dist) -> dict:
                     "datasets": {"robot": [_describe(r) for r in cfg.robot],
                                  "human": [_describe(h) for h in cfg.human]},
                     "fps": DatasetReader(cfg.robot[0]).fps}
-            _atomic_text(info_path, json.dumps(info, indent=2) + "\n")
-    _barrier(d)
+            atomic_text(info_path, json.dumps(info, indent=2) + "\n")
+    barrier(d)
     return json.loads(info_path.read_text())
 
 
@@ -576,7 +405,7 @@ def train(cfg: TrainConfig) -> TrainResult:
     caches = open_caches(cfg, model_cfg, (info["encoders"]["vae"], info["encoders"]["text"]))
     if d.main:
         ensure_encoded(cfg, caches, model_cfg, d.device)
-    _barrier(d)
+    barrier(d)
     sources = {Domain.ROBOT: [DatasetSource(load_episodes(r, kp_stats, action_norm), caches[r]) for r in cfg.robot],
                Domain.HUMAN: [DatasetSource(load_episodes(h, kp_stats, None), caches[h]) for h in cfg.human]}
 
@@ -595,7 +424,7 @@ def train(cfg: TrainConfig) -> TrainResult:
         start = int(ckpt_state["step"])
         model.load_state_dict(load_file(str(ckpt / "model.safetensors")))  # before any wrapping
     if d.main:
-        _truncate_metrics(run, start)
+        truncate_metrics(run, start)
 
     sharded = wrap(Objective(model), d, cfg) if uses_fsdp(cfg, d) else None
     metrics_fh = open(run / "metrics.jsonl", "a") if d.main else None
@@ -618,7 +447,7 @@ def train(cfg: TrainConfig) -> TrainResult:
                 local0 = max(start, stage.first) - stage.first
                 if local0 == 0:
                     ev = _evaluate(module, eval_batch, stage.mode, cfg, d)
-                    _log(metrics_fh, {"kind": "eval", "step": stage.first, "stage": stage.name, **ev})
+                    log_row(metrics_fh, {"kind": "eval", "step": stage.first, "stage": stage.name, **ev})
                     eval_first = eval_first or ev
                 module.train()
                 stage_stop = min(stage.steps, stop - stage.first)
@@ -636,10 +465,10 @@ def train(cfg: TrainConfig) -> TrainResult:
                     optimizer.step()
                     scheduler.step()
                     optimizer.zero_grad(set_to_none=True)
-                    vals = _all_mean([float(t.detach()) for t in terms], d)
-                    counts = _all_mean([float((domain == 0).sum()), float((domain == 1).sum())], d)
+                    vals = all_mean([float(t.detach()) for t in terms], d)
+                    counts = all_mean([float((domain == 0).sum()), float((domain == 1).sum())], d)
                     last_terms = dict(zip(("loss", "video", "keypoint", "action"), vals))
-                    _log(metrics_fh, {"kind": "train", "step": g + 1, "stage": stage.name, "lr": lr, **last_terms,
+                    log_row(metrics_fh, {"kind": "train", "step": g + 1, "stage": stage.name, "lr": lr, **last_terms,
                                       "grad_norm": grad_norm, "robot_clips": round(counts[0] * d.world),
                                       "human_clips": round(counts[1] * d.world),
                                       "stage_start": local == 0 and index > 0,
@@ -648,7 +477,7 @@ def train(cfg: TrainConfig) -> TrainResult:
                     done = g + 1
                     if done % cfg.checkpoint_every == 0 or done == stop or local + 1 == stage.steps:
                         ev = _evaluate(module, eval_batch, stage.mode, cfg, d)
-                        _log(metrics_fh, {"kind": "eval", "step": done, "stage": stage.name, **ev})
+                        log_row(metrics_fh, {"kind": "eval", "step": done, "stage": stage.name, **ev})
                         eval_last = ev
                         state = {"step": done, "stage": stage.name, "stage_step": local + 1,
                                  "scheduler": scheduler.state_dict(),
@@ -682,15 +511,3 @@ def _restore_optimizer(module, optimizer, scheduler, ckpt: Path, state: dict) ->
     scheduler.load_state_dict(state["scheduler"])
 
 
-def _truncate_metrics(run: Path, step: int) -> None:
-    """Drop log lines after ``step`` (a resumed run continues the log exactly)."""
-    path = run / "metrics.jsonl"
-    if path.is_file():
-        keep = [line for line in path.read_text().splitlines()
-                if step > 0 and line.strip() and json.loads(line)["step"] <= step]
-        _atomic_text(path, "".join(k + "\n" for k in keep))
-
-
-def _log(fh, row: dict) -> None:
-    if fh is not None:
-        fh.write(json.dumps(row) + "\n")

@@ -42,7 +42,6 @@ def validate(root: str | Path) -> list[str]:
     errors += _check_info(info)
     if errors:
         return errors
-    fps = info["fps"]
     features = info["features"]
     video_keys = [k for k, f in features.items() if f.get("dtype") == "video"]
 

@@ -221,7 +221,6 @@ def write_synthetic_bag(path: str | Path, spec: SynthSpec = SynthSpec(), emb: Em
         joint_topics[topics[1]] = hand_names
 
     t0 = int(spec.t0_s * NS)
-    dur_ns = int(spec.duration_s * NS)
     period = 1.0 / spec.joint_rate_hz
     events: list[tuple[int, int, str, object]] = []  # (log_ns, order, kind, payload)
     samples: dict[str, tuple[np.ndarray, np.ndarray]] = {}

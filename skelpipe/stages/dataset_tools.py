@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 
 from ..dataset.reader import DatasetReader
 from ..dataset.validate import validate

@@ -5,10 +5,9 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 from skelpipe.dataset import Dataset, DatasetReader
-from skelpipe.dataset.synthetic import SyntheticEpisode, synthetic_spec, write_synthetic, write_synthetic_episode
+from skelpipe.dataset.synthetic import SyntheticEpisode, write_synthetic, write_synthetic_episode
 from skelpipe.dataset.validate import validate
 from skelpipe.hashing import identity_key
 from skelpipe.parallel import EpisodeJob, run_jobs

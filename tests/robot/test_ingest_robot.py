@@ -294,3 +294,18 @@ def test_simulation_clock_with_dynamic_tf_falls_back_to_log_time(tmp_path):
     assert any("another clock" in w for w in meta["sync"]["warnings"])
     assert np.allclose(np.array(meta["extrinsics"]["T_base_camera"]), truth.T_base_camera, atol=1e-9)
     assert res.episodes[0]["frames"] >= len(truth.camera_stamps_ns) - 3
+
+
+def test_two_workers_give_the_same_bytes_as_one(tmp_path):
+    import hashlib
+
+    bags = [write_synthetic_bag(tmp_path / f"bag{i}", SynthSpec(fmt="ros2_mcap", duration_s=1.0, seed=10 + i)).path
+            for i in range(2)]
+    digests = []
+    for workers in (1, 2):
+        out = tmp_path / f"w{workers}"
+        run(IngestRobotConfig(bags=tuple(bags), embodiment=EMB, out=out, quiet=True, workers=workers))
+        digests.append({str(p.relative_to(out)): hashlib.sha256(p.read_bytes()).hexdigest()
+                        for sub in ("meta", "data", "videos") for p in sorted((out / sub).rglob("*")) if p.is_file()})
+    assert digests[0] == digests[1]
+    assert DatasetReader(tmp_path / "w2").num_episodes == 2

@@ -13,7 +13,7 @@ import pytest
 import torch
 from safetensors.torch import load_file
 
-from skelwam_model.train import read_metrics
+from skelwam_model.metrics import read_metrics
 
 SCRIPT = """
 import sys, torch

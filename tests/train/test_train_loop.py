@@ -13,7 +13,8 @@ from safetensors import safe_open
 from safetensors.torch import load_file
 
 from skelpipe.errors import BadConfig, BadInput
-from skelwam_model.train import lr_factor, read_metrics, train
+from skelwam_model.metrics import read_metrics
+from skelwam_model.train import lr_factor, train
 
 from conftest import COTRAIN_STEPS, JOINT_STEPS, cotrain_config, joint_config
 

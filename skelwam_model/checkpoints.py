@@ -1,0 +1,110 @@
+"""Training-run files: atomic checkpoints (model + AdamW state in safetensors, state.json) and loading
+a trained model back from a run folder."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import uuid
+from pathlib import Path
+
+import torch
+from safetensors import safe_open
+from safetensors.torch import load_file, save_file
+from torch import nn
+
+from skelpipe.dataset.work import atomic_write_text as atomic_text
+from skelpipe.errors import BadInput
+
+from .config import (ActionExpertConfig, ClipConfig, FlowConfig, KeypointExpertConfig, SkelWAMConfig,
+                     VideoExpertConfig, VideoTimeAnchor)
+from .distributed import Dist
+from .model import SkelWAM
+
+
+def _tuples(obj: dict) -> dict:
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in obj.items()}
+
+
+def model_config_from_json(obj: dict) -> SkelWAMConfig:
+    action = _tuples(obj["action"])
+    action["video_time_anchor"] = VideoTimeAnchor(action["video_time_anchor"])
+    return SkelWAMConfig(clip=ClipConfig(**_tuples(obj["clip"])), video=VideoExpertConfig(**_tuples(obj["video"])),
+                         keypoint=KeypointExpertConfig(**_tuples(obj["keypoint"])),
+                         action=ActionExpertConfig(**action), flow=FlowConfig(**_tuples(obj["flow"])))
+
+
+def _full_state(module: nn.Module, optimizer: torch.optim.Optimizer | None):
+    from torch.distributed.checkpoint.state_dict import StateDictOptions, get_state_dict
+    return get_state_dict(module, optimizer or [], options=StateDictOptions(full_state_dict=True, cpu_offload=True))
+
+
+def _strip(sd: dict[str, torch.Tensor], prefix: str = "model.") -> dict[str, torch.Tensor]:
+    return {k[len(prefix):] if k.startswith(prefix) else k: v for k, v in sd.items()}
+
+
+def save_optimizer(path: Path, osd: dict) -> None:
+    """AdamW state (FQN-keyed, from get_state_dict) as safetensors + param groups in metadata."""
+    tensors = {f"{fqn}::{name}": t.detach().cpu().contiguous()
+               for fqn, st in osd["state"].items() for name, t in st.items() if torch.is_tensor(t)}
+    groups = [{k: (list(v) if isinstance(v, tuple) else v) for k, v in g.items()} for g in osd["param_groups"]]
+    save_file(tensors, str(path), metadata={"param_groups": json.dumps(groups)})
+
+
+def load_optimizer(path: Path) -> dict:
+    state: dict[str, dict[str, torch.Tensor]] = {}
+    with safe_open(str(path), framework="pt") as f:
+        groups = json.loads(f.metadata()["param_groups"])
+        for key in f.keys():
+            fqn, name = key.split("::")
+            state.setdefault(fqn, {})[name] = f.get_tensor(key)
+    for g in groups:
+        if "betas" in g:
+            g["betas"] = tuple(g["betas"])
+    return {"state": state, "param_groups": groups}
+
+
+def write_checkpoint(run: Path, step: int, module: nn.Module, optimizer, state: dict, d: Dist) -> Path | None:
+    """Write ``checkpoints/step_N`` atomically (all ranks gather, rank 0 writes)."""
+    msd, osd = _full_state(module, optimizer)
+    if not d.main:
+        return None
+    final = run / "checkpoints" / f"step_{step:07d}"
+    tmp = final.with_name(f".{final.name}.{uuid.uuid4().hex[:8]}.tmp")
+    tmp.mkdir(parents=True)
+    save_file({k: v.contiguous() for k, v in _strip(msd).items()}, str(tmp / "model.safetensors"))
+    save_optimizer(tmp / "optimizer.safetensors", osd)
+    (tmp / "state.json").write_text(json.dumps(state, indent=2) + "\n")
+    if final.exists():
+        shutil.rmtree(final)
+    os.replace(tmp, final)
+    atomic_text(run / "checkpoints" / "latest", final.name + "\n")
+    return final
+
+
+def latest_checkpoint(run: Path) -> Path | None:
+    latest = run / "checkpoints" / "latest"
+    if not latest.is_file():
+        return None
+    path = run / "checkpoints" / latest.read_text().strip()
+    return path if (path / "state.json").is_file() else None
+
+
+def load_model(run: Path, weights: Path | None = None, device="cpu") -> tuple[SkelWAM, dict]:
+    """The trained model of a run (final weights, else the latest checkpoint) and its run.json."""
+    run = Path(run)
+    info_path = run / "run.json"
+    if not info_path.is_file():
+        raise BadInput(run, "is not a training run (no run.json)")
+    info = json.loads(info_path.read_text())
+    if weights is None:
+        weights = run / "model.safetensors"
+        if not weights.is_file():
+            ckpt = latest_checkpoint(run)
+            if ckpt is None:
+                raise BadInput(run, "has no trained weights yet (no model.safetensors, no checkpoint)")
+            weights = ckpt / "model.safetensors"
+    model = SkelWAM(model_config_from_json(info["model"]))
+    model.load_state_dict(load_file(str(weights)))
+    return model.to(device).eval(), info
