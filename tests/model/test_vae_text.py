@@ -76,3 +76,25 @@ def test_hash_text_encoder_is_deterministic():
     assert a.shape == (2, 8, 32)
     torch.testing.assert_close(a, b)
     assert not torch.allclose(a[0, :2], a[1, :2]) and (a[:, 2:] == 0).all()
+
+
+def test_wan_vae_loads_a_local_autoencoder_and_keeps_the_wan22_geometry(tmp_path):
+    """A tiny randomly initialised AutoencoderKLWan with the Wan2.2 layout (2x2 patchify, residual,
+    4x time, 16x space) saved with save_pretrained, loaded offline by WanVAE.from_local."""
+    diffusers = pytest.importorskip("diffusers")
+    z = 4
+    torch.manual_seed(0)
+    ae = diffusers.AutoencoderKLWan(base_dim=8, decoder_base_dim=8, z_dim=z, dim_mult=[1, 2, 2, 2],
+                                    num_res_blocks=1, temperal_downsample=[False, True, True],
+                                    is_residual=True, in_channels=12, out_channels=12, patch_size=2,
+                                    latents_mean=[0.1] * z, latents_std=[2.0] * z,
+                                    scale_factor_spatial=16)
+    ae.save_pretrained(tmp_path / "model" / "vae")
+    vae = WanVAE.from_local(tmp_path / "model")                  # a model root with vae/ inside
+    assert vae.latent_channels == z and not any(p.requires_grad for p in vae.parameters())
+    frames = torch.rand(1, 3, 5, 64, 64) * 2 - 1                  # (B, 3, T, H, W) in [-1, 1]
+    latents = vae.encode(frames)
+    assert latents.shape == (1, z, 2, 4, 4)                      # T' = 1 + (5 - 1) / 4, 64 / 16
+    raw = ae.encode(frames).latent_dist.mode()
+    assert torch.allclose(latents, (raw - 0.1) / 2.0, atol=1e-6)  # normalised by latents_mean/std
+    assert vae.decode(latents).shape == frames.shape
