@@ -203,7 +203,7 @@ def train_cmd(robot: Annotated[list[Path], typer.Option("--robot", help="Robot d
               out: Annotated[Path, typer.Option("--out", "-o", help="Run folder (checkpoints, metrics.jsonl, loss_curves.png).")],
               human: Annotated[Optional[list[Path]], typer.Option("--human", help="Human dataset (repeat; cotrain only).")] = None,
               preset: Annotated[str, typer.Option("--preset", help="tiny, small, paper_real or paper_sim.")] = "tiny",
-              mode: Annotated[str, typer.Option("--mode", help="joint (robot only: L_V + 2 L_K + 2 L_a) or cotrain (MoT on robot+human, then the Action Expert on robot).")] = "joint",
+              mode: Annotated[Optional[str], typer.Option("--mode", help="joint (robot only: L_V + 2 L_K + 2 L_a) or cotrain (MoT on robot+human, then the Action Expert on robot); default: cotrain when --human is given, else joint.")] = None,
               steps: Annotated[int, typer.Option("--steps", min=1, help="Optimiser steps of the joint / MoT stage (count).")] = 1000,
               action_steps: Annotated[Optional[int], typer.Option("--action-steps", min=1, help="Action-Expert steps of cotrain (count; default: --steps).")] = None,
               ratio: Annotated[str, typer.Option("--ratio", help="Robot:human clips in the cotrain MoT stage (counts).")] = "2:1",
@@ -226,6 +226,7 @@ def train_cmd(robot: Annotated[list[Path], typer.Option("--robot", help="Robot d
     """Train Skel-WAM on skelpipe datasets (one CPU process by default; several GPUs under torchrun)."""
     from .stages.train import EncoderSpec, TrainConfig, run
 
+    mode = mode or ("cotrain" if human else "joint")
     run(TrainConfig(robot=tuple(robot), human=tuple(human or ()), out=out, preset=preset, mode=mode,
                     steps=steps, action_steps=action_steps, ratio=_ratio(ratio), batch_size=batch_size,
                     lr=lr, warmup=warmup, seed=seed, anchor_stride=anchor_stride,
