@@ -61,7 +61,8 @@ def write_synthetic_episode(writer: EpisodeWriter, ep: SyntheticEpisode) -> dict
     writer.meta.update({"source": f"synthetic:{ep.seed}", "intrinsics": INTRINSICS.to_json(),
                         "extrinsics": {"T_base_camera": np.eye(4).tolist()},
                         "original_image_size": [WIDTH, HEIGHT],
-                        "frame_transform": {"kind": "identity"}})
+                        "frame_transform": {"kind": "identity", "source_size": [WIDTH, HEIGHT],
+                                            "size": [WIDTH, HEIGHT], "crop_xywh": None}})
     return {"frames": ep.frames}
 
 

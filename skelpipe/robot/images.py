@@ -117,4 +117,4 @@ class FramePlan:
     def to_json(self) -> dict:
         return {"source_size": list(self.source_size), "size": list(self.size),
                 "crop_xywh": list(self.crop) if self.crop else None,
-                "kind": "crop+resize" if self.crop else ("resize" if self.size != self.source_size else "none")}
+                "kind": "crop+resize" if self.crop else ("resize" if self.size != self.source_size else "identity")}

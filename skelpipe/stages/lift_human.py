@@ -377,8 +377,9 @@ def lift_clip(writer, job: ClipJob) -> dict[str, Any]:
         "source": str(job.clip), "sha256": job.clip_sha256, "kind": "human",
         "intrinsics": job.intrinsics.to_json(), "intrinsics_source": job.intrinsics_source,
         "extrinsics": None, "original_image_size": list(job.original_size),
-        "frame_transform": ({"kind": "identity"} if job.size == job.original_size else
-                            {"kind": "crop", "x0": 0, "y0": 0, "width": job.size[0], "height": job.size[1]}),
+        "frame_transform": {"kind": "identity" if job.size == job.original_size else "crop",
+                            "source_size": list(job.original_size), "size": list(job.size),
+                            "crop_xywh": None if job.size == job.original_size else [0, 0, *job.size]},
         "keypoint_quality": [["estimated"] * NUM_KEYPOINTS for _ in HANDS],
         "hand_size_m": asdict(job.hand_size), "hand_length_definition": "wrist->middle MCP->PIP->DIP->tip bone chain",
         "estimator": facts, "lift_settings": asdict(job.lift), "lift_report": report,
