@@ -66,6 +66,31 @@ def parse_shard(text: str | None) -> tuple[int, int] | None:
     return i, n
 
 
+def pool_map(fn: Callable[..., Any], calls: list[tuple], workers: int | None,
+             on_result: Callable[[int, Any], None], initializer: Callable[[], None] | None = None) -> None:
+    """Run ``fn(*call)`` for every call: inline for one worker (or one call), else in a spawn-based
+    process pool. ``on_result(i, result)`` is called in the main process as each call finishes.
+    The first user error (SkelpipeError) cancels what has not started and is re-raised."""
+    workers = default_workers() if workers is None else max(1, int(workers))
+    if workers == 1 or len(calls) <= 1:
+        for i, call in enumerate(calls):
+            on_result(i, fn(*call))
+        return
+    error: BaseException | None = None
+    with ProcessPoolExecutor(max_workers=min(workers, len(calls)), mp_context=mp.get_context("spawn"),
+                             initializer=initializer) as pool:
+        futures = {pool.submit(fn, *call): i for i, call in enumerate(calls)}
+        for fut in as_completed(futures):
+            try:
+                on_result(futures[fut], fut.result())
+            except SkelpipeError as exc:
+                error = error or exc
+                for f in futures:
+                    f.cancel()
+    if error is not None:
+        raise error
+
+
 def run_jobs(ds: Dataset, jobs: list[EpisodeJob], fn: WorkerFn, workers: int | None = None,
              quiet: bool = False, label: str = "episodes",
              shard: tuple[int, int] | None = None) -> list[JobResult]:
@@ -83,28 +108,12 @@ def run_jobs(ds: Dataset, jobs: list[EpisodeJob], fn: WorkerFn, workers: int | N
         jobs = jobs[shard[0]::shard[1]]
     todo = [j for j in jobs if not ds.is_done(j.key, j.identity)]
     results = {j.key: JobResult(j.key, True, {}) for j in jobs if j not in todo}
-    workers = default_workers() if workers is None else max(1, int(workers))
     with progress_bar(quiet) as bar:
         task = bar.add_task(label, total=len(jobs), completed=len(jobs) - len(todo))
-        if workers == 1 or len(todo) <= 1:
-            for job in todo:
-                results[job.key] = JobResult(job.key, False, _run_one(str(ds.root), job.key, job.identity,
-                                                                    fn, job.payload))
-                bar.advance(task)
-        else:
-            ctx = mp.get_context("spawn")
-            error: BaseException | None = None
-            with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx) as pool:
-                futures = {pool.submit(_run_one, str(ds.root), j.key, j.identity, fn, j.payload): j for j in todo}
-                for fut in as_completed(futures):
-                    job = futures[fut]
-                    try:
-                        results[job.key] = JobResult(job.key, False, fut.result())
-                    except SkelpipeError as exc:
-                        error = error or exc
-                        for f in futures:
-                            f.cancel()
-                    bar.advance(task)
-            if error is not None:
-                raise error
+
+        def done(i: int, report: dict) -> None:
+            results[todo[i].key] = JobResult(todo[i].key, False, report)
+            bar.advance(task)
+
+        pool_map(_run_one, [(str(ds.root), j.key, j.identity, fn, j.payload) for j in todo], workers, done)
     return [results[j.key] for j in jobs if j.key in results]

@@ -13,8 +13,6 @@ the frame transform, the overlay-frame intrinsics, the style and the identity.
 from __future__ import annotations
 
 import math
-import multiprocessing as mp
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from itertools import zip_longest
 from pathlib import Path
@@ -27,12 +25,12 @@ from ..camera import Intrinsics
 from ..dataset.reader import DatasetReader
 from ..dataset.schema import OVERLAY_FEATURE, RGB_FEATURE
 from ..dataset.work import Dataset, iter_episode_batches
-from ..errors import BadConfig, BadDataset, BadInput, SkelpipeError
+from ..errors import BadConfig, BadDataset, BadInput
 from ..hashing import identity_key
 from ..keypoints import FLAT_SIZE, KEYPOINTS_FEATURE, from_flat
 from ..overlay import (FRAME_TRANSFORM_MODES, STYLES, FrameTransform, OverlayStyle, draw_overlay,
                        plan_overlay, render_overlay_frames)
-from ..parallel import default_workers
+from ..parallel import pool_map
 from ..progress import progress_bar
 from ..video import iter_frames
 
@@ -153,29 +151,14 @@ def _is_up_to_date(ds: Dataset, task: _EpisodeTask) -> bool:
 
 def _run_tasks(ds: Dataset, todo: list[_EpisodeTask], cfg: RenderOverlayConfig) -> list[dict]:
     reports: dict[str, dict] = {}
-    workers = default_workers() if cfg.workers is None else cfg.workers
     with progress_bar(cfg.quiet) as bar:
         progress = bar.add_task("render-overlay", total=len(todo))
-        if workers == 1 or len(todo) <= 1:
-            for task in todo:
-                reports[task.key] = render_episode(str(ds.root), task)
-                bar.advance(progress)
-        else:
-            error: BaseException | None = None
-            with ProcessPoolExecutor(max_workers=min(workers, len(todo)),
-                                     mp_context=mp.get_context("spawn"),
-                                     initializer=_init_worker) as pool:
-                futures = {pool.submit(render_episode, str(ds.root), t): t for t in todo}
-                for future in as_completed(futures):
-                    try:
-                        reports[futures[future].key] = future.result()
-                    except SkelpipeError as exc:
-                        error = error or exc
-                        for f in futures:
-                            f.cancel()
-                    bar.advance(progress)
-            if error is not None:
-                raise error
+
+        def done(i: int, report: dict) -> None:
+            reports[todo[i].key] = report
+            bar.advance(progress)
+
+        pool_map(render_episode, [(str(ds.root), t) for t in todo], cfg.workers, done, initializer=_init_worker)
     return [reports[t.key] for t in todo if t.key in reports]
 
 

@@ -24,15 +24,17 @@ def test_sigkill_during_pack_leaves_previous_dataset_valid(tmp_path):
     more = [SyntheticEpisode(40, i) for i in range(3, 12)]
     run_jobs(ds, [EpisodeJob(f"synthetic-{e.seed:03d}", identity_key([str(e.seed)], e.__dict__, "synthetic"), e)
                   for e in more], write_synthetic_episode, workers=1, quiet=True)
+    packs = root / ".skelpipe" / "packs"
     killed_midway = 0
-    for delay in (0.3, 0.6, 0.9, 1.2, 1.6, 2.0):
+    for extra_delay in (0.0, 0.02, 0.05, 0.1, 0.2):
         proc = subprocess.Popen([sys.executable, "-c", PACK, str(root)])
-        time.sleep(delay)
-        building = any(p.name.endswith(".building") for p in (root / ".skelpipe" / "packs").iterdir())
+        while proc.poll() is None and not any(p.name.endswith(".building") for p in packs.iterdir()):
+            time.sleep(0.005)                                     # wait until the new pack is being built
+        time.sleep(extra_delay)
         if proc.poll() is None:
             os.kill(proc.pid, signal.SIGKILL)
             proc.wait()
-            killed_midway += building
+            killed_midway += 1
         errors = validate(root)
         assert errors == [], errors
         assert DatasetReader(root).num_episodes in (3, 12)       # old or new, never a mix
