@@ -194,7 +194,41 @@ def _read_error(path: Path, exc: BaseException) -> BadInput:
     return BadInput(path, f"unreadable or truncated recording ({text})")
 
 
-class RosbagsBag(Bag):
+class _RosbagsReaderBag(Bag):
+    """The message loop shared by the rosbags-based readers; subclasses open ``_reader`` and say
+    how raw bytes deserialise."""
+
+    _reader: Any
+
+    def _deserialize(self, raw: bytes, msgtype: str) -> Any:
+        raise NotImplementedError
+
+    def messages(self, topics: Sequence[str] | None = None) -> Iterator[BagMessage]:
+        conns = [c for c in self._reader.connections if topics is None or c.topic in topics]
+        if not conns:
+            return
+        try:
+            for conn, log_ns, raw in self._reader.messages(connections=conns):
+                msgtype = canonical_type(conn.msgtype)
+                try:
+                    obj = self._deserialize(raw, conn.msgtype)
+                except Exception as exc:  # noqa: BLE001 - one bad message is counted, not fatal
+                    yield BagMessage(conn.topic, int(log_ns), msgtype, None,
+                                     f"does not deserialise ({exc.__class__.__name__})")
+                    continue
+                yield BagMessage(conn.topic, int(log_ns), msgtype, normalise(msgtype, obj))
+        except BadInput:
+            raise
+        except Exception as exc:  # noqa: BLE001 - truncated chunk, bad index, ...
+            raise _read_error(self.path, exc) from None
+
+    def close(self) -> None:
+        if self._reader is not None:
+            self._reader.close()
+            self._reader = None
+
+
+class RosbagsBag(_RosbagsReaderBag):
     """rosbag2 folders, ROS 2 MCAP files and ROS 1 bags through ``rosbags.highlevel.AnyReader``."""
 
     backend = "rosbags"
@@ -211,29 +245,8 @@ class RosbagsBag(Bag):
             raise
         self.topics = {c.topic: canonical_type(c.msgtype) for c in self._reader.connections}
 
-    def messages(self, topics: Sequence[str] | None = None) -> Iterator[BagMessage]:
-        conns = [c for c in self._reader.connections if topics is None or c.topic in topics]
-        if not conns:
-            return
-        try:
-            for conn, log_ns, raw in self._reader.messages(connections=conns):
-                try:
-                    obj = self._reader.deserialize(raw, conn.msgtype)
-                except Exception as exc:  # noqa: BLE001 - one bad message is counted, not fatal
-                    yield BagMessage(conn.topic, int(log_ns), canonical_type(conn.msgtype), None,
-                                     f"does not deserialise ({exc.__class__.__name__})")
-                    continue
-                yield BagMessage(conn.topic, int(log_ns), canonical_type(conn.msgtype),
-                                 normalise(conn.msgtype, obj))
-        except BadInput:
-            raise
-        except Exception as exc:  # noqa: BLE001 - truncated chunk, bad index, ...
-            raise _read_error(self.path, exc) from None
-
-    def close(self) -> None:
-        if self._reader is not None:
-            self._reader.close()
-            self._reader = None
+    def _deserialize(self, raw: bytes, msgtype: str) -> Any:
+        return self._reader.deserialize(raw, msgtype)
 
 
 def ros1_typestore():
@@ -246,7 +259,7 @@ def ros1_typestore():
     return store
 
 
-class Ros1FallbackBag(Bag):
+class Ros1FallbackBag(_RosbagsReaderBag):
     """ROS 1 bags with old embedded definitions: ``rosbag1.Reader`` + the Noetic typestore."""
 
     backend = "rosbag1+noetic"
@@ -260,25 +273,8 @@ class Ros1FallbackBag(Bag):
         self._store = ros1_typestore()
         self.topics = {c.topic: canonical_type(c.msgtype) for c in self._reader.connections}
 
-    def messages(self, topics: Sequence[str] | None = None) -> Iterator[BagMessage]:
-        conns = [c for c in self._reader.connections if topics is None or c.topic in topics]
-        if not conns:
-            return
-        try:
-            for conn, log_ns, raw in self._reader.messages(connections=conns):
-                msgtype = canonical_type(conn.msgtype)
-                try:
-                    obj = self._store.deserialize_ros1(raw, msgtype)
-                except Exception as exc:  # noqa: BLE001
-                    yield BagMessage(conn.topic, int(log_ns), msgtype, None,
-                                     f"does not deserialise ({exc.__class__.__name__})")
-                    continue
-                yield BagMessage(conn.topic, int(log_ns), msgtype, normalise(msgtype, obj))
-        except Exception as exc:  # noqa: BLE001
-            raise _read_error(self.path, exc) from None
-
-    def close(self) -> None:
-        self._reader.close()
+    def _deserialize(self, raw: bytes, msgtype: str) -> Any:
+        return self._store.deserialize_ros1(raw, canonical_type(msgtype))
 
 
 class McapJsonBag(Bag):
