@@ -25,6 +25,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from common import write_section  # noqa: E402  (benchmarks/common.py)
+
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -37,7 +39,6 @@ def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-START, END = "<!-- ingest_robot:start -->", "<!-- ingest_robot:end -->"
 
 
 def _child_ingest(bag: str, out: str, width: int, height: int) -> dict:
@@ -153,19 +154,6 @@ def table(rows: list[dict], size: tuple[int, int]) -> str:
     return "\n".join(lines)
 
 
-def write_docs(section: str) -> None:
-    path = REPO / "docs" / "benchmarks.md"
-    text = path.read_text() if path.is_file() else "# Benchmarks\n"
-    block = f"{START}\n## ingest-robot\n\n{section}\n{END}"
-    if START in text and END in text:
-        head, rest = text.split(START, 1)
-        text = head + block + rest.split(END, 1)[1]
-    else:
-        text = text.rstrip("\n") + "\n\n" + block + "\n"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(text)
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--durations", type=float, nargs="+", default=[60.0, 240.0], help="bag lengths, seconds")
@@ -193,7 +181,7 @@ def main() -> None:
     section = table(rows, tuple(args.size))
     print(section)
     if not args.no_docs:
-        write_docs(section)
+        write_section("ingest_robot", "## ingest-robot\n\n" + section)
 
 
 if __name__ == "__main__":

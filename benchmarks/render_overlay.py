@@ -31,8 +31,7 @@ from skelpipe.overlay import FrameTransform, OverlayStyle, draw_overlay  # noqa:
 from skelpipe.video import VideoSettings, VideoWriter, iter_frames, probe  # noqa: E402
 
 VIDEO = ROOT / ".." / "shared" / "data" / "human" / "dex_retargeting" / "human_hand_video.mp4"
-DOC = ROOT / "docs" / "benchmarks.md"
-START, END = "<!-- render_overlay:start -->", "<!-- render_overlay:end -->"
+from common import write_section  # noqa: E402  (benchmarks/common.py)
 SIZE = 384
 
 
@@ -94,19 +93,6 @@ def draw_only_ms(keypoints: np.ndarray, transform: FrameTransform, intr: Intrins
     return 1000 * (time.perf_counter() - start) / len(mapped)
 
 
-def write_section(text: str) -> None:
-    """Replace (or append) this benchmark's section of docs/benchmarks.md."""
-    DOC.parent.mkdir(parents=True, exist_ok=True)
-    body = DOC.read_text() if DOC.is_file() else "# Benchmarks\n\n"
-    section = f"{START}\n{text.rstrip()}\n{END}"
-    if START in body and END in body:
-        head, rest = body.split(START, 1)
-        body = head + section + rest.split(END, 1)[1]
-    else:
-        body = body.rstrip() + "\n\n" + section + "\n"
-    DOC.write_text(body)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=300, help="frames per run")
@@ -157,7 +143,7 @@ def main() -> None:
     ])
     print(table)
     if not args.no_write:
-        write_section(table)
+        write_section("render_overlay", table)
 
 
 if __name__ == "__main__":
