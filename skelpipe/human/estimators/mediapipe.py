@@ -13,7 +13,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import importlib.resources
 import os
 import sys
@@ -24,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from ...errors import BadInput, MissingDependency
+from ...hashing import file_sha256
 from .base import EstimatorOptions, HandDetection
 
 MODEL_ENV = "SKELPIPE_HAND_LANDMARKER"
@@ -54,20 +54,12 @@ def find_model(model: Path | None = None) -> Path:
     if not path.is_file():
         raise BadInput(path, f"MediaPipe hand model not found (from {origin}); {INSTALL_HINT}, "
                              f"or pass --model / set ${MODEL_ENV}")
-    digest = model_sha256(path)
+    digest = file_sha256(path)
     if digest not in KNOWN_MODELS:
         raise BadInput(path, f"not the official {MODEL_NAME} (sha256 {digest[:16]}..., expected "
                              f"{next(iter(KNOWN_MODELS))[:16]}..., {next(iter(KNOWN_MODELS.values()))} bytes); "
                              f"{INSTALL_HINT}")
     return path
-
-
-def model_sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        while block := fh.read(1 << 20):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _import_mediapipe():
@@ -143,7 +135,7 @@ class MediaPipeEstimator:
 
     def describe(self) -> dict[str, Any]:
         return {"name": self.name, "runtime": f"mediapipe {self._version} Tasks HandLandmarker (VIDEO)",
-                "model": MODEL_NAME, "model_sha256": model_sha256(self.model), "num_hands": self._num_hands}
+                "model": MODEL_NAME, "model_sha256": file_sha256(self.model), "num_hands": self._num_hands}
 
     def close(self) -> None:
         if self._landmarker is not None:

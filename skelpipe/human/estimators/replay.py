@@ -17,7 +17,6 @@ right), ``score`` (M,) and optionally ``keypoint_confidence`` (M, 21), ``image_s
 
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
 from typing import Any, Sequence
@@ -25,6 +24,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from ...errors import BadInput
+from ...hashing import file_sha256
 from .base import HANDEDNESS, EstimatorOptions, HandDetection
 
 FORMAT = "skelpipe.detections"
@@ -139,7 +139,7 @@ class ReplayEstimator:
         self._frames, self.image_size = load_detections(self.path)
         self._min_confidence = min_confidence
         self._num_hands = num_hands
-        self._sha256 = hashlib.sha256(self.path.read_bytes()).hexdigest()
+        self._sha256 = file_sha256(self.path)
 
     def detect(self, frame: np.ndarray, index: int, timestamp_s: float) -> list[HandDetection]:
         if self.image_size is not None and frame is not None and \
