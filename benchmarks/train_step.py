@@ -34,10 +34,10 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 from common import write_section  # noqa: E402  (benchmarks/common.py)
 from skelpipe.dataset import DatasetReader  # noqa: E402
 from skelwam_model import SkelWAM, SkelWAMConfig, TrainMode  # noqa: E402
-from skelwam_model.cache import DatasetCache, EncoderSpec, build_text_encoder, build_vae  # noqa: E402
-from skelwam_model.data import (ActionNorm, BatchSource, ClipSampler, DatasetSource, Domain,  # noqa: E402
+from skelwam_model.training.cache import DatasetCache, EncoderSpec, build_text_encoder, build_vae  # noqa: E402
+from skelwam_model.training.data import (ActionNorm, BatchSource, ClipSampler, DatasetSource, Domain,  # noqa: E402
                                 batches, clip_refs, invalid_keypoints, load_episodes)
-from skelwam_model.train import keypoint_stats_over  # noqa: E402
+from skelwam_model.training.train import keypoint_stats_over  # noqa: E402
 
 
 def make_datasets(root: Path) -> tuple[Path, Path]:

@@ -9,7 +9,7 @@ from .config import (ActionExpertConfig, ClipConfig, FlowConfig, KeypointExpertC
 from .flow import FlowScheduler, LossTerms
 from .model import SkelWAM, TrainMode
 from .mot import MoT, MoTInputs, MoTOutputs
-from .sampler import Observation, Prediction, Steps, sample
+from .inference.sampler import Observation, Prediction, Steps, sample
 
 __all__ = ["ActionExpertConfig", "ClipConfig", "FlowConfig", "KeypointExpertConfig", "SkelWAMConfig",
            "VideoExpertConfig", "VideoTimeAnchor", "FlowScheduler", "LossTerms", "SkelWAM", "TrainMode",

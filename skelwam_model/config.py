@@ -22,6 +22,30 @@ class VideoTimeAnchor(enum.Enum):
     FIRST = "first"  # latent l -> frame max(0, 4l-3) (leaks up to 3 future frames; ablation)
 
 
+class Condition(enum.Enum):
+    """What the model sees and predicts: the paper's ablations as a run setting.
+
+    skeleton: overlay video + keypoint streams (the method); keypoints: raw RGB video + keypoint
+    streams ("w/o overlay"); overlay: overlay video, no keypoint streams ("w/o keypoints");
+    rgb: raw RGB video, no keypoint streams ("w/o both")."""
+
+    SKELETON = "skeleton"
+    KEYPOINTS = "keypoints"
+    OVERLAY = "overlay"
+    RGB = "rgb"
+
+    @property
+    def video_feature(self) -> str:
+        """The dataset video the Video Expert is trained on and predicts."""
+        from skelpipe.dataset.schema import OVERLAY_FEATURE, RGB_FEATURE
+        return OVERLAY_FEATURE if self in (Condition.SKELETON, Condition.OVERLAY) else RGB_FEATURE
+
+    @property
+    def has_keypoints(self) -> bool:
+        """Whether the keypoint streams (history k^h, prediction k^n) exist."""
+        return self in (Condition.SKELETON, Condition.KEYPOINTS)
+
+
 @dataclass(frozen=True)
 class ClipConfig:
     """One training clip: keypoint frames, history, stride and the image / VAE geometry."""

@@ -39,8 +39,8 @@ def run(cfg: EncodeConfig) -> list:
     import torch
 
     from skelwam_model import SkelWAMConfig
-    from skelwam_model.cache import EncoderSpec, encode_datasets
-    from skelwam_model.train import PRESETS
+    from skelwam_model.training.cache import EncoderSpec, encode_datasets
+    from skelwam_model.training.train import PRESETS
 
     if not cfg.datasets:
         raise BadConfig(None, "datasets: give at least one dataset")

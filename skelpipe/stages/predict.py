@@ -8,7 +8,7 @@ units and names) to ``<stem>.npz`` / ``<stem>.json``, the decoded overlay video 
 
 from __future__ import annotations
 
-from skelwam_model.predict import PredictConfig, PredictResult, predict
+from skelwam_model.inference.predict import PredictConfig, PredictResult, predict
 
 from ..progress import echo
 

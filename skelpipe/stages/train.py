@@ -1,6 +1,6 @@
 """``skelpipe train``: train Skel-WAM on skelpipe datasets (robot-only ``joint`` or ``cotrain``).
 
-The loop lives in :mod:`skelwam_model.train`; this stage adds the status lines and the
+The loop lives in :mod:`skelwam_model.training.train`; this stage adds the status lines and the
 ``demo`` helper used by ``skelpipe demo`` (a few steps and one prediction).
 """
 
@@ -9,9 +9,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from skelwam_model.cache import EncoderSpec
-from skelwam_model.predict import PredictConfig, predict
-from skelwam_model.train import Parallel, TrainConfig, TrainingMode, TrainResult, train
+from skelwam_model.training.cache import EncoderSpec
+from skelwam_model.inference.predict import PredictConfig, predict
+from skelwam_model.training.train import Parallel, TrainConfig, TrainingMode, TrainResult, train
 
 from ..progress import echo
 

@@ -1,4 +1,4 @@
-"""Sequential V -> K -> A sampling with and without KV caching (skelwam_model/sampler.py)."""
+"""Sequential V -> K -> A sampling with and without KV caching (skelwam_model/inference/sampler.py)."""
 
 import torch
 

@@ -1,5 +1,5 @@
 """``predict``: V -> K -> A at one frame, decoded, de-normalised, logged to Rerun beside the
-ground truth (skelwam_model/predict.py, skelpipe/stages/predict.py)."""
+ground truth (skelwam_model/inference/predict.py, skelpipe/stages/predict.py)."""
 
 from __future__ import annotations
 

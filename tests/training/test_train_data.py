@@ -1,5 +1,5 @@
 """Clip cutting, masks, the deterministic mixed sampler, streamed clip windows and the latent /
-text caches (skelwam_model/data.py, skelwam_model/cache.py)."""
+text caches (skelwam_model/training/data.py, skelwam_model/training/cache.py)."""
 
 from __future__ import annotations
 
@@ -11,10 +11,10 @@ import torch
 
 from skelpipe.dataset import DatasetReader, OVERLAY_FEATURE
 from skelpipe.keypoints import KeypointStats, normalise
-from skelwam_model.cache import (DatasetCache, EncoderSpec, build_text_encoder, build_vae, cache_dir_for,
+from skelwam_model.training.cache import (DatasetCache, EncoderSpec, build_text_encoder, build_vae, cache_dir_for,
                                  iter_clip_windows, resize_frame)
 from skelwam_model.config import ClipConfig, SkelWAMConfig
-from skelwam_model.data import (ActionNorm, BatchSource, ClipRef, ClipSampler, DatasetSource, Domain,
+from skelwam_model.training.data import (ActionNorm, BatchSource, ClipRef, ClipSampler, DatasetSource, Domain,
                                 EpisodeData, build_clip, clip_refs, invalid_keypoints,
                                 latent_valid_from_frames, load_episodes)
 from skelwam_model.vae import frames_to_tensor

@@ -32,12 +32,12 @@ from skelpipe.keypoints import KeypointStats, denormalise, normalise
 from skelpipe.video import VideoWriter
 from skelpipe.viz import CAMERA_ENTITY, IMAGE_ENTITY, annotation_context, log_keypoints, log_series
 
-from .cache import EncoderSpec, build_text_encoder, build_vae, resize_frame, state_dict_digest
-from .data import (ActionNorm, EpisodeData, action_indices, build_clip, clip_frame_indices, episode_task,
+from ..training.cache import EncoderSpec, build_text_encoder, build_vae, resize_frame, state_dict_digest
+from ..training.data import (ActionNorm, EpisodeData, action_indices, build_clip, clip_frame_indices, episode_task,
                    invalid_keypoints)
 from .sampler import Observation, Steps, sample
-from .checkpoints import load_model
-from .vae import TinyVideoVAE, frames_to_tensor, tensor_to_frames
+from ..training.checkpoints import load_model
+from ..vae import TinyVideoVAE, frames_to_tensor, tensor_to_frames
 
 
 @dataclass(frozen=True)

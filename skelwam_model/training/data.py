@@ -31,7 +31,7 @@ from skelpipe.dataset.reader import DatasetReader
 from skelpipe.errors import BadInput
 from skelpipe.keypoints import KeypointStats, normalise
 
-from .config import ClipConfig
+from ..config import ClipConfig
 
 
 class Domain(enum.IntEnum):
@@ -307,7 +307,7 @@ def collate(clips: Sequence[Clip], latents: Sequence[tuple[np.ndarray, np.ndarra
 @dataclass
 class DatasetSource:
     """One dataset ready for training: its episodes' small columns and its encoder caches
-    (a :class:`skelwam_model.cache.DatasetCache`: ``latents(ep, anchor)``, ``text(prompts)``)."""
+    (a :class:`skelwam_model.training.cache.DatasetCache`: ``latents(ep, anchor)``, ``text(prompts)``)."""
 
     episodes: list[EpisodeData]
     cache: object

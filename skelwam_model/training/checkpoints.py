@@ -17,10 +17,10 @@ from torch import nn
 from skelpipe.dataset.work import atomic_write_text as atomic_text
 from skelpipe.errors import BadInput
 
-from .config import (ActionExpertConfig, ClipConfig, FlowConfig, KeypointExpertConfig, SkelWAMConfig,
+from ..config import (ActionExpertConfig, ClipConfig, FlowConfig, KeypointExpertConfig, SkelWAMConfig,
                      VideoExpertConfig, VideoTimeAnchor)
 from .distributed import Dist
-from .model import SkelWAM
+from ..model import SkelWAM
 
 
 def _tuples(obj: dict) -> dict:

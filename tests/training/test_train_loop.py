@@ -1,5 +1,5 @@
 """The training loop on stage-made datasets: losses fall, resume is exact, cotraining mixes at the
-ratio and its Action-Expert stage leaves the MoT untouched (skelwam_model/train.py)."""
+ratio and its Action-Expert stage leaves the MoT untouched (skelwam_model/training/train.py)."""
 
 from __future__ import annotations
 
@@ -13,8 +13,8 @@ from safetensors import safe_open
 from safetensors.torch import load_file
 
 from skelpipe.errors import BadConfig, BadInput
-from skelwam_model.metrics import read_metrics
-from skelwam_model.train import lr_factor, train
+from skelwam_model.training.metrics import read_metrics
+from skelwam_model.training.train import lr_factor, train
 
 from conftest import COTRAIN_STEPS, JOINT_STEPS, cotrain_config, joint_config
 

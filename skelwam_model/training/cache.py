@@ -35,10 +35,10 @@ from skelpipe.dataset.schema import OVERLAY_FEATURE, WORK_DIR
 from skelpipe.errors import BadConfig, BadInput
 from skelpipe.hashing import canonical_json, file_sha256
 
-from .config import ClipConfig
+from ..config import ClipConfig
 from .data import clip_frame_indices, episode_task, latent_valid_from_frames
-from .text import HashTextEncoder, PrecomputedT5
-from .vae import TinyVideoVAE, WanVAE, frames_to_tensor
+from ..text import HashTextEncoder, PrecomputedT5
+from ..vae import TinyVideoVAE, WanVAE, frames_to_tensor
 
 CACHE_VERSION = 1
 _DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16, "float16": torch.float16}

@@ -12,9 +12,9 @@ from dataclasses import dataclass
 
 import torch
 
-from .flow import euler_step
-from .masks import Stream
-from .model import SkelWAM
+from ..flow import euler_step
+from ..masks import Stream
+from ..model import SkelWAM
 
 
 @dataclass(frozen=True)

@@ -49,13 +49,13 @@ from skelpipe.progress import progress_bar
 
 from .cache import (DatasetCache, EncodeReport, EncoderSpec, build_text_encoder, build_vae, cache_dir_for,
                     encode_datasets)
-from .config import SkelWAMConfig
+from ..config import SkelWAMConfig
 from .data import (ActionNorm, BatchSource, ClipSampler, DatasetSource, Domain, batches, clip_refs,
                    invalid_keypoints, load_episodes)
 from .checkpoints import latest_checkpoint, load_optimizer, model_config_from_json, write_checkpoint
 from .distributed import Dist, all_mean, barrier, init_distributed
 from .metrics import log_row, plot_losses, read_metrics, truncate_metrics
-from .model import SkelWAM, TrainMode
+from ..model import SkelWAM, TrainMode
 
 PRESETS = ("tiny", "small", "paper_real", "paper_sim")
 

@@ -21,7 +21,7 @@ COTRAIN_STEPS = (30, 20)
 
 
 def joint_config(robot: Path, out: Path, **kw):
-    from skelwam_model.train import TrainConfig
+    from skelwam_model.training.train import TrainConfig
     base = dict(robot=(robot,), out=out, preset="tiny", mode="joint", steps=JOINT_STEPS, batch_size=4,
                 lr=1e-3, checkpoint_every=25, seed=0, quiet=True)
     base.update(kw)
@@ -29,7 +29,7 @@ def joint_config(robot: Path, out: Path, **kw):
 
 
 def cotrain_config(robot: Path, human: Path, out: Path, **kw):
-    from skelwam_model.train import TrainConfig
+    from skelwam_model.training.train import TrainConfig
     base = dict(robot=(robot,), human=(human,), out=out, preset="tiny", mode="cotrain", steps=COTRAIN_STEPS[0],
                 action_steps=COTRAIN_STEPS[1], ratio=(2, 1), batch_size=3, lr=1e-3, checkpoint_every=10,
                 seed=0, quiet=True)
@@ -54,13 +54,13 @@ def datasets(_stage_datasets, tmp_path_factory) -> dict[str, Path]:
 
 @pytest.fixture(scope="session")
 def joint_run(datasets, tmp_path_factory):
-    from skelwam_model.train import train
+    from skelwam_model.training.train import train
     out = tmp_path_factory.mktemp("runs") / "joint"
     return train(joint_config(datasets["robot"], out))
 
 
 @pytest.fixture(scope="session")
 def cotrain_run(datasets, tmp_path_factory):
-    from skelwam_model.train import train
+    from skelwam_model.training.train import train
     out = tmp_path_factory.mktemp("runs") / "cotrain"
     return train(cotrain_config(datasets["robot"], datasets["human"], out))

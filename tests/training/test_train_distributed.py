@@ -13,13 +13,13 @@ import pytest
 import torch
 from safetensors.torch import load_file
 
-from skelwam_model.metrics import read_metrics
+from skelwam_model.training.metrics import read_metrics
 
 SCRIPT = """
 import sys, torch
 torch.set_num_threads(1)
 from pathlib import Path
-from skelwam_model.train import TrainConfig, train
+from skelwam_model.training.train import TrainConfig, train
 robot, human, out, parallel = sys.argv[1:5]
 train(TrainConfig(robot=(Path(robot),), human=(Path(human),), mode="cotrain", out=Path(out), steps=3,
                   action_steps=2, batch_size=3, lr=1e-3, checkpoint_every=3, parallel=parallel, quiet=True))
@@ -41,7 +41,7 @@ def _torchrun(tmp_path: Path, datasets, parallel: str) -> Path:
 @pytest.mark.skipif(not torch.distributed.is_available(), reason="torch.distributed not built")
 def test_ddp_and_fsdp_agree_and_split_the_batch(datasets, tmp_path):
     # warm the caches once in this process, so the two runs only read them
-    from skelwam_model.cache import EncoderSpec, encode_datasets
+    from skelwam_model.training.cache import EncoderSpec, encode_datasets
     from skelwam_model.config import SkelWAMConfig
     cfg = SkelWAMConfig.tiny()
     encode_datasets([datasets["robot"], datasets["human"]], cfg.clip, 4, 32, 8, EncoderSpec())
