@@ -51,8 +51,9 @@ class ClipConfig:
     """One training clip: keypoint frames, history, stride and the image / VAE geometry."""
 
     num_frames: int = 13          # keypoint (and video) frames per clip, anchor included
-    history: int = 3              # keypoint-history frames H before the anchor
+    history: int = 3              # keypoint-history frames H, ending at the anchor k_t
     stride: int = 6               # control steps between two clip frames (6 real, 3 sim)
+    control_hz: float = 30.0      # the control rate strides count in (real: 30 Hz)
     image_size: tuple[int, int] = (384, 384)  # (height, width) pixels of the overlay frames
     vae_temporal: int = 4         # VAE temporal compression (causal first frame)
     vae_spatial: int = 16         # VAE spatial compression
@@ -71,6 +72,16 @@ class ClipConfig:
     def action_len(self) -> int:
         """Action steps per chunk: s * (T - 1) + 1 (73 real, 37 sim)."""
         return self.stride * (self.num_frames - 1) + 1
+
+    @property
+    def stride_s(self) -> float:
+        """Seconds between two clip frames (0.2 s real)."""
+        return self.stride / self.control_hz
+
+    @property
+    def horizon_s(self) -> float:
+        """Seconds from the anchor to the last clip frame / action step (2.4 s real)."""
+        return self.stride * (self.num_frames - 1) / self.control_hz
 
 
 @dataclass(frozen=True)
@@ -144,15 +155,19 @@ class FlowConfig:
 
 @dataclass(frozen=True)
 class SkelWAMConfig:
-    """The whole model: clip geometry, three experts, flow matching."""
+    """The whole model: clip geometry, three experts, flow matching, and which streams exist
+    (``condition``: the paper's ablations; without keypoints there is no Keypoint Expert, no
+    k^h / k^n / v^c streams and no keypoint input to the Action Expert)."""
 
     clip: ClipConfig = field(default_factory=ClipConfig)
     video: VideoExpertConfig = field(default_factory=VideoExpertConfig)
     keypoint: KeypointExpertConfig = field(default_factory=KeypointExpertConfig)
     action: ActionExpertConfig = field(default_factory=ActionExpertConfig)
     flow: FlowConfig = field(default_factory=FlowConfig)
+    condition: Condition = Condition.SKELETON
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "condition", Condition(self.condition))
         c, v = self.clip, self.video
         if (c.num_frames - 1) % c.vae_temporal:
             raise ValueError(f"clip.num_frames - 1 must be a multiple of {c.vae_temporal}")
@@ -192,7 +207,10 @@ class SkelWAMConfig:
 
     @property
     def seq_len(self) -> int:
-        """Joint MoT sequence S = 2 * video + 2H + 2T (1184 real, 1186 sim)."""
+        """Joint MoT sequence S = 2 * video + 2H + 2T (1184 real, 1186 sim); without keypoint
+        streams only v^n remains (S = video tokens)."""
+        if not self.condition.has_keypoints:
+            return self.video_tokens
         return 2 * self.video_tokens + self.history_tokens + self.prediction_tokens
 
     @property

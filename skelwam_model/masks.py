@@ -1,7 +1,8 @@
 """Boolean attention masks (True = may attend) for the MoT streams and the Action Expert.
 
 MoT: every token carries a stream id and a time index ``tt`` (latent frame for video, keypoint
-frame for hand tokens: history ``-H..-1``, prediction ``0..T-1``). With ``ALLOW`` the stream table
+frame for hand tokens: history ``-(H-1)..0`` (it ends at the observed ``k_t``, as the paper's
+``K_hist = {k_{t-H_h}, ..., k_t}``), prediction ``0..T-1``). With ``ALLOW`` the stream table
 
     rows = query     VN  VC  KH  KN
               VN      C   .   F   .
@@ -18,6 +19,10 @@ per frame, v^n and k^n of two frames each (order VN0 VN1 KN0 KN1)::
     KN1  0 0 1 1
 
 The table splits into two independent groups, G1 = {v^n, k^h} and G2 = {v^c, k^n}.
+
+Without keypoint streams (conditions ``overlay`` and ``rgb``: the paper's "w/o keypoints" and
+"w/o both") only v^n remains, block-causal in time: k^h and k^n are gone, and v^c, whose only
+reader is k^n, goes with them (:func:`mot_streams`).
 """
 
 from __future__ import annotations
@@ -67,20 +72,35 @@ class TokenMeta:
         return TokenMeta(torch.cat([p.stream for p in parts]), torch.cat([p.time for p in parts]))
 
 
+def mot_streams(cfg: SkelWAMConfig) -> tuple[Stream, ...]:
+    """The MoT streams of the config's condition, in joint-sequence order."""
+    return tuple(Stream) if cfg.condition.has_keypoints else (Stream.VIDEO_NOISY,)
+
+
+def history_frames(cfg: SkelWAMConfig) -> torch.Tensor:
+    """(H,) int64 clip-frame index of each history frame, oldest first: -(H-1) .. 0."""
+    return torch.arange(-cfg.clip.history + 1, 1)
+
+
+def keypoint_frames(cfg: SkelWAMConfig) -> torch.Tensor:
+    """(H + T,) int64 clip-frame index of [history; prediction] frames (0 appears twice: k_t)."""
+    return torch.cat([history_frames(cfg), torch.arange(cfg.clip.num_frames)])
+
+
 def stream_meta(cfg: SkelWAMConfig, stream: Stream) -> TokenMeta:
     """Stream id and time index of every token of one stream, in token order."""
     if stream in (Stream.VIDEO_NOISY, Stream.VIDEO_COND):
         time = torch.arange(cfg.clip.latent_frames).repeat_interleave(cfg.tokens_per_latent_frame)
     elif stream is Stream.KP_HISTORY:
-        time = torch.arange(-cfg.clip.history, 0).repeat_interleave(NUM_HANDS)
+        time = history_frames(cfg).repeat_interleave(NUM_HANDS)
     else:
         time = torch.arange(cfg.clip.num_frames).repeat_interleave(NUM_HANDS)
     return TokenMeta(torch.full_like(time, int(stream)), time)
 
 
-def joint_meta(cfg: SkelWAMConfig, streams=tuple(Stream)) -> TokenMeta:
-    """Token metadata of the expert-contiguous sequence of ``streams`` (default all four)."""
-    return TokenMeta.cat([stream_meta(cfg, s) for s in streams])
+def joint_meta(cfg: SkelWAMConfig, streams: tuple[Stream, ...] | None = None) -> TokenMeta:
+    """Token metadata of the expert-contiguous sequence of ``streams`` (default: the condition's)."""
+    return TokenMeta.cat([stream_meta(cfg, s) for s in (streams or mot_streams(cfg))])
 
 
 def stream_mask(query: TokenMeta, key: TokenMeta) -> torch.Tensor:
@@ -101,11 +121,11 @@ def action_self_mask(action_len: int) -> torch.Tensor:
 
 
 def action_keypoint_mask(cfg: SkelWAMConfig) -> torch.Tensor:
-    """(L, 2(H+T)) bool: step j sees keypoint frame i (history i < 0 included) iff s*i <= j.
+    """(L, 2(H+T)) bool: step j sees keypoint frame i (history i <= 0 included) iff s*i <= j.
 
-    Key order is [history frames -H..-1, prediction frames 0..T-1], two hands each.
+    Key order is [history frames -(H-1)..0, prediction frames 0..T-1], two hands each.
     """
-    frames = torch.arange(-cfg.clip.history, cfg.clip.num_frames).repeat_interleave(NUM_HANDS)
+    frames = keypoint_frames(cfg).repeat_interleave(NUM_HANDS)
     steps = torch.arange(cfg.clip.action_len)
     return cfg.clip.stride * frames[None, :] <= steps[:, None]
 

@@ -9,6 +9,9 @@ Batch dict (all torch tensors, keypoints normalised with ``skelpipe.keypoints.no
 - optional ``latent_valid`` (B, F') bool, ``keypoint_valid`` (B, T) bool (default all valid)
 - optional ``actions`` (B, L_a, d_a) and ``action_valid`` (B, L_a) bool (robot clips only;
   human clips in a mixed batch have ``action_valid`` all False)
+
+The config's ``condition`` decides which streams exist: without keypoint streams (``overlay``,
+``rgb``) the keypoint entries are not read, L_K is 0 and no keypoint parameter exists.
 """
 
 from __future__ import annotations
@@ -51,12 +54,16 @@ class SkelWAM(nn.Module):
         cfg = self.cfg
         b = batch["video_latents"].shape[0]
         expected = {"video_latents": (b, *cfg.latent_shape),
-                    "keypoints": (b, cfg.clip.num_frames, *cfg.keypoint_shape),
-                    "keypoint_history": (b, cfg.clip.history, *cfg.keypoint_shape),
                     "latent_valid": (b, cfg.clip.latent_frames),
-                    "keypoint_valid": (b, cfg.clip.num_frames),
                     "actions": (b, cfg.clip.action_len, cfg.action.action_dim),
                     "action_valid": (b, cfg.clip.action_len)}
+        if cfg.condition.has_keypoints:
+            expected |= {"keypoints": (b, cfg.clip.num_frames, *cfg.keypoint_shape),
+                         "keypoint_history": (b, cfg.clip.history, *cfg.keypoint_shape),
+                         "keypoint_valid": (b, cfg.clip.num_frames)}
+            for key in ("keypoints", "keypoint_history"):
+                if key not in batch:
+                    raise ValueError(f"batch has no {key!r} (condition {cfg.condition.value} needs keypoints)")
         for key, shape in expected.items():
             if key in batch and tuple(batch[key].shape) != shape:
                 raise ValueError(f"batch[{key!r}] has shape {tuple(batch[key].shape)}, expected {shape}")
@@ -69,7 +76,9 @@ class SkelWAM(nn.Module):
         """The three flow-matching losses of one batch and their weighted total."""
         self.check_batch(batch)
         f = self.cfg.flow
-        z, kp, hist = batch["video_latents"], batch["keypoints"], batch["keypoint_history"]
+        with_kp = self.cfg.condition.has_keypoints
+        z = batch["video_latents"]
+        kp, hist = (batch["keypoints"], batch["keypoint_history"]) if with_kp else (None, None)
         b, device = z.shape[0], z.device
         zero = z.new_zeros(())
         loss_v = loss_k = loss_a = zero
@@ -77,26 +86,28 @@ class SkelWAM(nn.Module):
         z_cond, t_cond = self._condition_video(z, generator)
         if mode is not TrainMode.ACTION:
             tau_v = self.video_flow.sample_tau(b, generator, device)
-            tau_k = self.keypoint_flow.sample_tau(b, generator, device)
+            tau_k = self.keypoint_flow.sample_tau(b, generator, device) if with_kp else None
             noise_v = _randn_like(z, generator)
-            noise_k = _randn_like(kp, generator)
+            noise_k = _randn_like(kp, generator) if with_kp else None
             z_noisy = add_noise(z, noise_v, tau_v)
             z_noisy[:, :, 0] = z[:, :, 0]                                     # clean anchor latent
-            kp_noisy = add_noise(kp, noise_k, tau_k)
-            kp_noisy[:, 0] = kp[:, 0]                                         # clean anchor frame
-            out = self.mot(MoTInputs(
-                video_noisy=z_noisy, video_noisy_t=_frame_times(self.video_flow.timestep(tau_v), z.shape[2]),
-                video_cond=z_cond, video_cond_t=t_cond,
-                kp_history=hist, kp_noisy=kp_noisy,
-                kp_noisy_t=_frame_times(self.keypoint_flow.timestep(tau_k), kp.shape[1]),
-                text=batch["text"]))
+            inputs = MoTInputs(video_noisy=z_noisy, text=batch["text"],
+                               video_noisy_t=_frame_times(self.video_flow.timestep(tau_v), z.shape[2]))
+            if with_kp:
+                kp_noisy = add_noise(kp, noise_k, tau_k)
+                kp_noisy[:, 0] = kp[:, 0]                                     # clean anchor frame
+                inputs = MoTInputs(**{**inputs.__dict__, "video_cond": z_cond, "video_cond_t": t_cond,
+                                      "kp_history": hist, "kp_noisy": kp_noisy,
+                                      "kp_noisy_t": _frame_times(self.keypoint_flow.timestep(tau_k), kp.shape[1])})
+            out = self.mot(inputs)
             latent_valid = batch.get("latent_valid", torch.ones(z.shape[0], z.shape[2], dtype=torch.bool,
                                                                 device=device)).clone()
             latent_valid[:, 0] = False
-            kp_valid = batch.get("keypoint_valid", torch.ones(kp.shape[:2], dtype=torch.bool, device=device))
             loss_v = video_loss(out.video, noise_v - z, latent_valid, self.video_flow.loss_weight(tau_v))
-            loss_k = keypoint_loss(out.keypoints, noise_k - kp, keypoint_loss_mask(kp, kp_valid),
-                                   self.keypoint_flow.loss_weight(tau_k))
+            if with_kp:
+                kp_valid = batch.get("keypoint_valid", torch.ones(kp.shape[:2], dtype=torch.bool, device=device))
+                loss_k = keypoint_loss(out.keypoints, noise_k - kp, keypoint_loss_mask(kp, kp_valid),
+                                       self.keypoint_flow.loss_weight(tau_k))
 
         if mode is not TrainMode.MOT and "actions" in batch:
             actions = batch["actions"]
@@ -104,7 +115,7 @@ class SkelWAM(nn.Module):
             tau_a = self.action_flow.sample_tau(b, generator, device)
             noise_a = _randn_like(actions, generator)
             video = z_cond if f.action_video_from_condition else z
-            keypoints = torch.cat([hist, kp], dim=1)                          # (B, H + T, 2, 21, 4)
+            keypoints = torch.cat([hist, kp], dim=1) if with_kp else None     # (B, H + T, 2, 21, 4)
             pred = self.action_expert(add_noise(actions, noise_a, tau_a), self.action_flow.timestep(tau_a),
                                       video, keypoints)
             loss_a = action_loss(pred, noise_a - actions, valid, self.action_flow.loss_weight(tau_a))
@@ -142,7 +153,7 @@ class SkelWAM(nn.Module):
         from .init_interp import init_keypoint_expert
         from .wan_io import load_wan_checkpoint
         load_report = load_wan_checkpoint(self.mot.video, checkpoint_dir)
-        interp_report = init_keypoint_expert(self.mot)
+        interp_report = init_keypoint_expert(self.mot) if self.mot.keypoint is not None else None
         self.action_expert.copy_video_projection(self.mot.video.patch_embedding)
         return {"load": load_report, "interpolation": interp_report}
 

@@ -1,6 +1,7 @@
 """The Video-Keypoint Mixture-of-Transformers: four streams, one joint masked attention per layer.
 
-Joint sequence (expert-contiguous): ``[v^n, v^c | k^h, k^n]``. Each layer: per-expert adaLN and
+Joint sequence (expert-contiguous): ``[v^n, v^c | k^h, k^n]``, or ``[v^n]`` alone when the
+config's condition has no keypoint streams (then there is no Keypoint Expert at all). Each layer: per-expert adaLN and
 q/k/v with RoPE -> one attention over all tokens with the stream mask -> per-expert output
 projection, text cross-attention (video only) and FFN. ``run`` also takes cached K/V of streams
 computed earlier (k^h, v^c never depend on noisy tokens), which gives exact caching at inference.
@@ -58,35 +59,38 @@ class MoTInputs:
 
     video_noisy, video_cond: (B, C, F', H', W') latents; video_noisy_t, video_cond_t: (B, F');
     kp_history: (B, H, 2, 21, 4); kp_noisy: (B, T, 2, 21, 4); kp_noisy_t: (B, T);
-    text: (B, L, text_dim) zero-padded T5 embeddings.
+    text: (B, L, text_dim) zero-padded T5 embeddings. Without keypoint streams only
+    ``video_noisy``, ``video_noisy_t`` and ``text`` are read (the rest may be None).
     """
 
     video_noisy: torch.Tensor
     video_noisy_t: torch.Tensor
-    video_cond: torch.Tensor
-    video_cond_t: torch.Tensor
-    kp_history: torch.Tensor
-    kp_noisy: torch.Tensor
-    kp_noisy_t: torch.Tensor
     text: torch.Tensor
+    video_cond: torch.Tensor | None = None
+    video_cond_t: torch.Tensor | None = None
+    kp_history: torch.Tensor | None = None
+    kp_noisy: torch.Tensor | None = None
+    kp_noisy_t: torch.Tensor | None = None
 
 
 @dataclass(frozen=True)
 class MoTOutputs:
-    """Velocities: video (B, C, F', H', W') on v^n, keypoints (B, T, 2, 21, 4) on k^n."""
+    """Velocities: video (B, C, F', H', W') on v^n, keypoints (B, T, 2, 21, 4) on k^n (None
+    without keypoint streams)."""
 
     video: torch.Tensor
-    keypoints: torch.Tensor
+    keypoints: torch.Tensor | None
 
 
 class MoT(nn.Module):
-    """Video Expert + Keypoint Expert sharing one masked attention per layer."""
+    """Video Expert + Keypoint Expert sharing one masked attention per layer (``keypoint`` is
+    None when the condition has no keypoint streams)."""
 
     def __init__(self, cfg: SkelWAMConfig):
         super().__init__()
         self.cfg = cfg
         self.video = VideoExpert(cfg)
-        self.keypoint = KeypointExpert(cfg)
+        self.keypoint = KeypointExpert(cfg) if cfg.condition.has_keypoints else None
         self.gradient_checkpointing = False
 
     # ---- tokenisation ----------------------------------------------------------------------
@@ -105,7 +109,7 @@ class MoT(nn.Module):
         x = self.keypoint.embed_keypoints(keypoints, KP_HISTORY_ROLE if history else KP_NOISY_ROLE)
         emb, mod = self.keypoint.embed_time(frame_t, x.dtype)
         n = keypoints.shape[1]
-        frames = torch.arange(-n, 0) if history else torch.arange(n)
+        frames = torch.arange(-n + 1, 1) if history else torch.arange(n)      # history ends at k_t
         pos = keypoint_positions(frames, self.cfg.clip.vae_temporal).to(x.device)
         cos, sin = rope_cos_sin(pos, self.cfg.video.head_dim, self.cfg.video.rope_theta, x.dtype)
         return TokenSet(x, emb, mod, cos, sin, _on(stream_meta(self.cfg, stream), x.device))
@@ -163,7 +167,12 @@ class MoT(nn.Module):
 
     # ---- full passes -----------------------------------------------------------------------
     def forward(self, inputs: MoTInputs, grouped: bool = False) -> MoTOutputs:
-        """Training pass over all four streams: one joint pass, or the two groups G1, G2 apart."""
+        """Training pass over the condition's streams: one joint pass, or the two groups G1, G2
+        apart (without keypoint streams: v^n alone)."""
+        if self.keypoint is None:
+            vn_tokens = self.video_tokens(inputs.video_noisy, inputs.video_noisy_t, Stream.VIDEO_NOISY)
+            vn, _, _ = self.run(vn_tokens, None, self.video.embed_text(inputs.text))
+            return MoTOutputs(self.video_velocity(vn, vn_tokens), None)
         b = inputs.kp_history.shape[0]
         hist_t = torch.zeros(b, inputs.kp_history.shape[1], device=inputs.kp_history.device)
         tokens = {

@@ -6,6 +6,7 @@ parameters, so peak memory stays at one model plus one tensor. Nothing is ever d
 
 from __future__ import annotations
 
+import hashlib
 import json
 import re
 from dataclasses import dataclass, field
@@ -16,6 +17,7 @@ from safetensors import safe_open
 from torch import nn
 
 from skelpipe.errors import BadInput
+from skelpipe.hashing import file_sha256
 
 #: Video-Expert tensors that are not in the Wan checkpoint (new in Skel-WAM).
 NEW_VIDEO_KEYS = ("role_embedding",)
@@ -116,36 +118,64 @@ def checkpoint_files(path: str | Path) -> list[Path]:
     return files
 
 
-@torch.no_grad()
-def load_wan_checkpoint(expert: nn.Module, path: str | Path) -> LoadReport:
-    """Copy a Wan2.2 DiT checkpoint into ``expert`` (a VideoExpert) tensor by tensor.
+def _open(file: Path):
+    try:
+        return safe_open(str(file), framework="pt")
+    except Exception as exc:  # safetensors raises its own error types
+        raise BadInput(file, f"not a readable safetensors file ({exc})") from None
 
-    Raises BadInput on unreadable files or a shape mismatch (naming the key).
-    """
+
+def check_wan_checkpoint(shapes: dict[str, tuple[int, ...]], path: str | Path) -> LoadReport:
+    """Match a checkpoint's tensor names and shapes (headers only, no tensor is read) against a
+    Video Expert's ``{name: shape}``. Raises BadInput naming the first offending tensor: a shape
+    that does not fit, or a model tensor the checkpoint lacks (other than the new role embedding)."""
     files = checkpoint_files(path)
-    targets = dict(expert.state_dict(keep_vars=True))
     report = LoadReport(files=[str(f) for f in files])
     for file in files:
-        try:
-            handle = safe_open(str(file), framework="pt")
-        except Exception as exc:  # safetensors raises its own error types
-            raise BadInput(file, f"not a readable safetensors file ({exc})") from None
-        with handle as f:
+        with _open(file) as f:
             keys = list(f.keys())
             diffusers = is_diffusers_naming(keys)
             report.naming = "diffusers" if diffusers else report.naming
             for key in keys:
                 name = diffusers_to_wan_key(key) if diffusers else key
-                if name not in targets:
+                if name not in shapes:
                     report.unexpected.append(key)
                     continue
-                tensor = f.get_tensor(key)
-                if tuple(tensor.shape) != tuple(targets[name].shape):
-                    raise BadInput(file, f"{key}: shape {tuple(tensor.shape)} does not fit the model's "
-                                         f"{tuple(targets[name].shape)} (wrong preset?)")
-                targets[name].copy_(tensor)
+                shape = tuple(f.get_slice(key).get_shape())
+                if shape != tuple(shapes[name]):
+                    raise BadInput(file, f"{key}: shape {shape} does not fit the model's "
+                                         f"{tuple(shapes[name])} (wrong preset?)")
                 report.loaded.append(name)
     done = set(report.loaded)
-    report.missing = [k for k in targets if k not in done]
+    report.missing = [k for k in shapes if k not in done]
     report.new = [k for k in report.missing if k.startswith(NEW_VIDEO_KEYS)]
+    lacking = [k for k in report.missing if k not in report.new]
+    if lacking:
+        extra = f" (first unused checkpoint tensor: {report.unexpected[0]})" if report.unexpected else ""
+        raise BadInput(Path(path), f"{lacking[0]}: the checkpoint has no such tensor{extra}; "
+                                   f"{len(lacking)} of the model's tensors are missing")
     return report
+
+
+@torch.no_grad()
+def load_wan_checkpoint(expert: nn.Module, path: str | Path) -> LoadReport:
+    """Copy a Wan2.2 DiT checkpoint (original or diffusers names, one file or shards) into
+    ``expert`` (a VideoExpert) tensor by tensor, after :func:`check_wan_checkpoint` passed."""
+    targets = dict(expert.state_dict(keep_vars=True))
+    report = check_wan_checkpoint({k: tuple(v.shape) for k, v in targets.items()}, path)
+    for file in map(Path, report.files):
+        with _open(file) as f:
+            diffusers = report.naming == "diffusers"
+            for key in f.keys():
+                name = diffusers_to_wan_key(key) if diffusers else key
+                if name in targets:
+                    targets[name].copy_(f.get_tensor(key))
+    return report
+
+
+def checkpoint_sha256(path: str | Path) -> str:
+    """sha256 over the checkpoint's safetensors files (names and bytes), the identity a run records."""
+    h = hashlib.sha256()
+    for file in checkpoint_files(path):
+        h.update(f"{file.name}:{file_sha256(file)}".encode())
+    return h.hexdigest()

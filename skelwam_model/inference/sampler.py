@@ -4,6 +4,8 @@
 3. K: v^c := sampled V (t = 0), prefill it, N_k Euler steps of G2 = {v^c, k^n};
 4. A: N_a Euler steps of the Action Expert on (V, [K_h; K]). Anchors are re-imposed after
 every step. With ``use_cache=False`` every step recomputes the condition streams (same result).
+Without keypoint streams (conditions ``overlay`` / ``rgb``) steps 1 and 3 are skipped and A is
+conditioned on V alone.
 """
 
 from __future__ import annotations
@@ -20,22 +22,24 @@ from ..model import SkelWAM
 @dataclass(frozen=True)
 class Observation:
     """What the robot has now. anchor_latent: (B, C, 1, H', W') VAE latent of the current overlay
-    frame; keypoints: (B, 2, 21, 4) current normalised keypoints k_0; history: (B, H, 2, 21, 4);
-    text: (B, L, text_dim)."""
+    frame; keypoints: (B, 2, 21, 4) current normalised keypoints k_0; history: (B, H, 2, 21, 4),
+    oldest first, ending at k_0; text: (B, L, text_dim). keypoints and history are ignored (may be
+    None) when the model has no keypoint streams."""
 
     anchor_latent: torch.Tensor
-    keypoints: torch.Tensor
-    history: torch.Tensor
+    keypoints: torch.Tensor | None
+    history: torch.Tensor | None
     text: torch.Tensor
 
 
 @dataclass(frozen=True)
 class Prediction:
-    """actions: (B, L_a, d_a); video_latents: (B, C, F', H', W'); keypoints: (B, T, 2, 21, 4)."""
+    """actions: (B, L_a, d_a); video_latents: (B, C, F', H', W'); keypoints: (B, T, 2, 21, 4)
+    (None without keypoint streams)."""
 
     actions: torch.Tensor
     video_latents: torch.Tensor
-    keypoints: torch.Tensor
+    keypoints: torch.Tensor | None
 
 
 @dataclass(frozen=True)
@@ -59,13 +63,16 @@ def sample(model: SkelWAM, obs: Observation, steps: Steps | None = None, use_cac
     """Sample an action chunk with the intermediate video latents and keypoints."""
     cfg, mot = model.cfg, model.mot
     steps = steps or Steps(cfg.flow.steps_video, cfg.flow.steps_keypoint, cfg.flow.steps_action)
-    b, device, dtype = obs.keypoints.shape[0], obs.keypoints.device, obs.anchor_latent.dtype
+    with_kp = cfg.condition.has_keypoints
+    b, device, dtype = obs.anchor_latent.shape[0], obs.anchor_latent.device, obs.anchor_latent.dtype
     randn = lambda shape: torch.randn(shape, generator=generator, device=device, dtype=dtype)  # noqa: E731
 
     context = mot.video.embed_text(obs.text)
-    history = mot.keypoint_tokens(obs.history, torch.zeros(b, obs.history.shape[1], device=device),
-                                  Stream.KP_HISTORY)
-    history_kv = mot.run(None, history, None, record_kv=True)[2] if use_cache else None
+    history = history_kv = None
+    if with_kp:
+        history = mot.keypoint_tokens(obs.history, torch.zeros(b, obs.history.shape[1], device=device),
+                                      Stream.KP_HISTORY)
+        history_kv = mot.run(None, history, None, record_kv=True)[2] if use_cache else None
 
     # V: G1 = {v^n, k^h}
     latents = randn((b, *cfg.latent_shape))
@@ -73,19 +80,39 @@ def sample(model: SkelWAM, obs: Observation, steps: Steps | None = None, use_cac
     sigmas = model.video_flow.sigmas(steps.video).tolist()
     for sigma, sigma_next in zip(sigmas[:-1], sigmas[1:]):
         tokens = mot.video_tokens(latents, _frame_t(sigma, b, latents.shape[2], device), Stream.VIDEO_NOISY)
-        if use_cache:
+        if use_cache and with_kp:
             hidden = mot.run(tokens, None, context, cache=history_kv)[0]
         else:
             hidden = mot.run(tokens, history, context)[0]
         latents = euler_step(latents, mot.video_velocity(hidden, tokens), sigma, sigma_next)
         latents[:, :, :1] = obs.anchor_latent
 
-    # K: G2 = {v^c, k^n}, v^c = the sampled video, clean (t = 0)
+    expert = model.action_expert
+    video_tokens = expert.encode_video(latents)
+    keypoints = None
+    if with_kp:
+        keypoints = _sample_keypoints(model, latents, obs, context, steps.keypoint, use_cache, randn)
+
+    # A: the Action Expert on (V, [K_h; K]); conditions encoded once
+    keypoint_tokens = expert.encode_keypoints(None if keypoints is None else torch.cat([obs.history, keypoints], 1))
+    actions = randn((b, cfg.clip.action_len, cfg.action.action_dim))
+    sigmas = model.action_flow.sigmas(steps.action).tolist()
+    for sigma, sigma_next in zip(sigmas[:-1], sigmas[1:]):
+        t = torch.full((b,), 1000.0 * sigma, device=device)
+        actions = euler_step(actions, expert.velocity(actions, t, video_tokens, keypoint_tokens),
+                             sigma, sigma_next)
+    return Prediction(actions=actions, video_latents=latents, keypoints=keypoints)
+
+
+def _sample_keypoints(model: SkelWAM, latents, obs: Observation, context, n_steps: int, use_cache: bool, randn):
+    """K: G2 = {v^c, k^n}, v^c = the sampled video, clean (t = 0). Returns (B, T, 2, 21, 4)."""
+    cfg, mot = model.cfg, model.mot
+    b, device = latents.shape[0], latents.device
     cond = mot.video_tokens(latents, torch.zeros(b, latents.shape[2], device=device), Stream.VIDEO_COND)
     cond_kv = mot.run(cond, None, context, record_kv=True)[2] if use_cache else None
     keypoints = randn((b, cfg.clip.num_frames, *cfg.keypoint_shape))
     keypoints[:, 0] = obs.keypoints
-    sigmas = model.keypoint_flow.sigmas(steps.keypoint).tolist()
+    sigmas = model.keypoint_flow.sigmas(n_steps).tolist()
     for sigma, sigma_next in zip(sigmas[:-1], sigmas[1:]):
         tokens = mot.keypoint_tokens(keypoints, _frame_t(sigma, b, keypoints.shape[1], device),
                                      Stream.KP_NOISY)
@@ -95,15 +122,4 @@ def sample(model: SkelWAM, obs: Observation, steps: Steps | None = None, use_cac
             hidden = mot.run(cond, tokens, context)[1]
         keypoints = euler_step(keypoints, mot.keypoint_velocity(hidden, tokens), sigma, sigma_next)
         keypoints[:, 0] = obs.keypoints
-
-    # A: the Action Expert on (V, [K_h; K]); conditions encoded once
-    expert = model.action_expert
-    video_tokens = expert.encode_video(latents)
-    keypoint_tokens = expert.encode_keypoints(torch.cat([obs.history, keypoints], dim=1))
-    actions = randn((b, cfg.clip.action_len, cfg.action.action_dim))
-    sigmas = model.action_flow.sigmas(steps.action).tolist()
-    for sigma, sigma_next in zip(sigmas[:-1], sigmas[1:]):
-        t = torch.full((b,), 1000.0 * sigma, device=device)
-        actions = euler_step(actions, expert.velocity(actions, t, video_tokens, keypoint_tokens),
-                             sigma, sigma_next)
-    return Prediction(actions=actions, video_latents=latents, keypoints=keypoints)
+    return keypoints

@@ -1,4 +1,7 @@
-"""Content-keyed caches of the frozen encoders: VAE latents of overlay clips, text embeddings.
+"""Content-keyed caches of the frozen encoders: VAE latents of video clips, text embeddings.
+
+The video is the run condition's (``Condition.video_feature``): the overlay, or the raw RGB
+for the ablations without overlay.
 
 The training loop only reads these caches; it never runs the VAE or the text encoder.
 
@@ -8,7 +11,7 @@ Layout (default ``DATASET/.skelpipe/cache``, or any folder given as ``cache_dir`
                                 latent_valid (N, F') uint8, anchors (N,) int64
     text/<key>.safetensors      one file per prompt: embedding (text_len, text_dim)
 
-A latent key is the sha256 of (the episode's overlay-video bytes, the VAE's weights, the clip
+A latent key is the sha256 of (the episode's video bytes (overlay or RGB), the VAE's weights, the clip
 geometry, the anchor stride, the storage dtype, the cache version); a text key of (the encoder
 identity, the prompt). Anything that changes the result changes the key, so a stale entry is
 never read; files are written under a temporary name and renamed into place.
@@ -246,8 +249,8 @@ class DatasetCache:
         self.dataset = Path(dataset)
         self.reader = DatasetReader(self.dataset)
         if video_key not in self.reader.video_keys:
-            raise BadInput(self.dataset, f"has no video {video_key!r}; run `skelpipe render-overlay "
-                                         f"{self.dataset}` first")
+            hint = f"; run `skelpipe render-overlay {self.dataset}` first" if video_key == OVERLAY_FEATURE else ""
+            raise BadInput(self.dataset, f"has no video {video_key!r}{hint}")
         self.clip, self.vae_id, self.text_id = clip, vae_id, text_id
         self.anchor_stride, self.latent_dtype, self.video_key = anchor_stride, latent_dtype, video_key
         self.root = Path(cache_dir) if cache_dir is not None else cache_dir_for(self.dataset)
@@ -325,8 +328,10 @@ class DatasetCache:
 
 def encode_datasets(datasets: list[Path], clip: ClipConfig, latent_channels: int, text_dim: int, text_len: int,
                     spec: EncoderSpec, anchor_stride: int = 1, cache_dir: Path | None = None,
-                    device: str | torch.device = "cpu", progress=None) -> list[EncodeReport]:
-    """Fill the caches of ``datasets`` for one clip geometry and encoder pair (what training reads)."""
+                    device: str | torch.device = "cpu", progress=None,
+                    video_key: str = OVERLAY_FEATURE) -> list[EncodeReport]:
+    """Fill the caches of ``datasets`` for one clip geometry and encoder pair (what training reads);
+    ``video_key``: the video encoded (``Condition.video_feature``: overlay or raw RGB)."""
     vae, vae_id = build_vae(spec, latent_channels)
     text, text_id = build_text_encoder(spec, text_dim, text_len)
     vae = vae.to(device)
@@ -334,7 +339,7 @@ def encode_datasets(datasets: list[Path], clip: ClipConfig, latent_channels: int
     reports = []
     for root in datasets:
         cache = DatasetCache(root, clip, vae_id, text_id, anchor_stride, spec.latent_dtype,
-                             cache_dir_for(root, cache_dir))
+                             cache_dir_for(root, cache_dir), video_key)
         reports.append(cache.encode(on_device, text, progress=progress))
     return reports
 

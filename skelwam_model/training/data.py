@@ -3,7 +3,8 @@
 A clip is anchored at a frame ``t`` of an episode (all indices at the dataset's control rate):
 
 - keypoint frames ``t + s i``, ``i = 0 .. T-1`` (13; frame 0 is the anchor k_0),
-- keypoint history ``t - s H .. t - s`` (H frames, oldest first),
+- keypoint history ``t - s (H-1) .. t`` (H frames, oldest first, ending at the observed k_t:
+  the paper's ``K_hist = {k_{t-H_h}, ..., k_t}``),
 - the action chunk ``t .. t + s (T-1)`` (73 real / 37 sim steps),
 - overlay video frames at the keypoint frame indices (their VAE latents come from the cache).
 
@@ -47,8 +48,9 @@ def clip_frame_indices(anchor: int, clip: ClipConfig) -> np.ndarray:
 
 
 def history_indices(anchor: int, clip: ClipConfig) -> np.ndarray:
-    """(H,) int64 frame indices of the keypoint history, oldest first: anchor - s * (H .. 1)."""
-    return anchor - clip.stride * np.arange(clip.history, 0, -1, dtype=np.int64)
+    """(H,) int64 frame indices of the keypoint history, oldest first, ending at the anchor:
+    anchor - s * (H-1 .. 0)."""
+    return anchor - clip.stride * np.arange(clip.history - 1, -1, -1, dtype=np.int64)
 
 
 def action_indices(anchor: int, clip: ClipConfig) -> np.ndarray:

@@ -74,3 +74,14 @@ def test_action_video_time_anchor_first_and_sim():
     assert first.latent_frame_times == (0, 6, 30, 54)
     assert SkelWAMConfig.paper_sim().latent_frame_times == (0, 12, 24, 36)
     assert SkelWAMConfig.paper_sim().clip.action_len == 37
+
+
+def test_history_ends_at_the_current_frame():
+    """K_hist = {k_{t-s(H-1)}, ..., k_t} (the paper): times -(H-1)..0, oldest first."""
+    cfg = SkelWAMConfig.paper_real()
+    hist = stream_meta(cfg, Stream.KP_HISTORY)
+    assert hist.time.tolist() == [-2, -2, -1, -1, 0, 0]
+    kp = action_keypoint_mask(cfg)                   # history k_t is visible from step 0 on
+    assert kp[0, :6].all() and kp[0, 6:8].all() and not kp[0, 8:].any()
+    mask = stream_mask(hist, hist)                   # causal within k^h: k_t sees all history
+    assert mask[-1].all() and not mask[0, 2:].any()

@@ -31,18 +31,19 @@ def _episode(length: int, action_dim: int = 5) -> EpisodeData:
     return EpisodeData(kp, actions, "stack cups")
 
 
-def test_clip_at_the_episode_start_masks_the_history():
+def test_history_ends_at_the_anchor_and_is_masked_before_the_episode():
     ep, inv = _episode(100), invalid_keypoints(STATS)
     c = build_clip(ep, 0, CLIP, inv)
     assert c.keypoints.shape == (13, 2, 21, 4) and c.keypoint_history.shape == (3, 2, 21, 4)
     assert c.actions.shape == (73, 5)
-    assert not c.history_valid.any()
-    assert np.array_equal(c.keypoint_history, np.broadcast_to(inv, (3, 2, 21, 4)))
+    assert c.history_valid.tolist() == [False, False, True]                  # t - 12, t - 6 < 0; k_t
+    assert np.array_equal(c.keypoint_history[:2], np.broadcast_to(inv, (2, 2, 21, 4)))
+    assert np.array_equal(c.keypoint_history[2], c.keypoints[0])             # the history ends at k_t
     assert np.array_equal(inv[..., 3], np.full((2, 21), -0.5)) and not inv[..., :3].any()
     assert np.array_equal(c.keypoints[:, 0, 0, 0], 6 * np.arange(13))        # frames t + 6 i
-    c = build_clip(ep, 13, CLIP, inv)
+    c = build_clip(ep, 7, CLIP, inv)
     assert c.history_valid.tolist() == [False, True, True]
-    assert c.keypoint_history[1:, 0, 0, 0].tolist() == [1, 7]                 # t - 12, t - 6
+    assert c.keypoint_history[1:, 0, 0, 0].tolist() == [1, 7]                 # t - 6, t (oldest first)
 
 
 def test_clip_at_the_episode_end_is_masked_not_padded():
