@@ -203,7 +203,7 @@ def train_cmd(robot: Annotated[list[Path], typer.Option("--robot", help="Robot d
               out: Annotated[Path, typer.Option("--out", "-o", help="Run folder (checkpoints, metrics.jsonl, loss_curves.png).")],
               human: Annotated[Optional[list[Path]], typer.Option("--human", help="Human dataset (repeat; cotrain only).")] = None,
               preset: Annotated[str, typer.Option("--preset", help="tiny, small, paper_real or paper_sim.")] = "tiny",
-              mode: Annotated[Optional[str], typer.Option("--mode", help="joint (robot only: L_V + 2 L_K + 2 L_a) or cotrain (MoT on robot+human, then the Action Expert on robot); default: cotrain when --human is given, else joint.")] = None,
+              mode: Annotated[Optional[str], typer.Option("--mode", help="joint (robot only: L_V + 2 L_K + 2 L_a), cotrain (MoT on robot+human, then the Action Expert on robot) or action (the Action Expert alone on the MoT of --init RUN_DIR); default: cotrain when --human is given, else joint.")] = None,
               steps: Annotated[int, typer.Option("--steps", min=1, help="Optimiser steps of the joint / MoT stage (count).")] = 1000,
               action_steps: Annotated[Optional[int], typer.Option("--action-steps", min=1, help="Action-Expert steps of cotrain (count; default: --steps).")] = None,
               ratio: Annotated[str, typer.Option("--ratio", help="Robot:human clips in the cotrain MoT stage (counts).")] = "2:1",
@@ -222,9 +222,14 @@ def train_cmd(robot: Annotated[list[Path], typer.Option("--robot", help="Robot d
               parallel: Annotated[str, typer.Option("--parallel", help="Under torchrun: auto (FSDP for paper presets, else DDP), ddp or fsdp.")] = "auto",
               gradient_checkpointing: Annotated[bool, typer.Option("--gradient-checkpointing", help="Recompute activations in backward (less memory).")] = False,
               loader_workers: Annotated[int, typer.Option("--loader-workers", min=0, help="Clip-loader processes (0: in-process).")] = 0,
+              condition: Annotated[str, typer.Option("--condition", help="skeleton (overlay video + keypoints), keypoints (RGB video + keypoints: w/o overlay), overlay (overlay video, no keypoints), rgb (RGB video, no keypoints: w/o both).")] = "skeleton",
+              init: Annotated[Optional[str], typer.Option("--init", help="Start from wan2.2=DIR (a local Wan2.2-TI2V-5B DiT folder, original or diffusers names) or from RUN_DIR (another run's MoT).")] = None,
+              stats: Annotated[Optional[Path], typer.Option("--stats", help="Keypoint statistics JSON from `skelpipe stats` (default: computed over every dataset given).")] = None,
+              action_stats: Annotated[Optional[Path], typer.Option("--action-stats", help="Action statistics JSON (a run's action_stats.json; default: computed over the robot datasets).")] = None,
+              threads: Annotated[Optional[int], typer.Option("--threads", min=1, help="Torch intra-op threads (default 1: fastest on a 2-core machine, see docs/benchmarks.md).")] = None,
               quiet: Quiet = False) -> None:
     """Train Skel-WAM on skelpipe datasets (one CPU process by default; several GPUs under torchrun)."""
-    from .stages.train import EncoderSpec, TrainConfig, run
+    from .stages.train import DEFAULT_THREADS, EncoderSpec, TrainConfig, run
 
     mode = mode or ("cotrain" if human else "joint")
     run(TrainConfig(robot=tuple(robot), human=tuple(human or ()), out=out, preset=preset, mode=mode,
@@ -233,7 +238,8 @@ def train_cmd(robot: Annotated[list[Path], typer.Option("--robot", help="Robot d
                     checkpoint_every=checkpoint_every, resume=resume, stop_after=stop_after,
                     workers=loader_workers, encoders=EncoderSpec(vae, 0, text_embeddings, latent_dtype),
                     cache_dir=cache_dir, parallel=parallel, gradient_checkpointing=gradient_checkpointing,
-                    quiet=quiet))
+                    condition=condition, init=init, stats=stats, action_stats=action_stats,
+                    threads=threads or DEFAULT_THREADS, quiet=quiet))
 
 
 @app.command("predict")

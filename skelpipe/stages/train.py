@@ -11,11 +11,11 @@ from pathlib import Path
 
 from skelwam_model.training.cache import EncoderSpec
 from skelwam_model.inference.predict import PredictConfig, predict
-from skelwam_model.training.train import Parallel, TrainConfig, TrainingMode, TrainResult, train
+from skelwam_model.training.train import DEFAULT_THREADS, Parallel, TrainConfig, TrainingMode, TrainResult, train
 
 from ..progress import echo
 
-__all__ = ["TrainConfig", "TrainResult", "TrainingMode", "Parallel", "EncoderSpec", "run", "demo"]
+__all__ = ["TrainConfig", "TrainResult", "TrainingMode", "Parallel", "EncoderSpec", "DEFAULT_THREADS", "run", "demo"]
 
 
 def run(cfg: TrainConfig) -> TrainResult:
@@ -37,9 +37,6 @@ def run(cfg: TrainConfig) -> TrainResult:
 def demo(robot: Path, human: Path | None, out: Path, steps: int = 20, quiet: bool = True) -> dict[str, Path]:
     """A few tiny-preset training steps (cotrain when ``human`` is given) and one prediction on
     episode 0 of ``robot`` at frame 0. Returns {"run", "rrd", "npz", "json", "video"}."""
-    import torch
-
-    torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
     out = Path(out)
     cfg = TrainConfig(robot=(Path(robot),), human=(Path(human),) if human else (), out=out, preset="tiny",
                       mode=TrainingMode.COTRAIN if human else TrainingMode.JOINT, steps=steps,

@@ -1,15 +1,15 @@
 """Predict one frame with a trained run: V -> K -> A, decoded, in the dataset's units, to Rerun.
 
-Inputs are taken from a dataset episode at frame ``t`` exactly as training cut them: the
-overlay frame t (VAE-encoded: the anchor latent), the keypoints k_t, the history
-``t - s H .. t - s`` and the episode's task. Outputs:
+Inputs are taken from a dataset episode at frame ``t`` exactly as training cut them: frame t
+of the run condition's video (overlay or RGB; VAE-encoded: the anchor latent), the keypoints
+k_t, the history ``t - s (H-1) .. t`` and the episode's task. Outputs:
 
 - keypoints (T, 2, 21, 4): u, v (fractions of the stored frame), d (metres), valid; at frames
-  ``t + s i`` (frame 0 is the observed k_t);
+  ``t + s i`` (frame 0 is the observed k_t); None for conditions without keypoint streams;
 - actions (L_a, D) in the dataset's action units, one name per dimension, at steps ``t + j``;
-- the decoded overlay video (T, h, w, 3) uint8 at the preset's size;
+- the decoded video (T, h, w, 3) uint8 at the preset's size (overlay or RGB);
 
-written as ``<stem>.npz`` + ``<stem>.json`` + ``<stem>_overlay.mp4`` beside the ``.rrd``, where
+written as ``<stem>.npz`` + ``<stem>.json`` + ``<stem>_overlay.mp4`` (``_rgb.mp4``) beside the ``.rrd``, where
 prediction and ground truth are logged side by side (``pred/...`` and ``gt/...``).
 """
 
@@ -58,9 +58,10 @@ class PredictConfig:
 
 @dataclass(frozen=True)
 class PredictResult:
-    """Prediction beside ground truth (see the module docstring for shapes and units)."""
+    """Prediction beside ground truth (see the module docstring for shapes and units);
+    keypoints is None for conditions without keypoint streams; video_feature: the video predicted."""
 
-    keypoints: np.ndarray
+    keypoints: np.ndarray | None
     keypoint_frames: np.ndarray
     actions: np.ndarray
     action_names: tuple[str, ...]
@@ -71,6 +72,7 @@ class PredictResult:
     gt_actions: np.ndarray | None
     gt_action_valid: np.ndarray
     gt_video: np.ndarray
+    video_feature: str = OVERLAY_FEATURE
     files: dict[str, Path] = field(default_factory=dict)
 
 
@@ -100,6 +102,7 @@ def predict(cfg: PredictConfig) -> PredictResult:
     model, info = load_model(cfg.run)
     mcfg = model.cfg
     clip_cfg = mcfg.clip
+    video_key, with_kp = mcfg.condition.video_feature, mcfg.condition.has_keypoints
     kp_stats = KeypointStats.from_json(info["keypoint_stats"])
     action_norm = ActionNorm.from_json(info["action"])
     reader = DatasetReader(cfg.dataset)
@@ -109,8 +112,9 @@ def predict(cfg: PredictConfig) -> PredictResult:
     length = int(reader.episodes[cfg.episode]["length"])
     if not 0 <= cfg.frame < length:
         raise BadConfig(None, f"frame: {cfg.frame} is out of range; episode {cfg.episode} has {length} frames")
-    if OVERLAY_FEATURE not in reader.video_keys:
-        raise BadInput(cfg.dataset, f"has no video {OVERLAY_FEATURE!r}; run `skelpipe render-overlay` first")
+    if video_key not in reader.video_keys:
+        hint = "; run `skelpipe render-overlay` first" if video_key == OVERLAY_FEATURE else ""
+        raise BadInput(cfg.dataset, f"has no video {video_key!r} (the run's condition {mcfg.condition.value}){hint}")
     has_actions = "action" in reader.info["features"]
     if has_actions:
         names = tuple(reader.info["features"]["action"].get("names") or ())
@@ -128,22 +132,25 @@ def predict(cfg: PredictConfig) -> PredictResult:
     span = clip_cfg.stride * (clip_cfg.num_frames - 1) + 1
     frames_idx = clip_frame_indices(cfg.frame, clip_cfg)
     gt_video = [resize_frame(f, clip_cfg.image_size) for i, f in
-                enumerate(reader.iter_video(cfg.episode, OVERLAY_FEATURE, cfg.frame, span))
+                enumerate(reader.iter_video(cfg.episode, video_key, cfg.frame, span))
                 if i % clip_cfg.stride == 0]
     anchor = vae.encode(frames_to_tensor(np.stack(gt_video[:1])))            # (1, C, 1, h, w)
     text_enc, _ = build_text_encoder(EncoderSpec.from_json(info["config"]["encoders"]),
                                      mcfg.video.text_dim, mcfg.video.text_len)
-    obs = Observation(anchor_latent=anchor, keypoints=torch.from_numpy(clip.keypoints[:1]),
-                      history=torch.from_numpy(clip.keypoint_history[None]), text=text_enc.encode([clip.task]))
+    obs = Observation(anchor_latent=anchor, text=text_enc.encode([clip.task]),
+                      keypoints=torch.from_numpy(clip.keypoints[:1]) if with_kp else None,
+                      history=torch.from_numpy(clip.keypoint_history[None]) if with_kp else None)
     steps = Steps(*cfg.steps) if cfg.steps else None
     pred = sample(model, obs, steps, generator=torch.Generator().manual_seed(cfg.seed))
 
     video = tensor_to_frames(vae.decode(pred.video_latents))                 # (T, h, w, 3)
-    keypoints = denormalise(pred.keypoints[0].numpy(), kp_stats)             # (T, 2, 21, 4)
-    keypoints[0] = raw_kp[cfg.frame]                                         # the observed anchor k_t
+    keypoints = None
+    if with_kp:
+        keypoints = denormalise(pred.keypoints[0].numpy(), kp_stats)         # (T, 2, 21, 4)
+        keypoints[0] = raw_kp[cfg.frame]                                     # the observed anchor k_t
     actions = action_norm.denormalise(pred.actions[0].numpy())               # (L_a, D)
     gt_valid = frames_idx < length
-    gt_kp = np.zeros_like(keypoints)
+    gt_kp = np.zeros((len(frames_idx), *raw_kp.shape[1:]), np.float32)
     gt_kp[gt_valid] = raw_kp[frames_idx[gt_valid]]
     a_idx = action_indices(cfg.frame, clip_cfg)
     a_valid = a_idx < length
@@ -153,7 +160,7 @@ def predict(cfg: PredictConfig) -> PredictResult:
         gt_actions[a_valid] = raw_actions[a_idx[a_valid]]
 
     result = PredictResult(keypoints, frames_idx, actions, action_norm.names, a_idx, video, gt_kp, gt_valid,
-                           gt_actions, a_valid, np.stack(gt_video))
+                           gt_actions, a_valid, np.stack(gt_video), video_key)
     files = write_prediction(result, Path(cfg.out) if cfg.out else _default_out(cfg), reader, cfg, info)
     return PredictResult(**{**result.__dict__, "files": files})
 
@@ -164,18 +171,23 @@ def write_prediction(res: PredictResult, rrd: Path, reader: DatasetReader, cfg: 
     rrd.parent.mkdir(parents=True, exist_ok=True)
     stem = rrd.with_suffix("")
     npz = stem.with_suffix(".npz")
-    np.savez(npz, keypoints=res.keypoints, keypoint_frames=res.keypoint_frames, actions=res.actions,
-             action_frames=res.action_frames, action_names=np.array(res.action_names), video=res.video)
+    arrays = dict(keypoint_frames=res.keypoint_frames, actions=res.actions, action_frames=res.action_frames,
+                  action_names=np.array(res.action_names), video=res.video)
+    if res.keypoints is not None:
+        arrays["keypoints"] = res.keypoints
+    np.savez(npz, **arrays)
     summary = stem.with_suffix(".json")
+    keypoints = None if res.keypoints is None else {
+        "shape": list(res.keypoints.shape), "channels": ["u", "v", "d", "valid"],
+        "units": ["1 (x / width)", "1 (y / height)", "m", "1"], "frames": res.keypoint_frames.tolist()}
     summary.write_text(json.dumps({
         "run": str(cfg.run), "dataset": str(cfg.dataset), "episode": cfg.episode, "frame": cfg.frame,
-        "seed": cfg.seed, "keypoints": {"shape": list(res.keypoints.shape), "channels": ["u", "v", "d", "valid"],
-                                        "units": ["1 (x / width)", "1 (y / height)", "m", "1"],
-                                        "frames": res.keypoint_frames.tolist()},
+        "seed": cfg.seed, "condition": info.get("config", {}).get("condition", "skeleton"),
+        "video": res.video_feature, "keypoints": keypoints,
         "actions": {"shape": list(res.actions.shape), "names": list(res.action_names),
                     "unit": info["action"].get("unit"), "frames": res.action_frames.tolist(),
                     "values": res.actions.tolist()}}, indent=2) + "\n")
-    mp4 = Path(f"{stem}_overlay.mp4")
+    mp4 = Path(f"{stem}_{_video_name(res.video_feature)}.mp4")
     stride = int(res.keypoint_frames[1] - res.keypoint_frames[0]) if len(res.keypoint_frames) > 1 else 1
     h, w = res.video.shape[1:3]
     with VideoWriter(mp4, w, h, max(1, round(reader.fps / stride))) as vw:
@@ -186,8 +198,10 @@ def write_prediction(res: PredictResult, rrd: Path, reader: DatasetReader, cfg: 
 
 
 def log_prediction(res: PredictResult, rrd: Path, reader: DatasetReader, episode: int) -> None:
-    """Prediction (``pred``) beside ground truth (``gt``): skeletons on the camera image, 3-D points,
-    overlay frames and action series, on the dataset's ``frame_index`` / ``time`` timelines."""
+    """Prediction (``pred``) beside ground truth (``gt``): skeletons on the camera image, 3-D points
+    (when the run predicts keypoints), video frames (``overlay/`` or ``rgb/``) and action series,
+    on the dataset's ``frame_index`` / ``time`` timelines."""
+    video = _video_name(res.video_feature)
     fps = reader.fps
     intr = reader.intrinsics(episode)
     if intr is None:
@@ -202,10 +216,11 @@ def log_prediction(res: PredictResult, rrd: Path, reader: DatasetReader, episode
     for i, f in enumerate(res.keypoint_frames.tolist()):
         rec.set_time("frame_index", sequence=f)
         rec.set_time("time", duration=f / fps)
-        rec.log("overlay/pred", rr.Image(res.video[i]))
+        rec.log(f"{video}/pred", rr.Image(res.video[i]))
         if res.gt_keypoint_valid[i]:
-            rec.log("overlay/gt", rr.Image(res.gt_video[i]))
-        for name, kp, ok in (("pred", res.keypoints[i], True), ("gt", res.gt_keypoints[i], res.gt_keypoint_valid[i])):
+            rec.log(f"{video}/gt", rr.Image(res.gt_video[i]))
+        for name, kp, ok in (("pred", None if res.keypoints is None else res.keypoints[i], res.keypoints is not None),
+                             ("gt", res.gt_keypoints[i], res.gt_keypoint_valid[i])):
             if ok:
                 log_keypoints(rec, kp[None], intr, fps, image_entity=f"{IMAGE_ENTITY}/{name}",
                               camera_entity=f"{CAMERA_ENTITY}/{name}", first_frame=f)
@@ -216,3 +231,8 @@ def log_prediction(res: PredictResult, rrd: Path, reader: DatasetReader, episode
         log_series(rec, "series/action/gt", res.gt_actions[:n], res.action_names, fps, first_frame=first)
     rec.flush()
     rec.disconnect()
+
+
+def _video_name(feature: str) -> str:
+    """``observation.images.overlay`` -> ``overlay`` (file suffix and Rerun entity)."""
+    return feature.rsplit(".", 1)[-1]

@@ -17,8 +17,8 @@ from torch import nn
 from skelpipe.dataset.work import atomic_write_text as atomic_text
 from skelpipe.errors import BadInput
 
-from ..config import (ActionExpertConfig, ClipConfig, FlowConfig, KeypointExpertConfig, SkelWAMConfig,
-                     VideoExpertConfig, VideoTimeAnchor)
+from ..config import (ActionExpertConfig, ClipConfig, Condition, FlowConfig, KeypointExpertConfig,
+                      SkelWAMConfig, VideoExpertConfig, VideoTimeAnchor)
 from .distributed import Dist
 from ..model import SkelWAM
 
@@ -28,11 +28,18 @@ def _tuples(obj: dict) -> dict:
 
 
 def model_config_from_json(obj: dict) -> SkelWAMConfig:
+    """run.json["model"] -> SkelWAMConfig (runs written before conditions existed are ``skeleton``)."""
     action = _tuples(obj["action"])
     action["video_time_anchor"] = VideoTimeAnchor(action["video_time_anchor"])
     return SkelWAMConfig(clip=ClipConfig(**_tuples(obj["clip"])), video=VideoExpertConfig(**_tuples(obj["video"])),
                          keypoint=KeypointExpertConfig(**_tuples(obj["keypoint"])),
-                         action=ActionExpertConfig(**action), flow=FlowConfig(**_tuples(obj["flow"])))
+                         action=ActionExpertConfig(**action), flow=FlowConfig(**_tuples(obj["flow"])),
+                         condition=Condition(obj.get("condition", Condition.SKELETON.value)))
+
+
+def run_condition(info: dict) -> Condition:
+    """The condition a run was trained with (run.json["config"]["condition"]; default skeleton)."""
+    return Condition(info.get("config", {}).get("condition", Condition.SKELETON.value))
 
 
 def _full_state(module: nn.Module, optimizer: torch.optim.Optimizer | None):

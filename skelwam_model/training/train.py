@@ -4,6 +4,12 @@
 - cotrain: stage ``mot`` trains the MoT on robot and human clips mixed at ``ratio`` with
   ``L_V + 2 L_K``; stage ``action`` copies P_v from the trained MoT into the Action Expert,
   freezes the MoT and trains the Action Expert on robot clips with ``L_a``.
+- action: stage ``action`` alone, on the MoT of ``--init RUN_DIR`` (or ``wan2.2=DIR``).
+
+``condition`` (the paper's ablations, :class:`skelwam_model.config.Condition`) picks the video
+that is encoded and predicted and whether keypoint streams exist; ``init`` where weights start
+(:mod:`.init`); ``stats`` / ``action_stats`` fix the normalisation; ``threads`` the torch
+intra-op threads, set before any torch work.
 
 Each stage: AdamW (0.9, 0.95), cosine schedule with linear warm-up, gradient clipping, bf16
 autocast on CUDA. Steps are numbered globally across stages (1-based in the logs). Every step's
@@ -12,7 +18,8 @@ function of the step, so resuming from a checkpoint reproduces the uninterrupted
 
 Run folder (files: :mod:`.checkpoints`, :mod:`.metrics`; processes: :mod:`.distributed`)::
 
-    run.json                 config, model config, datasets, encoder identities, stats
+    run.json                 config (condition, init, ...), model config, datasets, encoder
+                             identities, stats and their sha256, init source and its sha256
     keypoint_stats.json      shared u, v, d normalisation (all training datasets)
     action_stats.json        per-dimension action normalisation (names, units)
     vae.safetensors          the built-in VAE's weights (tiny VAE only; predict decodes with it)
@@ -26,6 +33,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import hashlib
 import json
 import math
 import shutil
@@ -42,27 +50,33 @@ from torch import nn
 
 from skelpipe.dataset.reader import DatasetReader
 from skelpipe.dataset.work import atomic_write_text as atomic_text
-from skelpipe.dataset.schema import OVERLAY_FEATURE
 from skelpipe.errors import BadConfig, BadDataset, BadInput
+from skelpipe.hashing import canonical_json
 from skelpipe.keypoints import KeypointStats
-from skelpipe.progress import progress_bar
+from skelpipe.progress import echo, progress_bar
 
 from .cache import (DatasetCache, EncodeReport, EncoderSpec, build_text_encoder, build_vae, cache_dir_for,
                     encode_datasets)
-from ..config import SkelWAMConfig
+from ..config import Condition, SkelWAMConfig
 from .data import (ActionNorm, BatchSource, ClipSampler, DatasetSource, Domain, batches, clip_refs,
                    invalid_keypoints, load_episodes)
 from .checkpoints import latest_checkpoint, load_optimizer, model_config_from_json, write_checkpoint
+from .init import InitSource, apply_init, check_init
 from .distributed import Dist, all_mean, barrier, init_distributed
 from .metrics import log_row, plot_losses, read_metrics, truncate_metrics
 from ..model import SkelWAM, TrainMode
 
 PRESETS = ("tiny", "small", "paper_real", "paper_sim")
 
+#: Default torch intra-op threads. On the 2-core CI machine one thread is fastest (a tiny step
+#: took 0.93 s with torch's default threads, 0.036 s with one; docs/benchmarks.md, train_step).
+DEFAULT_THREADS = 1
+
 
 class TrainingMode(enum.Enum):
     JOINT = "joint"      # robot only, all experts together
     COTRAIN = "cotrain"  # MoT on robot + human, then the Action Expert on robot
+    ACTION = "action"    # the Action Expert alone, on the MoT of --init
 
 
 class Parallel(enum.Enum):
@@ -77,7 +91,11 @@ class TrainConfig:
     action_steps: Action-Expert steps of cotrain (default: ``steps``); ratio: robot:human clips;
     batch_size: clips per step and process; lr: peak learning rate; warmup: warm-up fraction of a
     stage; anchor_stride: every n-th frame is a clip anchor; workers: loader processes;
-    stop_after: end after this global step (the run stays resumable); checkpoint_every: steps."""
+    stop_after: end after this global step (the run stays resumable); checkpoint_every: steps;
+    condition: skeleton | keypoints | overlay | rgb; init: ``wan2.2=DIR`` or a run folder;
+    stats: a ``skelpipe stats`` JSON fixing the keypoint statistics; action_stats: an
+    ``action_stats.json`` (names, mean, std, unit) fixing the action statistics; threads: torch
+    intra-op threads (not part of the run's identity)."""
 
     robot: tuple[Path, ...]
     out: Path
@@ -102,12 +120,20 @@ class TrainConfig:
     cache_dir: Path | None = None
     parallel: Parallel = Parallel.AUTO
     gradient_checkpointing: bool = False
+    condition: Condition = Condition.SKELETON
+    init: str | None = None
+    stats: Path | None = None
+    action_stats: Path | None = None
+    threads: int = DEFAULT_THREADS
     quiet: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "robot", tuple(Path(p) for p in self.robot))
         object.__setattr__(self, "human", tuple(Path(p) for p in self.human))
-        for key, kind in (("mode", TrainingMode), ("parallel", Parallel)):
+        for key in ("stats", "action_stats"):
+            if getattr(self, key) is not None:
+                object.__setattr__(self, key, Path(getattr(self, key)))
+        for key, kind in (("mode", TrainingMode), ("parallel", Parallel), ("condition", Condition)):
             try:
                 object.__setattr__(self, key, kind(getattr(self, key)))
             except ValueError:
@@ -124,20 +150,23 @@ class TrainConfig:
                   ("lr", self.lr > 0, "must be > 0"),
                   ("warmup", 0 <= self.warmup < 1, "a fraction in [0, 1)"),
                   ("anchor_stride", self.anchor_stride >= 1, "must be >= 1"),
-                  ("checkpoint_every", self.checkpoint_every >= 1, "must be >= 1")]
+                  ("checkpoint_every", self.checkpoint_every >= 1, "must be >= 1"),
+                  ("threads", self.threads >= 1, "must be >= 1"),
+                  ("init", self.mode is not TrainingMode.ACTION or self.init is not None,
+                   "--mode action trains only the Action Expert; give the MoT with --init RUN_DIR")]
         for key, ok, problem in checks:
             if not ok:
                 raise BadConfig(None, f"{key}: {problem}")
-        if self.mode is TrainingMode.JOINT and self.human:
-            raise BadConfig(None, "human: joint mode trains on robot clips only; use --mode cotrain "
-                                  "to train with human datasets")
+        if self.mode is not TrainingMode.COTRAIN and self.human:
+            raise BadConfig(None, f"human: {self.mode.value} mode trains on robot clips only; use --mode "
+                                  "cotrain to train with human datasets")
         if self.mode is TrainingMode.COTRAIN and not self.human:
             raise BadConfig(None, "human: cotrain mode needs at least one human dataset")
 
     def identity_json(self) -> dict:
         """Everything that changes the result (what a resumed run must match)."""
         obj = to_json(self)
-        for k in ("out", "resume", "stop_after", "workers", "checkpoint_every", "quiet"):
+        for k in ("out", "resume", "stop_after", "workers", "checkpoint_every", "threads", "quiet"):
             obj.pop(k)
         return obj
 
@@ -169,6 +198,8 @@ class Stage:
 def plan_stages(cfg: TrainConfig) -> list[Stage]:
     if cfg.mode is TrainingMode.JOINT:
         return [Stage("joint", TrainMode.JOINT, cfg.steps, 0)]
+    if cfg.mode is TrainingMode.ACTION:
+        return [Stage("action", TrainMode.ACTION, cfg.steps, 0)]
     return [Stage("mot", TrainMode.MOT, cfg.steps, 0),
             Stage("action", TrainMode.ACTION, cfg.action_steps or cfg.steps, cfg.steps)]
 
@@ -243,8 +274,10 @@ def check_datasets(cfg: TrainConfig) -> None:
         reader = DatasetReader(root)
         if want == "robot" and "action" not in reader.info["features"]:
             raise BadInput(root, "robot dataset has no 'action' feature")
-        if OVERLAY_FEATURE not in reader.video_keys:
-            raise BadInput(root, f"has no video {OVERLAY_FEATURE!r}; run `skelpipe render-overlay {root}` first")
+        video = cfg.condition.video_feature
+        if video not in reader.video_keys:
+            hint = f"; run `skelpipe render-overlay {root}` first" if "overlay" in video else ""
+            raise BadInput(root, f"has no video {video!r} (condition {cfg.condition.value}){hint}")
 
 
 def keypoint_stats_over(roots: list[Path]) -> KeypointStats:
@@ -253,15 +286,57 @@ def keypoint_stats_over(roots: list[Path]) -> KeypointStats:
     return KeypointStats.combine([keypoint_stats_of(Path(r)) for r in roots])
 
 
-def build_model_config(preset: str, action_dim: int) -> SkelWAMConfig:
+def build_model_config(preset: str, action_dim: int, condition: Condition = Condition.SKELETON) -> SkelWAMConfig:
     base = SkelWAMConfig.preset(preset)
-    return base.with_(action=dataclasses.replace(base.action, action_dim=action_dim))
+    return base.with_(action=dataclasses.replace(base.action, action_dim=action_dim), condition=condition)
+
+
+def stats_sha256(obj: dict) -> str:
+    """sha256 of a statistics JSON object (canonical form): equal statistics, equal hash."""
+    return hashlib.sha256(canonical_json(obj).encode()).hexdigest()
+
+
+def run_keypoint_stats(cfg: TrainConfig, init: InitSource | None) -> tuple[KeypointStats, str]:
+    """The run's keypoint statistics and where they came from: ``--stats``, else the ``--init``
+    run's, else computed over every training dataset (said on stderr)."""
+    if cfg.stats is not None:
+        try:
+            return KeypointStats.load(cfg.stats), str(cfg.stats.resolve())
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise BadInput(cfg.stats, f"stats: not a `skelpipe stats` JSON ({exc})") from None
+    if init is not None and init.kind == "run":
+        echo(f"keypoint statistics: those of the --init run {init.path} (pass --stats FILE to choose)", cfg.quiet)
+        return KeypointStats.from_json(init.run_info()["keypoint_stats"]), str(init.path.resolve())
+    roots = list(cfg.robot + cfg.human)
+    echo(f"keypoint statistics computed over {len(roots)} dataset(s) ({', '.join(str(r) for r in roots)}); "
+         "pass --stats FILE (`skelpipe stats`) to share them between runs", cfg.quiet)
+    return keypoint_stats_over(roots), "computed"
+
+
+def run_action_norm(cfg: TrainConfig) -> tuple[ActionNorm, str]:
+    """The run's action statistics: ``--action-stats``, else computed over the robot datasets."""
+    if cfg.action_stats is None:
+        echo(f"action statistics computed over {len(cfg.robot)} robot dataset(s); pass --action-stats FILE "
+             "(a run's action_stats.json) to share them between runs", cfg.quiet)
+        return ActionNorm.from_datasets(list(cfg.robot)), "computed"
+    try:
+        norm = ActionNorm.from_json(json.loads(cfg.action_stats.read_text()))
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise BadInput(cfg.action_stats, f"action_stats: not an action_stats.json ({exc})") from None
+    if not len(norm.names) == len(norm.mean) == len(norm.std):
+        raise BadInput(cfg.action_stats, "action_stats: names, mean and std differ in length")
+    for root in cfg.robot:
+        feat = DatasetReader(root).info["features"]["action"]
+        names = tuple(feat.get("names") or [str(i) for i in range(feat["shape"][0])])
+        if names != norm.names:
+            raise BadInput(root, f"its action names differ from those of --action-stats {cfg.action_stats}")
+    return norm, str(cfg.action_stats.resolve())
 
 
 def open_caches(cfg: TrainConfig, model_cfg: SkelWAMConfig, ids: tuple[str, str]) -> dict[Path, DatasetCache]:
     """A cache per dataset (same VAE / text encoder / clip geometry for all)."""
     return {root: DatasetCache(root, model_cfg.clip, ids[0], ids[1], cfg.anchor_stride, cfg.encoders.latent_dtype,
-                               cache_dir_for(root, cfg.cache_dir))
+                               cache_dir_for(root, cfg.cache_dir), cfg.condition.video_feature)
             for root in cfg.robot + cfg.human}
 
 
@@ -276,7 +351,8 @@ def ensure_encoded(cfg: TrainConfig, caches: dict[Path, DatasetCache], model_cfg
     with progress_bar(cfg.quiet) as bar:
         task = bar.add_task("encode", total=sum(len(todo[r][0]) for r in roots))
         return encode_datasets(roots, model_cfg.clip, v.latent_channels, v.text_dim, v.text_len, cfg.encoders,
-                               cfg.anchor_stride, cfg.cache_dir, device, progress=lambda: bar.advance(task))
+                               cfg.anchor_stride, cfg.cache_dir, device, progress=lambda: bar.advance(task),
+                               video_key=cfg.condition.video_feature)
 
 
 # ---- checkpoints ----------------------------------------------------------------------------
@@ -302,7 +378,7 @@ def _stage_sources(cfg: TrainConfig, stage: Stage, sources: dict[Domain, list[Da
                    kp_stats: KeypointStats, d: Dist, stage_index: int) -> BatchSource:
     robot = clip_refs(Domain.ROBOT, [s.episodes for s in sources[Domain.ROBOT]], cfg.anchor_stride)
     human = clip_refs(Domain.HUMAN, [s.episodes for s in sources.get(Domain.HUMAN, [])], cfg.anchor_stride)
-    ratio = cfg.ratio if stage.mode is TrainMode.MOT else (1, 0)
+    ratio = cfg.ratio if stage.mode is TrainMode.MOT and cfg.mode is TrainingMode.COTRAIN else (1, 0)
     try:
         sampler = ClipSampler(robot, human if ratio[1] else (), ratio, seed=cfg.seed * 1000 + stage_index)
     except ValueError as exc:
@@ -366,9 +442,11 @@ def prepare_run(cfg: TrainConfig, d: Dist) -> dict:
         else:
             if run.exists() and not run.is_dir():
                 raise BadConfig(run, "out: exists and is not a folder")
-            action_norm = ActionNorm.from_datasets(list(cfg.robot))
-            kp_stats = keypoint_stats_over(list(cfg.robot + cfg.human))
-            model_cfg = build_model_config(cfg.preset, len(action_norm.names))
+            init = InitSource.parse(cfg.init) if cfg.init else None
+            action_norm, action_source = run_action_norm(cfg)
+            kp_stats, kp_source = run_keypoint_stats(cfg, init)
+            model_cfg = build_model_config(cfg.preset, len(action_norm.names), cfg.condition)
+            init_info = check_init(init, model_cfg) if init is not None else None
             vae, vae_id = build_vae(cfg.encoders, model_cfg.video.latent_channels)
             _, text_id = build_text_encoder(cfg.encoders, model_cfg.video.text_dim, model_cfg.video.text_len)
             run.mkdir(parents=True, exist_ok=True)
@@ -379,6 +457,9 @@ def prepare_run(cfg: TrainConfig, d: Dist) -> dict:
             info = {"format": "skelwam-run", "version": 1, "config": cfg.identity_json(),
                     "model": to_json(model_cfg), "encoders": {"vae": vae_id, "text": text_id},
                     "keypoint_stats": kp_stats.to_json(), "action": action_norm.to_json(),
+                    "stats": {"keypoint": {"source": kp_source, "sha256": stats_sha256(kp_stats.to_json())},
+                              "action": {"source": action_source, "sha256": stats_sha256(action_norm.to_json())}},
+                    "init": init_info,
                     "datasets": {"robot": [_describe(r) for r in cfg.robot],
                                  "human": [_describe(h) for h in cfg.human]},
                     "fps": DatasetReader(cfg.robot[0]).fps}
@@ -395,6 +476,7 @@ def _describe(root: Path) -> dict:
 
 def train(cfg: TrainConfig) -> TrainResult:
     """Run (or resume) training; see the module docstring."""
+    torch.set_num_threads(cfg.threads)           # before any torch work (docs/benchmarks.md)
     d = init_distributed()
     torch.manual_seed(cfg.seed)
     info = prepare_run(cfg, d)
@@ -411,6 +493,10 @@ def train(cfg: TrainConfig) -> TrainResult:
 
     torch.manual_seed(cfg.seed)
     model = SkelWAM(model_cfg).to(d.device)
+    if cfg.init:
+        summary = apply_init(model, InitSource.parse(cfg.init))
+        if d.main:
+            echo(f"init {cfg.init}: {summary}", cfg.quiet)
     model.mot.gradient_checkpointing = cfg.gradient_checkpointing
     stages = plan_stages(cfg)
     total = sum(s.steps for s in stages)
