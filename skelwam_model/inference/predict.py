@@ -35,6 +35,8 @@ from skelpipe.viz import CAMERA_ENTITY, IMAGE_ENTITY, annotation_context, log_ke
 from ..training.cache import EncoderSpec, build_text_encoder, build_vae, resize_frame, state_dict_digest
 from ..training.data import (ActionNorm, EpisodeData, action_indices, build_clip, clip_frame_indices, episode_task,
                    invalid_keypoints)
+from ..training.timebase import (control_length, iter_resampled, nearest_frames, needs_resampling,
+                                 resample_keypoints, resample_linear, source_positions)
 from .sampler import Observation, Steps, sample
 from ..training.checkpoints import load_model
 from ..vae import TinyVideoVAE, frames_to_tensor, tensor_to_frames
@@ -109,9 +111,11 @@ def predict(cfg: PredictConfig) -> PredictResult:
     if not 0 <= cfg.episode < reader.num_episodes:
         raise BadConfig(None, f"episode: {cfg.episode} is out of range; {cfg.dataset} has "
                               f"{reader.num_episodes} episodes (0-based)")
-    length = int(reader.episodes[cfg.episode]["length"])
+    hz, source_length = clip_cfg.control_hz, int(reader.episodes[cfg.episode]["length"])
+    length = control_length(source_length, reader.fps, hz)                  # control steps
     if not 0 <= cfg.frame < length:
-        raise BadConfig(None, f"frame: {cfg.frame} is out of range; episode {cfg.episode} has {length} frames")
+        raise BadConfig(None, f"frame: {cfg.frame} is out of range; episode {cfg.episode} has {length} "
+                              f"control steps at {hz:g} Hz")
     if video_key not in reader.video_keys:
         hint = "; run `skelpipe render-overlay` first" if video_key == OVERLAY_FEATURE else ""
         raise BadInput(cfg.dataset, f"has no video {video_key!r} (the run's condition {mcfg.condition.value}){hint}")
@@ -123,17 +127,20 @@ def predict(cfg: PredictConfig) -> PredictResult:
 
     raw_kp = reader.keypoints(cfg.episode)
     raw_actions = reader.column(cfg.episode, "action") if has_actions else None
+    if needs_resampling(reader.fps, hz):                                     # to the control rate
+        pos = source_positions(length, reader.fps, hz)
+        raw_kp = resample_keypoints(raw_kp, pos)
+        raw_actions = None if raw_actions is None else resample_linear(np.asarray(raw_actions, np.float64), pos)
     episode = EpisodeData(normalise(raw_kp, kp_stats),
                           None if raw_actions is None else action_norm.normalise(raw_actions),
                           episode_task(reader, cfg.episode))
     clip = build_clip(episode, cfg.frame, clip_cfg, invalid_keypoints(kp_stats), mcfg.action.action_dim)
 
     vae = load_vae(cfg.run, info)
-    span = clip_cfg.stride * (clip_cfg.num_frames - 1) + 1
     frames_idx = clip_frame_indices(cfg.frame, clip_cfg)
-    gt_video = [resize_frame(f, clip_cfg.image_size) for i, f in
-                enumerate(reader.iter_video(cfg.episode, video_key, cfg.frame, span))
-                if i % clip_cfg.stride == 0]
+    source = nearest_frames(length, reader.fps, hz, source_length)[frames_idx[frames_idx < length]]
+    decoded = reader.iter_video(cfg.episode, video_key, int(source[0]), int(source[-1] - source[0]) + 1)
+    gt_video = [resize_frame(f, clip_cfg.image_size) for f in iter_resampled(decoded, source - source[0])]
     anchor = vae.encode(frames_to_tensor(np.stack(gt_video[:1])))            # (1, C, 1, h, w)
     text_enc, _ = build_text_encoder(EncoderSpec.from_json(info["config"]["encoders"]),
                                      mcfg.video.text_dim, mcfg.video.text_len)
@@ -161,12 +168,14 @@ def predict(cfg: PredictConfig) -> PredictResult:
 
     result = PredictResult(keypoints, frames_idx, actions, action_norm.names, a_idx, video, gt_kp, gt_valid,
                            gt_actions, a_valid, np.stack(gt_video), video_key)
-    files = write_prediction(result, Path(cfg.out) if cfg.out else _default_out(cfg), reader, cfg, info)
+    files = write_prediction(result, Path(cfg.out) if cfg.out else _default_out(cfg), reader, cfg, info, hz)
     return PredictResult(**{**result.__dict__, "files": files})
 
 
-def write_prediction(res: PredictResult, rrd: Path, reader: DatasetReader, cfg: PredictConfig, info: dict) -> dict[str, Path]:
-    """``<stem>.npz``, ``<stem>.json``, ``<stem>_overlay.mp4`` and the ``.rrd``; returns the paths."""
+def write_prediction(res: PredictResult, rrd: Path, reader: DatasetReader, cfg: PredictConfig, info: dict,
+                     hz: float) -> dict[str, Path]:
+    """``<stem>.npz``, ``<stem>.json``, ``<stem>_overlay.mp4`` and the ``.rrd``; returns the paths.
+    hz: the control rate frame indices count in."""
     rrd = rrd if rrd.suffix == ".rrd" else rrd.with_suffix(".rrd")
     rrd.parent.mkdir(parents=True, exist_ok=True)
     stem = rrd.with_suffix("")
@@ -190,19 +199,18 @@ def write_prediction(res: PredictResult, rrd: Path, reader: DatasetReader, cfg: 
     mp4 = Path(f"{stem}_{_video_name(res.video_feature)}.mp4")
     stride = int(res.keypoint_frames[1] - res.keypoint_frames[0]) if len(res.keypoint_frames) > 1 else 1
     h, w = res.video.shape[1:3]
-    with VideoWriter(mp4, w, h, max(1, round(reader.fps / stride))) as vw:
+    with VideoWriter(mp4, w, h, max(1, round(hz / stride))) as vw:
         for frame in res.video:
             vw.write(np.ascontiguousarray(frame))
-    log_prediction(res, rrd, reader, cfg.episode)
+    log_prediction(res, rrd, reader, cfg.episode, hz)
     return {"rrd": rrd, "npz": npz, "json": summary, "video": mp4}
 
 
-def log_prediction(res: PredictResult, rrd: Path, reader: DatasetReader, episode: int) -> None:
+def log_prediction(res: PredictResult, rrd: Path, reader: DatasetReader, episode: int, fps: float) -> None:
     """Prediction (``pred``) beside ground truth (``gt``): skeletons on the camera image, 3-D points
     (when the run predicts keypoints), video frames (``overlay/`` or ``rgb/``) and action series,
-    on the dataset's ``frame_index`` / ``time`` timelines."""
+    on ``frame_index`` (control steps at ``fps``) / ``time`` timelines."""
     video = _video_name(res.video_feature)
-    fps = reader.fps
     intr = reader.intrinsics(episode)
     if intr is None:
         h, w = reader.info["features"]["observation.images.rgb"]["shape"][:2]

@@ -40,6 +40,7 @@ from skelpipe.hashing import canonical_json, file_sha256
 
 from ..config import ClipConfig
 from .data import clip_frame_indices, episode_task, latent_valid_from_frames
+from .timebase import control_length, iter_resampled, nearest_frames, needs_resampling
 from ..text import HashTextEncoder, PrecomputedT5
 from ..vae import TinyVideoVAE, WanVAE, frames_to_tensor
 
@@ -181,9 +182,13 @@ def episode_video_digest(reader: DatasetReader, ep: int, key: str) -> str:
     return hashlib.sha256(f"{file_sha256(reader.video_file(ep, key))}:{first}:{count}".encode()).hexdigest()
 
 
-def latent_key(video_digest: str, vae_id: str, clip: ClipConfig, anchor_stride: int, dtype: str) -> str:
+def latent_key(video_digest: str, vae_id: str, clip: ClipConfig, anchor_stride: int, dtype: str,
+               fps: float | None = None) -> str:
+    """fps: the dataset's frame rate, keyed when it differs from the control rate (resampled)."""
     geometry = {"num_frames": clip.num_frames, "stride": clip.stride, "image_size": list(clip.image_size),
                 "vae_temporal": clip.vae_temporal, "vae_spatial": clip.vae_spatial}
+    if fps is not None and needs_resampling(fps, clip.control_hz):
+        geometry |= {"fps": float(fps), "control_hz": float(clip.control_hz)}
     return hashlib.sha256(canonical_json({"video": video_digest, "vae": vae_id, "clip": geometry,
                                           "anchor_stride": anchor_stride, "dtype": dtype,
                                           "version": CACHE_VERSION}).encode()).hexdigest()
@@ -261,9 +266,19 @@ class DatasetCache:
     def latent_path(self, ep: int) -> Path:
         if ep not in self._paths:
             digest = episode_video_digest(self.reader, ep, self.video_key)
-            key = latent_key(digest, self.vae_id, self.clip, self.anchor_stride, self.latent_dtype)
+            key = latent_key(digest, self.vae_id, self.clip, self.anchor_stride, self.latent_dtype, self.reader.fps)
             self._paths[ep] = self.root / "latents" / f"{key}.safetensors"
         return self._paths[ep]
+
+    def control_frames(self, ep: int) -> tuple[int, Iterator[np.ndarray]]:
+        """(control steps, streamed video frames at the control rate: nearest source frame)."""
+        length = int(self.reader.episodes[ep]["length"])
+        fps, hz = self.reader.fps, self.clip.control_hz
+        frames = self.reader.iter_video(ep, self.video_key)
+        if not needs_resampling(fps, hz):
+            return length, frames
+        steps = control_length(length, fps, hz)
+        return steps, iter_resampled(frames, nearest_frames(steps, fps, hz, length))
 
     def text_path(self, prompt: str) -> Path:
         return self.root / "text" / f"{text_key(self.text_id, prompt)}.safetensors"
@@ -279,9 +294,8 @@ class DatasetCache:
         eps, prompts = self.missing()
         dtype = _DTYPES[self.latent_dtype]
         for ep in eps:
-            length = int(self.reader.episodes[ep]["length"])
-            out = encode_episode(vae, self.reader.iter_video(ep, self.video_key), length, self.clip,
-                                 self.anchor_stride, batch, dtype)
+            length, frames = self.control_frames(ep)
+            out = encode_episode(vae, frames, length, self.clip, self.anchor_stride, batch, dtype)
             _atomic_save(out, self.latent_path(ep), {"dataset": str(self.dataset), "episode": str(ep),
                                                      "vae": self.vae_id})
             if progress is not None:

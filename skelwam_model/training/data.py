@@ -1,6 +1,8 @@
 """Training clips from skelpipe datasets (the paper's implementation details).
 
-A clip is anchored at a frame ``t`` of an episode (all indices at the dataset's control rate):
+A clip is anchored at a frame ``t`` of an episode (all indices at the preset's control rate,
+``ClipConfig.control_hz``; datasets of another frame rate are resampled to it first, see
+:mod:`.timebase`):
 
 - keypoint frames ``t + s i``, ``i = 0 .. T-1`` (13; frame 0 is the anchor k_0),
 - keypoint history ``t - s (H-1) .. t`` (H frames, oldest first, ending at the observed k_t:
@@ -33,6 +35,7 @@ from skelpipe.errors import BadInput
 from skelpipe.keypoints import KeypointStats, normalise
 
 from ..config import ClipConfig
+from .timebase import control_length, needs_resampling, resample_keypoints, resample_linear, source_positions
 
 
 class Domain(enum.IntEnum):
@@ -178,17 +181,25 @@ def episode_task(reader: DatasetReader, ep: int) -> str:
     return str(tasks[0])
 
 
-def load_episodes(root: Path, kp_stats: KeypointStats, action_norm: "ActionNorm | None") -> list[EpisodeData]:
-    """Read keypoints (and actions, normalised with ``action_norm``) of every episode of ``root``."""
+def episode_at_rate(reader: DatasetReader, ep: int, kp_stats: KeypointStats, action_norm: "ActionNorm | None",
+                    control_hz: float | None = None) -> EpisodeData:
+    """One episode's keypoints (and actions), resampled to ``control_hz`` when the dataset's fps
+    differs (linear, masks kept; :mod:`.timebase`), then normalised."""
+    kp = reader.keypoints(ep)
+    actions = reader.column(ep, "action") if action_norm is not None else None
+    if control_hz is not None and needs_resampling(reader.fps, control_hz):
+        pos = source_positions(control_length(len(kp), reader.fps, control_hz), reader.fps, control_hz)
+        kp = resample_keypoints(kp, pos)
+        actions = None if actions is None else resample_linear(np.asarray(actions, np.float64), pos)
+    return EpisodeData(normalise(kp, kp_stats), None if actions is None else action_norm.normalise(actions),
+                       episode_task(reader, ep))
+
+
+def load_episodes(root: Path, kp_stats: KeypointStats, action_norm: "ActionNorm | None",
+                  control_hz: float | None = None) -> list[EpisodeData]:
+    """Every episode of ``root`` at ``control_hz`` (see :func:`episode_at_rate`)."""
     reader = DatasetReader(root)
-    out = []
-    for ep in range(reader.num_episodes):
-        kp = normalise(reader.keypoints(ep), kp_stats)
-        actions = None
-        if action_norm is not None:
-            actions = action_norm.normalise(reader.column(ep, "action"))
-        out.append(EpisodeData(kp, actions, episode_task(reader, ep)))
-    return out
+    return [episode_at_rate(reader, ep, kp_stats, action_norm, control_hz) for ep in range(reader.num_episodes)]
 
 
 @dataclass(frozen=True)

@@ -62,6 +62,7 @@ from .data import (ActionNorm, BatchSource, ClipSampler, DatasetSource, Domain, 
                    invalid_keypoints, load_episodes)
 from .checkpoints import latest_checkpoint, load_optimizer, model_config_from_json, write_checkpoint
 from .init import InitSource, apply_init, check_init
+from .timebase import needs_resampling, resampling_note
 from .distributed import Dist, all_mean, barrier, init_distributed
 from .metrics import log_row, plot_losses, read_metrics, truncate_metrics
 from ..model import SkelWAM, TrainMode
@@ -462,7 +463,7 @@ def prepare_run(cfg: TrainConfig, d: Dist) -> dict:
                     "init": init_info,
                     "datasets": {"robot": [_describe(r) for r in cfg.robot],
                                  "human": [_describe(h) for h in cfg.human]},
-                    "fps": DatasetReader(cfg.robot[0]).fps}
+                    "control_hz": model_cfg.clip.control_hz}
             atomic_text(info_path, json.dumps(info, indent=2) + "\n")
     barrier(d)
     return json.loads(info_path.read_text())
@@ -488,8 +489,13 @@ def train(cfg: TrainConfig) -> TrainResult:
     if d.main:
         ensure_encoded(cfg, caches, model_cfg, d.device)
     barrier(d)
-    sources = {Domain.ROBOT: [DatasetSource(load_episodes(r, kp_stats, action_norm), caches[r]) for r in cfg.robot],
-               Domain.HUMAN: [DatasetSource(load_episodes(h, kp_stats, None), caches[h]) for h in cfg.human]}
+    hz = model_cfg.clip.control_hz
+    for root in cfg.robot + cfg.human:
+        fps = DatasetReader(root).fps
+        if d.main and needs_resampling(fps, hz):
+            echo(resampling_note(str(root), fps, hz), cfg.quiet)
+    sources = {Domain.ROBOT: [DatasetSource(load_episodes(r, kp_stats, action_norm, hz), caches[r]) for r in cfg.robot],
+               Domain.HUMAN: [DatasetSource(load_episodes(h, kp_stats, None, hz), caches[h]) for h in cfg.human]}
 
     torch.manual_seed(cfg.seed)
     model = SkelWAM(model_cfg).to(d.device)

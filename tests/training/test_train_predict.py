@@ -75,8 +75,9 @@ def test_prediction_files_and_rerun_log(prediction):
 
 
 def test_cotrained_run_predicts_on_a_human_episode_near_its_end(cotrain_run, datasets, tmp_path):
-    reader = DatasetReader(datasets["human"])
-    last = int(reader.episodes[0]["length"]) - 1
+    from skelwam_model.training.timebase import control_length
+    reader = DatasetReader(datasets["human"])                  # 25 fps: predicted at 30 Hz control steps
+    last = control_length(int(reader.episodes[0]["length"]), reader.fps, 30) - 1
     p = run(PredictConfig(cotrain_run.run, datasets["human"], 0, last - 7, tmp_path / "h.rrd", quiet=True))
     assert p.gt_keypoint_valid.tolist() == [True, True] + [False] * 11
     assert p.gt_actions is None and p.actions.shape == (73, 42)
