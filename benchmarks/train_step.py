@@ -9,9 +9,12 @@
 - Model: one training step (forward, backward, clip, AdamW) of the ``tiny`` and ``small``
   presets on CPU, clips/s consumed; on a CUDA machine also ``paper_real`` at full width with
   2 layers per expert in bf16. Without CUDA the GPU part is skipped and the output says so.
+- Threads: the tiny step time (s) at 1 thread and at torch's default (all cores), which is how
+  ``skelpipe train --threads`` got its default (``DEFAULT_THREADS``); every other row runs at
+  ``--threads`` (default: that default) and the output records it.
 
 Prints a table and replaces the ``train_step`` section of docs/benchmarks.md.
-Usage: ``python benchmarks/train_step.py [--steps 10] [--threads 1] [--robot D] [--human D] [--no-write]``
+Usage: ``python benchmarks/train_step.py [--steps 10] [--threads N] [--robot D] [--human D] [--no-write]``
 """
 
 from __future__ import annotations
@@ -37,7 +40,7 @@ from skelwam_model import SkelWAM, SkelWAMConfig, TrainMode  # noqa: E402
 from skelwam_model.training.cache import DatasetCache, EncoderSpec, build_text_encoder, build_vae  # noqa: E402
 from skelwam_model.training.data import (ActionNorm, BatchSource, ClipSampler, DatasetSource, Domain,  # noqa: E402
                                 batches, clip_refs, invalid_keypoints, load_episodes)
-from skelwam_model.training.train import keypoint_stats_over  # noqa: E402
+from skelwam_model.training.train import DEFAULT_THREADS, keypoint_stats_over  # noqa: E402
 
 
 def make_datasets(root: Path) -> tuple[Path, Path]:
@@ -121,13 +124,19 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=10)
     ap.add_argument("--batch", type=int, default=4)
-    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--threads", type=int, default=DEFAULT_THREADS)
     ap.add_argument("--robot", type=Path)
     ap.add_argument("--human", type=Path)
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args()
-    torch.set_num_threads(args.threads)
     tiny = SkelWAMConfig.tiny()
+    all_cores = torch.get_num_threads()                 # torch's default: one per core
+    sweep = []
+    for n in sorted({1, all_cores}):
+        torch.set_num_threads(n)
+        sweep.append((f"{n}" + (" (torch default)" if n == all_cores else ""),
+                      args.batch / model_rate(tiny, args.batch, args.steps)))
+    torch.set_num_threads(args.threads)
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         robot, human = (args.robot, args.human) if args.robot and args.human else make_datasets(tmp)
@@ -151,14 +160,17 @@ def main() -> None:
     md = "\n".join([
         "### Training (`benchmarks/train_step.py`)", "",
         f"Run {dt.datetime.now(dt.timezone.utc):%Y-%m-%d %H:%M} UTC; torch {torch.__version__}; "
-        f"{torch.get_num_threads()} torch threads (shared machine: CPU numbers are indicative).", "",
+        f"{torch.get_num_threads()} torch threads (`skelpipe train --threads` default: {DEFAULT_THREADS}; "
+        "shared machine: CPU numbers are indicative).", "",
         "Datasets made by the stages (3 s robot MCAP, 202-frame human clip, 384 px overlays). The loader "
         "reads only the caches; a step consumes one batch.", "",
         table(["what", "setting", "clips/s"], rows), "",
         f"The in-process loader delivers {rows[1][2] / rows[3][2]:.0f}x the clips the tiny model consumes "
         f"({rows[1][2] / rows[4][2]:.0f}x for small), so training is compute-bound and `--loader-workers 0` "
         "(the default) is right on CPU; worker processes add per-batch IPC that only pays off when "
-        "reading large cached latents (paper presets) from disk.", "", gpu])
+        "reading large cached latents (paper presets) from disk.", "",
+        f"Tiny training step (JOINT, batch {args.batch}) against torch threads on this {all_cores}-core machine:", "",
+        table(["torch threads", "s / step"], sweep), "", gpu])
     print(md)
     if not args.no_write:
         write_section("train_step", md)

@@ -180,11 +180,13 @@ def encode_cmd(datasets: Annotated[list[Path], typer.Argument(help="Dataset fold
                latent_dtype: Annotated[str, typer.Option("--latent-dtype", help="Storage dtype of cached latents: float32, bfloat16, float16.")] = "float32",
                anchor_stride: Annotated[int, typer.Option("--anchor-stride", min=1, help="Every n-th frame is a clip anchor (frames).")] = 1,
                cache_dir: Annotated[Optional[Path], typer.Option("--cache-dir", help="Shared cache folder (default: DATASET/.skelpipe/cache).")] = None,
+               condition: Annotated[str, typer.Option("--condition", help="The training condition whose video is encoded: skeleton/overlay (overlay video) or keypoints/rgb (raw RGB video).")] = "skeleton",
                quiet: Quiet = False) -> None:
-    """Encode overlay clips with the frozen VAE and task strings with the text encoder, once, into content-keyed caches."""
+    """Encode video clips with the frozen VAE and task strings with the text encoder, once, into content-keyed caches."""
     from .stages.encode import EncodeConfig, run
 
-    run(EncodeConfig(tuple(datasets), preset, vae, text_embeddings, latent_dtype, anchor_stride, cache_dir, None, quiet))
+    run(EncodeConfig(tuple(datasets), preset, vae, text_embeddings, latent_dtype, anchor_stride, cache_dir, None, quiet,
+                     condition))
 
 
 def _ratio(text: str) -> tuple[int, int]:

@@ -1,7 +1,8 @@
 """``skelpipe encode``: fill a dataset's content-keyed caches of VAE latents and text embeddings.
 
 Training does this implicitly for whatever is missing; running it ahead (e.g. once on a GPU
-machine) means training only reads caches. The keys depend on the overlay-video bytes, the VAE
+machine) means training only reads caches. The keys depend on the video bytes (the overlay, or
+the raw RGB for ``--condition keypoints|rgb``), the VAE
 weights, the preset's clip geometry and the anchor stride, so an ``encode`` with the same
 options as ``train`` produces exactly the entries training looks up.
 """
@@ -21,7 +22,9 @@ class EncodeConfig:
     """datasets: skelpipe dataset folders with an overlay video. preset: the model preset whose clip
     geometry (frames, stride, image size) is encoded. vae: "tiny" or a local Wan2.2 VAE folder.
     text_embeddings: precomputed umT5 safetensors (default: the hash encoder). anchor_stride: every
-    n-th frame is a clip anchor. cache_dir: shared cache folder (default DATASET/.skelpipe/cache)."""
+    n-th frame is a clip anchor. cache_dir: shared cache folder (default DATASET/.skelpipe/cache).
+    condition: the training condition whose video is encoded (skeleton/overlay: the overlay video,
+    keypoints/rgb: the raw RGB video)."""
 
     datasets: tuple[Path, ...]
     preset: str = "tiny"
@@ -32,6 +35,7 @@ class EncodeConfig:
     cache_dir: Path | None = None
     device: str | None = None
     quiet: bool = False
+    condition: str = "skeleton"
 
 
 def run(cfg: EncodeConfig) -> list:
@@ -39,6 +43,7 @@ def run(cfg: EncodeConfig) -> list:
     import torch
 
     from skelwam_model import SkelWAMConfig
+    from skelwam_model.config import Condition
     from skelwam_model.training.cache import EncoderSpec, encode_datasets
     from skelwam_model.training.train import PRESETS
 
@@ -48,9 +53,15 @@ def run(cfg: EncodeConfig) -> list:
         raise BadConfig(None, f"preset: one of {', '.join(PRESETS)}, got {cfg.preset!r}")
     if cfg.anchor_stride < 1:
         raise BadConfig(None, "anchor-stride: must be >= 1")
-    for d in cfg.datasets:  # fail before any work: missing, foreign, other version, no overlay
-        if OVERLAY_FEATURE not in DatasetReader(d).video_keys:
-            raise BadDataset(d, f"has no video {OVERLAY_FEATURE!r}; run `skelpipe render-overlay {d}` first")
+    try:
+        video = Condition(cfg.condition).video_feature
+    except ValueError:
+        raise BadConfig(None, f"condition: one of {', '.join(c.value for c in Condition)}, "
+                              f"got {cfg.condition!r}") from None
+    for d in cfg.datasets:  # fail before any work: missing, foreign, other version, no video
+        if video not in DatasetReader(d).video_keys:
+            hint = f"; run `skelpipe render-overlay {d}` first" if video == OVERLAY_FEATURE else ""
+            raise BadDataset(d, f"has no video {video!r}{hint}")
     model_cfg = SkelWAMConfig.preset(cfg.preset)
     spec = EncoderSpec(cfg.vae, 0, cfg.text_embeddings, cfg.latent_dtype)
     device = cfg.device or ("cuda" if torch.cuda.is_available() else "cpu")
@@ -58,7 +69,8 @@ def run(cfg: EncodeConfig) -> list:
     with progress_bar(cfg.quiet) as bar:
         task = bar.add_task("encode", total=None)
         reports = encode_datasets(list(cfg.datasets), model_cfg.clip, v.latent_channels, v.text_dim, v.text_len,
-                                  spec, cfg.anchor_stride, cfg.cache_dir, device, progress=lambda: bar.advance(task))
+                                  spec, cfg.anchor_stride, cfg.cache_dir, device, progress=lambda: bar.advance(task),
+                                  video_key=video)
     for r in reports:
         echo(f"{r.dataset}: {r.encoded} of {r.episodes} episodes encoded ({r.episodes - r.encoded} cached), "
              f"{r.prompts} new prompts -> {r.cache_dir}", cfg.quiet)
