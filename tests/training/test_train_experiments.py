@@ -153,3 +153,21 @@ def test_threads_are_set_before_training_and_not_part_of_the_identity(datasets, 
         joint_config(datasets["robot"], tmp_path / "t", threads=0)
     with pytest.raises(BadConfig, match="condition"):
         joint_config(datasets["robot"], tmp_path / "t", condition="depth")
+
+
+def test_cli_experiment_options_fail_in_one_line(datasets, tmp_path):
+    from typer.testing import CliRunner
+
+    from skelpipe.cli import app
+    _wan_checkpoint(tmp_path / "wan", build_model_config("tiny", 42), diffusers=True, corrupt="shape")
+    base = ["train", "--robot", str(datasets["robot"]), "--steps", "1", "--quiet"]
+    cases = [(["--out", str(tmp_path / "a"), "--init", f"wan2.2={tmp_path / 'wan'}"], "blocks.1.ffn.net.0.proj.weight: shape"),
+             (["--out", str(tmp_path / "b"), "--condition", "depth"], "condition"),
+             (["--out", str(tmp_path / "c"), "--init", str(tmp_path)], "init"),
+             (["--out", str(tmp_path / "d"), "--mode", "action"], "--init")]
+    for extra, needle in cases:
+        result = CliRunner().invoke(app, base + extra)
+        assert result.exit_code == 2, result.output
+        lines = [l for l in result.output.splitlines() if l.strip()]
+        assert len(lines) == 1 and needle in lines[0] and "Traceback" not in result.output, result.output
+        assert not (tmp_path / extra[1]).exists()
