@@ -33,10 +33,9 @@ from skelpipe.video import VideoWriter
 from skelpipe.viz import CAMERA_ENTITY, IMAGE_ENTITY, annotation_context, log_keypoints, log_series
 
 from ..training.cache import EncoderSpec, build_text_encoder, build_vae, resize_frame, state_dict_digest
-from ..training.data import (ActionNorm, EpisodeData, action_indices, build_clip, clip_frame_indices, episode_task,
-                   invalid_keypoints)
-from ..training.timebase import (control_length, iter_resampled, nearest_frames, needs_resampling,
-                                 resample_keypoints, resample_linear, source_positions)
+from ..training.data import (ActionNorm, EpisodeData, action_indices, build_clip, clip_frame_indices,
+                             columns_at_rate, episode_task, invalid_keypoints)
+from ..training.timebase import control_length, iter_resampled, nearest_frames
 from .sampler import Observation, Steps, sample
 from ..training.checkpoints import load_model
 from ..vae import TinyVideoVAE, frames_to_tensor, tensor_to_frames
@@ -125,12 +124,7 @@ def predict(cfg: PredictConfig) -> PredictResult:
         if names != action_norm.names:
             raise BadInput(cfg.dataset, "its action names differ from the run's; predictions would be mislabelled")
 
-    raw_kp = reader.keypoints(cfg.episode)
-    raw_actions = reader.column(cfg.episode, "action") if has_actions else None
-    if needs_resampling(reader.fps, hz):                                     # to the control rate
-        pos = source_positions(length, reader.fps, hz)
-        raw_kp = resample_keypoints(raw_kp, pos)
-        raw_actions = None if raw_actions is None else resample_linear(np.asarray(raw_actions, np.float64), pos)
+    raw_kp, raw_actions = columns_at_rate(reader, cfg.episode, hz, has_actions)  # at the control rate
     episode = EpisodeData(normalise(raw_kp, kp_stats),
                           None if raw_actions is None else action_norm.normalise(raw_actions),
                           episode_task(reader, cfg.episode))

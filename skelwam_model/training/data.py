@@ -181,16 +181,24 @@ def episode_task(reader: DatasetReader, ep: int) -> str:
     return str(tasks[0])
 
 
-def episode_at_rate(reader: DatasetReader, ep: int, kp_stats: KeypointStats, action_norm: "ActionNorm | None",
-                    control_hz: float | None = None) -> EpisodeData:
-    """One episode's keypoints (and actions), resampled to ``control_hz`` when the dataset's fps
-    differs (linear, masks kept; :mod:`.timebase`), then normalised."""
+def columns_at_rate(reader: DatasetReader, ep: int, control_hz: float | None,
+                    with_actions: bool) -> tuple[np.ndarray, np.ndarray | None]:
+    """One episode's canonical keypoints (N', 2, 21, 4) and actions (N', D) (or None) at
+    ``control_hz``: resampled when the dataset's fps differs (linear, masks kept; :mod:`.timebase`),
+    as read otherwise (also for ``control_hz=None``)."""
     kp = reader.keypoints(ep)
-    actions = reader.column(ep, "action") if action_norm is not None else None
+    actions = reader.column(ep, "action") if with_actions else None
     if control_hz is not None and needs_resampling(reader.fps, control_hz):
         pos = source_positions(control_length(len(kp), reader.fps, control_hz), reader.fps, control_hz)
         kp = resample_keypoints(kp, pos)
         actions = None if actions is None else resample_linear(np.asarray(actions, np.float64), pos)
+    return kp, actions
+
+
+def episode_at_rate(reader: DatasetReader, ep: int, kp_stats: KeypointStats, action_norm: "ActionNorm | None",
+                    control_hz: float | None = None) -> EpisodeData:
+    """One episode at ``control_hz`` (:func:`columns_at_rate`), normalised."""
+    kp, actions = columns_at_rate(reader, ep, control_hz, action_norm is not None)
     return EpisodeData(normalise(kp, kp_stats), None if actions is None else action_norm.normalise(actions),
                        episode_task(reader, ep))
 

@@ -379,7 +379,7 @@ def _stage_sources(cfg: TrainConfig, stage: Stage, sources: dict[Domain, list[Da
                    kp_stats: KeypointStats, d: Dist, stage_index: int) -> BatchSource:
     robot = clip_refs(Domain.ROBOT, [s.episodes for s in sources[Domain.ROBOT]], cfg.anchor_stride)
     human = clip_refs(Domain.HUMAN, [s.episodes for s in sources.get(Domain.HUMAN, [])], cfg.anchor_stride)
-    ratio = cfg.ratio if stage.mode is TrainMode.MOT and cfg.mode is TrainingMode.COTRAIN else (1, 0)
+    ratio = cfg.ratio if stage.mode is TrainMode.MOT else (1, 0)
     try:
         sampler = ClipSampler(robot, human if ratio[1] else (), ratio, seed=cfg.seed * 1000 + stage_index)
     except ValueError as exc:
