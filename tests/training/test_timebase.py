@@ -65,7 +65,7 @@ def test_a_25_fps_dataset_is_cut_at_30_hz_in_episodes_and_cache(datasets):
     assert same.length == n and np.array_equal(same.keypoints[..., 3] > 0, raw[..., 3] > 0.5)
 
 
-def test_training_says_which_dataset_it_resamples(cotrain_run, datasets, tmp_path, capsys):
+def test_training_says_which_dataset_it_resamples_and_where_stats_come_from(cotrain_run, datasets, tmp_path, capsys):
     from conftest import cotrain_config
     from skelwam_model.training.train import train
     train(cotrain_config(datasets["robot"], datasets["human"], tmp_path / "r", steps=1, action_steps=1,
@@ -73,3 +73,4 @@ def test_training_says_which_dataset_it_resamples(cotrain_run, datasets, tmp_pat
     err = capsys.readouterr().err.replace("\n", "")
     assert f"{datasets['human']}: 25 fps resampled to the 30 Hz control rate" in err
     assert err.count("resampled to the") == 1                     # the 30 fps robot dataset is not
+    assert "keypoint statistics computed over 2 dataset(s)" in err   # no --stats: said so
