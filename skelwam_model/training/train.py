@@ -69,8 +69,8 @@ from ..model import SkelWAM, TrainMode
 
 PRESETS = ("tiny", "small", "paper_real", "paper_sim")
 
-#: Default torch intra-op threads. On the 2-core CI machine one thread is fastest (a tiny step
-#: took 0.93 s with torch's default threads, 0.036 s with one; docs/benchmarks.md, train_step).
+#: Default torch intra-op threads. On the 2-core CI machine one thread is fastest (a tiny step:
+#: 0.037 s with one thread, 0.33 s with torch's default of two; docs/benchmarks.md, train_step).
 DEFAULT_THREADS = 1
 
 
