@@ -1,4 +1,7 @@
-"""Content-keyed caches of the frozen encoders: VAE latents of overlay clips, text embeddings.
+"""Content-keyed caches of the frozen encoders: VAE latents of video clips, text embeddings.
+
+The video is the run condition's (``Condition.video_feature``): the overlay, or the raw RGB
+for the ablations without overlay.
 
 The training loop only reads these caches; it never runs the VAE or the text encoder.
 
@@ -8,7 +11,7 @@ Layout (default ``DATASET/.skelpipe/cache``, or any folder given as ``cache_dir`
                                 latent_valid (N, F') uint8, anchors (N,) int64
     text/<key>.safetensors      one file per prompt: embedding (text_len, text_dim)
 
-A latent key is the sha256 of (the episode's overlay-video bytes, the VAE's weights, the clip
+A latent key is the sha256 of (the episode's video bytes (overlay or RGB), the VAE's weights, the clip
 geometry, the anchor stride, the storage dtype, the cache version); a text key of (the encoder
 identity, the prompt). Anything that changes the result changes the key, so a stale entry is
 never read; files are written under a temporary name and renamed into place.
@@ -37,6 +40,7 @@ from skelpipe.hashing import canonical_json, file_sha256
 
 from ..config import ClipConfig
 from .data import clip_frame_indices, episode_task, latent_valid_from_frames
+from .timebase import control_length, iter_resampled, nearest_frames, needs_resampling
 from ..text import HashTextEncoder, PrecomputedT5
 from ..vae import TinyVideoVAE, WanVAE, frames_to_tensor
 
@@ -178,9 +182,13 @@ def episode_video_digest(reader: DatasetReader, ep: int, key: str) -> str:
     return hashlib.sha256(f"{file_sha256(reader.video_file(ep, key))}:{first}:{count}".encode()).hexdigest()
 
 
-def latent_key(video_digest: str, vae_id: str, clip: ClipConfig, anchor_stride: int, dtype: str) -> str:
+def latent_key(video_digest: str, vae_id: str, clip: ClipConfig, anchor_stride: int, dtype: str,
+               fps: float | None = None) -> str:
+    """fps: the dataset's frame rate, keyed when it differs from the control rate (resampled)."""
     geometry = {"num_frames": clip.num_frames, "stride": clip.stride, "image_size": list(clip.image_size),
                 "vae_temporal": clip.vae_temporal, "vae_spatial": clip.vae_spatial}
+    if fps is not None and needs_resampling(fps, clip.control_hz):
+        geometry |= {"fps": float(fps), "control_hz": float(clip.control_hz)}
     return hashlib.sha256(canonical_json({"video": video_digest, "vae": vae_id, "clip": geometry,
                                           "anchor_stride": anchor_stride, "dtype": dtype,
                                           "version": CACHE_VERSION}).encode()).hexdigest()
@@ -246,8 +254,8 @@ class DatasetCache:
         self.dataset = Path(dataset)
         self.reader = DatasetReader(self.dataset)
         if video_key not in self.reader.video_keys:
-            raise BadInput(self.dataset, f"has no video {video_key!r}; run `skelpipe render-overlay "
-                                         f"{self.dataset}` first")
+            hint = f"; run `skelpipe render-overlay {self.dataset}` first" if video_key == OVERLAY_FEATURE else ""
+            raise BadInput(self.dataset, f"has no video {video_key!r}{hint}")
         self.clip, self.vae_id, self.text_id = clip, vae_id, text_id
         self.anchor_stride, self.latent_dtype, self.video_key = anchor_stride, latent_dtype, video_key
         self.root = Path(cache_dir) if cache_dir is not None else cache_dir_for(self.dataset)
@@ -258,9 +266,19 @@ class DatasetCache:
     def latent_path(self, ep: int) -> Path:
         if ep not in self._paths:
             digest = episode_video_digest(self.reader, ep, self.video_key)
-            key = latent_key(digest, self.vae_id, self.clip, self.anchor_stride, self.latent_dtype)
+            key = latent_key(digest, self.vae_id, self.clip, self.anchor_stride, self.latent_dtype, self.reader.fps)
             self._paths[ep] = self.root / "latents" / f"{key}.safetensors"
         return self._paths[ep]
+
+    def control_frames(self, ep: int) -> tuple[int, Iterator[np.ndarray]]:
+        """(control steps, streamed video frames at the control rate: nearest source frame)."""
+        length = int(self.reader.episodes[ep]["length"])
+        fps, hz = self.reader.fps, self.clip.control_hz
+        frames = self.reader.iter_video(ep, self.video_key)
+        if not needs_resampling(fps, hz):
+            return length, frames
+        steps = control_length(length, fps, hz)
+        return steps, iter_resampled(frames, nearest_frames(steps, fps, hz, length))
 
     def text_path(self, prompt: str) -> Path:
         return self.root / "text" / f"{text_key(self.text_id, prompt)}.safetensors"
@@ -276,9 +294,8 @@ class DatasetCache:
         eps, prompts = self.missing()
         dtype = _DTYPES[self.latent_dtype]
         for ep in eps:
-            length = int(self.reader.episodes[ep]["length"])
-            out = encode_episode(vae, self.reader.iter_video(ep, self.video_key), length, self.clip,
-                                 self.anchor_stride, batch, dtype)
+            length, frames = self.control_frames(ep)
+            out = encode_episode(vae, frames, length, self.clip, self.anchor_stride, batch, dtype)
             _atomic_save(out, self.latent_path(ep), {"dataset": str(self.dataset), "episode": str(ep),
                                                      "vae": self.vae_id})
             if progress is not None:
@@ -325,8 +342,10 @@ class DatasetCache:
 
 def encode_datasets(datasets: list[Path], clip: ClipConfig, latent_channels: int, text_dim: int, text_len: int,
                     spec: EncoderSpec, anchor_stride: int = 1, cache_dir: Path | None = None,
-                    device: str | torch.device = "cpu", progress=None) -> list[EncodeReport]:
-    """Fill the caches of ``datasets`` for one clip geometry and encoder pair (what training reads)."""
+                    device: str | torch.device = "cpu", progress=None,
+                    video_key: str = OVERLAY_FEATURE) -> list[EncodeReport]:
+    """Fill the caches of ``datasets`` for one clip geometry and encoder pair (what training reads);
+    ``video_key``: the video encoded (``Condition.video_feature``: overlay or raw RGB)."""
     vae, vae_id = build_vae(spec, latent_channels)
     text, text_id = build_text_encoder(spec, text_dim, text_len)
     vae = vae.to(device)
@@ -334,7 +353,7 @@ def encode_datasets(datasets: list[Path], clip: ClipConfig, latent_channels: int
     reports = []
     for root in datasets:
         cache = DatasetCache(root, clip, vae_id, text_id, anchor_stride, spec.latent_dtype,
-                             cache_dir_for(root, cache_dir))
+                             cache_dir_for(root, cache_dir), video_key)
         reports.append(cache.encode(on_device, text, progress=progress))
     return reports
 

@@ -1,9 +1,12 @@
 """Training clips from skelpipe datasets (the paper's implementation details).
 
-A clip is anchored at a frame ``t`` of an episode (all indices at the dataset's control rate):
+A clip is anchored at a frame ``t`` of an episode (all indices at the preset's control rate,
+``ClipConfig.control_hz``; datasets of another frame rate are resampled to it first, see
+:mod:`.timebase`):
 
 - keypoint frames ``t + s i``, ``i = 0 .. T-1`` (13; frame 0 is the anchor k_0),
-- keypoint history ``t - s H .. t - s`` (H frames, oldest first),
+- keypoint history ``t - s (H-1) .. t`` (H frames, oldest first, ending at the observed k_t:
+  the paper's ``K_hist = {k_{t-H_h}, ..., k_t}``),
 - the action chunk ``t .. t + s (T-1)`` (73 real / 37 sim steps),
 - overlay video frames at the keypoint frame indices (their VAE latents come from the cache).
 
@@ -32,6 +35,7 @@ from skelpipe.errors import BadInput
 from skelpipe.keypoints import KeypointStats, normalise
 
 from ..config import ClipConfig
+from .timebase import control_length, needs_resampling, resample_keypoints, resample_linear, source_positions
 
 
 class Domain(enum.IntEnum):
@@ -47,8 +51,9 @@ def clip_frame_indices(anchor: int, clip: ClipConfig) -> np.ndarray:
 
 
 def history_indices(anchor: int, clip: ClipConfig) -> np.ndarray:
-    """(H,) int64 frame indices of the keypoint history, oldest first: anchor - s * (H .. 1)."""
-    return anchor - clip.stride * np.arange(clip.history, 0, -1, dtype=np.int64)
+    """(H,) int64 frame indices of the keypoint history, oldest first, ending at the anchor:
+    anchor - s * (H-1 .. 0)."""
+    return anchor - clip.stride * np.arange(clip.history - 1, -1, -1, dtype=np.int64)
 
 
 def action_indices(anchor: int, clip: ClipConfig) -> np.ndarray:
@@ -176,17 +181,33 @@ def episode_task(reader: DatasetReader, ep: int) -> str:
     return str(tasks[0])
 
 
-def load_episodes(root: Path, kp_stats: KeypointStats, action_norm: "ActionNorm | None") -> list[EpisodeData]:
-    """Read keypoints (and actions, normalised with ``action_norm``) of every episode of ``root``."""
+def columns_at_rate(reader: DatasetReader, ep: int, control_hz: float | None,
+                    with_actions: bool) -> tuple[np.ndarray, np.ndarray | None]:
+    """One episode's canonical keypoints (N', 2, 21, 4) and actions (N', D) (or None) at
+    ``control_hz``: resampled when the dataset's fps differs (linear, masks kept; :mod:`.timebase`),
+    as read otherwise (also for ``control_hz=None``)."""
+    kp = reader.keypoints(ep)
+    actions = reader.column(ep, "action") if with_actions else None
+    if control_hz is not None and needs_resampling(reader.fps, control_hz):
+        pos = source_positions(control_length(len(kp), reader.fps, control_hz), reader.fps, control_hz)
+        kp = resample_keypoints(kp, pos)
+        actions = None if actions is None else resample_linear(np.asarray(actions, np.float64), pos)
+    return kp, actions
+
+
+def episode_at_rate(reader: DatasetReader, ep: int, kp_stats: KeypointStats, action_norm: "ActionNorm | None",
+                    control_hz: float | None = None) -> EpisodeData:
+    """One episode at ``control_hz`` (:func:`columns_at_rate`), normalised."""
+    kp, actions = columns_at_rate(reader, ep, control_hz, action_norm is not None)
+    return EpisodeData(normalise(kp, kp_stats), None if actions is None else action_norm.normalise(actions),
+                       episode_task(reader, ep))
+
+
+def load_episodes(root: Path, kp_stats: KeypointStats, action_norm: "ActionNorm | None",
+                  control_hz: float | None = None) -> list[EpisodeData]:
+    """Every episode of ``root`` at ``control_hz`` (see :func:`episode_at_rate`)."""
     reader = DatasetReader(root)
-    out = []
-    for ep in range(reader.num_episodes):
-        kp = normalise(reader.keypoints(ep), kp_stats)
-        actions = None
-        if action_norm is not None:
-            actions = action_norm.normalise(reader.column(ep, "action"))
-        out.append(EpisodeData(kp, actions, episode_task(reader, ep)))
-    return out
+    return [episode_at_rate(reader, ep, kp_stats, action_norm, control_hz) for ep in range(reader.num_episodes)]
 
 
 @dataclass(frozen=True)
