@@ -52,10 +52,10 @@ class Rig:
 
 
 def default_rig(width: int = 640, height: int = 480) -> Rig:
-    """A front camera 1.0 m in front of the acting arm and 0.75 m above the table, 62 deg HFOV."""
+    """A front camera 1.05 m in front of the block region and 1.05 m above the table, 62 deg HFOV."""
     base = Intrinsics.from_fov(width, height, 62.0)
     return Rig(Intrinsics(base.fx, base.fy, base.cx, base.cy, width, height),
-               look_at((1.30, -0.30, 0.78), (0.52, -0.33, 0.05)))
+               look_at((1.55, -0.30, 1.05), (0.50, -0.33, 0.08)))
 
 
 def load_rig(path: str | Path) -> Rig:
