@@ -106,20 +106,23 @@ def _draw_table(img: np.ndarray, rig: Rig, seed: int) -> None:
     img[:] = (warped * a + img * (1 - a)).astype(np.uint8)
 
 
-def _shadow(img: np.ndarray, rig: Rig, pts: np.ndarray, light: np.ndarray, ground_z: float, strength: float) -> None:
-    """Darken the convex hull of ``pts`` projected along the light onto z = ground_z."""
+def _shadow_hull(mask: np.ndarray, rig: Rig, pts: np.ndarray, light: np.ndarray, ground_z: float) -> None:
+    """Fill into ``mask`` the convex hull of ``pts`` projected along the light onto z = ground_z."""
     t = (pts[:, 2] - ground_z) / max(light[2], 1e-3)
     ground = pts - t[:, None] * light
     ground[:, 2] = ground_z
     px, depth = _project(rig, ground)
     if (depth <= 0.05).any():
         return
-    hull = cv2.convexHull(px.astype(np.float32)).reshape(-1, 2)
-    mask = np.zeros(img.shape[:2], np.uint8)
-    _fill(mask, hull, 255)
-    mask = cv2.GaussianBlur(mask, (0, 0), 3)
-    a = (mask.astype(np.float32) / 255.0 * strength)[..., None]
-    img[:] = (img * (1 - a)).astype(np.uint8)
+    _fill(mask, cv2.convexHull(px.astype(np.float32)).reshape(-1, 2), 255)
+
+
+def _apply_shadows(img: np.ndarray, masks_strengths) -> None:
+    """Darken by the blurred masks: one blur per mask, the darkest shadow wins."""
+    a = np.zeros(img.shape[:2], np.float32)
+    for mask, strength in masks_strengths:
+        a = np.maximum(a, cv2.GaussianBlur(mask, (0, 0), 3).astype(np.float32) * (strength / 255.0))
+    img[:] = (img * (1 - a[..., None])).astype(np.uint8)
 
 
 def render_scene(rig: Rig, scene: Scene, block: Box, capsules: list[Capsule] = (),
@@ -133,12 +136,13 @@ def render_scene(rig: Rig, scene: Scene, block: Box, capsules: list[Capsule] = (
     img = np.broadcast_to((np.array([205, 210, 216], np.float32) * (1 - 0.25 * y)), (H, W, 3)).astype(np.uint8).copy()
     _draw_table(img, rig, scene.table_seed)
     boxes = [scene.pad] + list(scene.distractors) + [block]
-    # shadows on the table (pad is flat and casts none)
+    # shadows on the table (pad is flat and casts none): objects dark, limbs lighter
+    objects, limbs = np.zeros((H, W), np.uint8), np.zeros((H, W), np.uint8)
     for b in boxes[1:]:
-        corners = np.concatenate([f[0] for f in _box_faces(b)])
-        _shadow(img, rig, corners, light, 0.0, 0.45 if b is block else 0.4)
+        _shadow_hull(objects, rig, np.concatenate([f[0] for f in _box_faces(b)]), light, 0.0)
     for c in capsules:
-        _shadow(img, rig, np.stack([c.a, c.b]), light, 0.0, 0.18)
+        _shadow_hull(limbs, rig, np.stack([c.a, c.b]), light, 0.0)
+    _apply_shadows(img, [(objects, 0.42), (limbs, 0.18)])
     cam_eye = rig.T_base_camera[:3, 3]
     prims: list[tuple[float, str, object]] = []
     for b in boxes:
