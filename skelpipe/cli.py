@@ -169,6 +169,33 @@ def render_overlay_cmd(
                    f"{r.skipped} up to date", err=True)
 
 
+@app.command("synth-world")
+@user_errors
+def synth_world_cmd(
+        out: Annotated[Path, typer.Option("--out", "-o", help="Output folder: rig.yaml, world.json, raw/ bags and clips, datasets/robot and datasets/human.")],
+        rig: Annotated[Optional[Path], typer.Option("--rig", help="Rig file: image size, intrinsics (px) and T_base_camera (docs/benchmark-transfer.md); default: the bundled front camera.")] = None,
+        embodiment: Annotated[str, typer.Option("--embodiment", "-e", help="Bundled config or YAML path; its right arm acts.")] = "fr3_xhand",
+        world_seed: Annotated[int, typer.Option("--world-seed", help="Seed of every random choice (scenes, starts, noise).")] = 0,
+        task: Annotated[Optional[list[str]], typer.Option("--task", help="reach_grasp or pick_place (repeatable; default pick_place).")] = None,
+        robot_variations: Annotated[str, typer.Option("--robot-variations", help="Comma-separated variations the robot demos cover.")] = "centre",
+        human_variations: Annotated[str, typer.Option("--human-variations", help="Comma-separated variations the human demos cover.")] = "centre,left,right,rotated,pad_moved,distractor",
+        episodes: Annotated[int, typer.Option("--episodes", min=0, help="Robot demos per task and robot variation (count).")] = 4,
+        human_episodes: Annotated[Optional[int], typer.Option("--human-episodes", min=0, help="Human demos per task and human variation (default: --episodes).")] = None,
+        hand_size: Annotated[float, typer.Option("--hand-size", help="Human hand length in metres (bone chain wrist -> middle tip).")] = 0.18,
+        no_datasets: Annotated[bool, typer.Option("--no-datasets", help="Only write the bags and clips, skip ingest-robot / lift-human / render-overlay.")] = False,
+        workers: Workers = 1, quiet: Quiet = False) -> None:
+    """Generate the transfer benchmark's world: robot bags and human clips of scripted demos, then the robot and human datasets with overlays through the real stages."""
+    from .bench.generate import SynthWorldConfig, run
+
+    def names(text: str) -> tuple[str, ...]:
+        return tuple(n.strip() for n in text.split(",") if n.strip())
+
+    run(SynthWorldConfig(out=out, rig=rig, embodiment=embodiment, world_seed=world_seed,
+                         tasks=tuple(task or ("pick_place",)), robot_variations=names(robot_variations),
+                         human_variations=names(human_variations), episodes=episodes, human_episodes=human_episodes,
+                         hand_size_m=hand_size, datasets=not no_datasets, workers=workers, quiet=quiet))
+
+
 # ---- training (skelwam_model; imported only inside these commands) --------------------------
 
 @app.command("encode")

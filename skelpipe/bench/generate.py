@@ -94,11 +94,11 @@ def episode_keys(tasks, variations, count: int) -> list[tuple[str, str, str]]:
 def run(cfg: SynthWorldConfig) -> SynthWorldResult:
     """Generate the world's demos and (``cfg.datasets``) the datasets through the real stages."""
     out = Path(cfg.out)
+    rig = load_rig(cfg.rig) if cfg.rig else default_rig()  # bad inputs fail before anything is written
+    emb = load_embodiment(cfg.embodiment)
     (out / "raw" / "bags").mkdir(parents=True, exist_ok=True)
     (out / "raw" / "human").mkdir(parents=True, exist_ok=True)
-    rig = load_rig(cfg.rig) if cfg.rig else default_rig()
     save_rig(rig, out / "rig.yaml")
-    emb = load_embodiment(cfg.embodiment)
     robot = WorldRobot(emb, ik_seed=cfg.world_seed)
     robot_planner = Planner(robot.hand, cfg.world.block_size, cfg.fps)
     human_planner = Planner(HumanHand(cfg.hand_size_m), cfg.world.block_size, cfg.fps)
