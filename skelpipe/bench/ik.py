@@ -61,7 +61,7 @@ class ArmIK:
         self.mount_inv = np.linalg.inv(hand.mount) if hand is not None else np.eye(4)
         self.retries = retries
         self.max_iterations = max_iterations
-        self.rng = np.random.default_rng(seed)
+        self.seed = seed
         self.home = FR3_HOME.copy()
 
     def flange_targets(self, T_base_handroot: np.ndarray) -> np.ndarray:
@@ -85,9 +85,10 @@ class ArmIK:
         seed = np.broadcast_to(seed, (B, 7))[:, np.argsort(self.order)]  # chain order
         lo, hi = self.limits[:, 0], self.limits[:, 1]
         seed = np.clip(seed, lo + 1e-6, hi - 1e-6)
+        rng = np.random.default_rng(self.seed)  # fresh per call: a solve is a pure function of its inputs
         starts = [seed]
         for _ in range(self.retries - 1):
-            starts.append(np.clip(seed + self.rng.normal(0, 0.4, seed.shape), lo, hi))
+            starts.append(np.clip(seed + rng.normal(0, 0.4, seed.shape), lo, hi))
         init = np.stack(starts, axis=1)  # (B, R, 7): per-problem warm starts
         with contextlib.redirect_stdout(io.StringIO()):
             ik = pk.PseudoInverseIK(self.chain, pos_tolerance=POS_TOL_M * 0.1, rot_tolerance=ROT_TOL_RAD * 0.1,
