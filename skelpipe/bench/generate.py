@@ -32,7 +32,7 @@ from .human_demo import EstimatorNoise, plan_human_demo, write_calibration, writ
 from .robot import WorldRobot
 from .robot_demo import plan_robot_demo, write_robot_bag
 from .script import Planner
-from .world import TASKS, VARIATIONS, Rig, WorldConfig, check_names, default_rig, episode_rng, load_rig, sample_scene, save_rig
+from .world import VARIATIONS, WorldConfig, check_names, default_rig, episode_rng, load_rig, sample_scene, save_rig
 
 #: the language instruction of each task
 INSTRUCTIONS = {"reach_grasp": "pick up the red block", "pick_place": "put the red block on the blue pad"}
@@ -215,4 +215,4 @@ def _json_default(v):
     raise TypeError(type(v))
 
 
-__all__ = ["SynthWorldConfig", "SynthWorldResult", "run", "INSTRUCTIONS", "episode_keys", "TASKS", "Rig"]
+__all__ = ["SynthWorldConfig", "SynthWorldResult", "run", "INSTRUCTIONS", "episode_keys"]

@@ -57,7 +57,6 @@ class RobotHand:
             key = next((k for k in _XHAND_CLOSED if name.endswith(k)), None)
             closed.append(_XHAND_CLOSED[key] if key else 0.8)
         self.q_closed = np.array(closed)
-        self.link_names = list(self.chain.links)
 
     def closure_joints(self, c: np.ndarray) -> np.ndarray:
         """(B,) closure -> (B, n) radians."""

@@ -21,7 +21,6 @@ from ..human.estimators.base import HandDetection
 from ..human.estimators.replay import save_detections
 from ..video import VideoWriter
 from .episode import EpisodeTrace, human_frames, simulate_plan
-from .hands import HumanHand
 from .script import Planner
 from .world import Rig, Scene
 
@@ -98,6 +97,3 @@ def write_human_clip(folder: Path, key: str, rig: Rig, trace: EpisodeTrace, hand
     tmp.rename(clip)
     return clip
 
-
-def human_hand(length_m: float) -> HumanHand:
-    return HumanHand(length_m)

@@ -15,17 +15,17 @@ success or the time limit.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
 from typing import Protocol
 
 import numpy as np
 
-from ..camera import Intrinsics, project_points, transform_points
+from ..camera import project_points, transform_points
 from ..keypoints import from_uvd
 from ..overlay import FrameTransform, OverlayStyle, draw_overlay
-from ..robot.actions import rotation_6d, rotation_from_6d
+from ..robot.actions import build_actions, rotation_from_6d
 from ..robot.rig import RigModel
 from . import sim
 from .render import render_scene
@@ -110,8 +110,6 @@ class ActionCodec:
 
     def encode(self, rows: np.ndarray, rig_model: RigModel) -> np.ndarray:
         """(T, n_state) state rows -> (T, D) float32 actions (the state they command)."""
-        from ..robot.actions import build_actions
-
         pose = rig_model.forward(rows)
         return build_actions(self.robot.emb, rows, pose.ee, pose.hand_joints_all)
 

@@ -9,7 +9,7 @@ acts; the benchmark's regions are measured in front of it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -124,9 +124,6 @@ class Scene:
     distractors: tuple[Box, ...] = ()
     table_seed: int = 0
     light_dir: tuple[float, float, float] = (0.4, -0.3, 0.86)
-
-    def with_block(self, block: Box) -> "Scene":
-        return replace(self, block=block)
 
 
 @dataclass(frozen=True)
