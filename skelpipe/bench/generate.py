@@ -194,7 +194,7 @@ def _scene_json(scene) -> dict:
 
 def _config_json(cfg: SynthWorldConfig) -> dict:
     d = asdict(cfg)
-    d["out"] = str(cfg.out)
+    d.pop("out")  # the same world written elsewhere gives the same bytes
     d["rig"] = None if cfg.rig is None else str(cfg.rig)
     d.pop("quiet")
     d.pop("workers")

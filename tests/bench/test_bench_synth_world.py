@@ -7,6 +7,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -68,6 +69,18 @@ def test_human_episode_lifts_to_the_renderer_joints(world):
     pts = np.stack([(u - intr.cx) / intr.fx * d, (v - intr.cy) / intr.fy * d, d], -1)
     assert np.median(np.linalg.norm(pts - truth, axis=-1)) < 0.01
     assert (human / "videos" / "observation.images.overlay").is_dir()
+
+
+def test_regenerating_gives_identical_bytes(world, tmp_path):
+    again = tmp_path / "again"
+    r = skelpipe("synth-world", "--out", str(again), "--task", "reach_grasp", "--episodes", "1",
+                 "--robot-variations", "centre", "--human-variations", "left", "--world-seed", "3", "-q",
+                 "--no-datasets")
+    assert r.returncode == 0, r.stderr
+    files = sorted(p.relative_to(again) for p in (again / "raw").rglob("*") if p.is_file())
+    assert len(files) == 6  # bag + metadata, clip + detections + truth, camera.yaml
+    for f in files + [Path("rig.yaml")]:
+        assert (again / f).read_bytes() == (world / f).read_bytes(), f
 
 
 def test_bad_rig_fails_cleanly(tmp_path):
