@@ -99,12 +99,13 @@ def run_jobs(ds: Dataset, jobs: list[EpisodeJob], fn: WorkerFn, workers: int | N
     ``shard=(i, n)`` runs only jobs ``i, i+n, i+2n, ...`` (one of n machines sharing the dataset
     folder; run ``skelpipe pack`` once all shards are done). The first user error (SkelpipeError)
     of any job is re-raised after the pool stops; episodes finished before it stay in the work
-    area (a rerun resumes from them).
+    area (a rerun resumes from them) but the episode order (``order.json``) only gains the new
+    keys once every job succeeded, so a failed run leaves the dataset's files as they were.
     """
-    ds.register(j.key for j in jobs)
     if shard is None:
         ds.clean_tmp()
-    else:
+    all_jobs = jobs
+    if shard is not None:
         jobs = jobs[shard[0]::shard[1]]
     todo = [j for j in jobs if not ds.is_done(j.key, j.identity)]
     results = {j.key: JobResult(j.key, True, {}) for j in jobs if j not in todo}
@@ -116,4 +117,5 @@ def run_jobs(ds: Dataset, jobs: list[EpisodeJob], fn: WorkerFn, workers: int | N
             bar.advance(task)
 
         pool_map(_run_one, [(str(ds.root), j.key, j.identity, fn, j.payload) for j in todo], workers, done)
+    ds.register(j.key for j in all_jobs)
     return [results[j.key] for j in jobs if j.key in results]

@@ -183,13 +183,19 @@ def concat_remux(inputs: list[Path], output: Path) -> list[int]:
         ostream = None
         offset = 0
         for path in inputs:
-            with av.open(str(path)) as inp:
+            try:
+                inp = av.open(str(path))
+            except (av.error.FFmpegError, OSError) as exc:
+                raise BadInput(path, f"not a readable video ({exc.__class__.__name__})") from None
+            with inp:
+                if not inp.streams.video:
+                    raise BadInput(path, "has no video stream")
                 istream = inp.streams.video[0]
                 if ostream is None:
                     ostream = out.add_stream_from_template(istream, opaque=True)
                     ostream.time_base = istream.time_base
                 n = 0
-                for packet in inp.demux(istream):
+                for packet in _demux_checked(inp, istream, path):
                     if packet.dts is None and packet.pts is None:
                         continue  # flush packet
                     pts = packet.pts
@@ -204,6 +210,14 @@ def concat_remux(inputs: list[Path], output: Path) -> list[int]:
         return counts
     finally:
         out.close()
+
+
+def _demux_checked(container, stream, path: Path):
+    """Packets of ``stream``; a damaged container (truncated, garbage) is a BadInput naming ``path``."""
+    try:
+        yield from container.demux(stream)
+    except av.error.FFmpegError as exc:
+        raise BadInput(path, f"video is damaged or truncated ({exc.__class__.__name__})") from None
 
 
 def _frames_per_tick(stream) -> int:

@@ -74,8 +74,9 @@ def current_pack(ds: Dataset) -> Path | None:
 
 
 def pack(ds: Dataset, progress: Callable[[str], None] | None = None) -> bool:
-    """Pack the finished episodes. Returns False when the live pack is already up to date."""
-    keys = ds.done_keys()
+    """Pack the finished episodes. Returns False when the live pack is already up to date.
+    An episode that cannot be read is a BadDataset; the live dataset then stays as it was."""
+    keys = ds.packable_keys()
     manifest = pack_manifest(ds, keys)
     live = current_pack(ds)
     if live is not None and (live / "pack.json").is_file():
@@ -88,8 +89,12 @@ def pack(ds: Dataset, progress: Callable[[str], None] | None = None) -> bool:
     build = packs / f"{number:06d}.building"
     shutil.rmtree(build, ignore_errors=True)
     build.mkdir()
-    _build(ds, keys, build, progress)
-    write_json(build / "pack.json", json.loads(canonical_json(manifest)))
+    try:
+        _build(ds, keys, build, progress)
+        write_json(build / "pack.json", json.loads(canonical_json(manifest)))
+    except BaseException:
+        shutil.rmtree(build, ignore_errors=True)
+        raise
     final = packs / f"{number:06d}"
     os.replace(build, final)
     tmp_link = ds.work / f"current.{number}.tmp"

@@ -154,6 +154,36 @@ class Dataset:
         """Keys in episode order whose episodes are finished."""
         return [k for k in self.order() if self.record(k) is not None]
 
+    def packable_keys(self) -> list[str]:
+        """Keys in episode order whose episodes are finished, for packing: an episode folder
+        whose ``episode.json`` is unreadable or incomplete is a BadDataset (never silently left
+        out), and so is an episode of the live pack that is no longer finished."""
+        keys = []
+        for key in self.order():
+            folder = self.episode_dir(key)
+            if not folder.exists():
+                continue  # registered, not finished yet (e.g. another shard's)
+            rec = self.record(key)
+            missing = [f for f in ("identity", "task", "length", "stats", "keypoint_stats", "meta")
+                       if not isinstance(rec, dict) or f not in rec]
+            if missing:
+                what = "unreadable" if rec is None else f"lacks {', '.join(missing)}"
+                raise BadDataset(folder / "episode.json", f"episode record {what}; refusing to pack a dataset "
+                                 "with an episode it cannot read (rerun the stage that made it, or delete the folder)")
+            keys.append(key)
+        from .pack import current_pack
+
+        live = current_pack(self)
+        try:
+            live_keys = [e[0] for e in json.loads((live / "pack.json").read_text())["episodes"]] if live else []
+        except (OSError, ValueError, KeyError, TypeError, IndexError):
+            live_keys = []
+        lost = [k for k in live_keys if k not in keys]
+        if lost:
+            raise BadDataset(self.work / "episodes", f"episodes {lost} of the live dataset are no longer "
+                             "finished; refusing to pack a dataset without them")
+        return keys
+
     def writer(self, key: str, identity: str) -> "EpisodeWriter":
         return EpisodeWriter(self, key, identity)
 
@@ -393,9 +423,24 @@ def stage_dataset(root: str | Path, spec: DatasetSpec, shared: bool = False) -> 
         raise
 
 
+def _unreadable_frames(path: Path, exc: BaseException) -> BadDataset:
+    text = " ".join(str(exc).split())[:160] or exc.__class__.__name__
+    return BadDataset(path, f"episode frames unreadable ({text}); rerun the stage that made the episode")
+
+
 def read_episode_frames(ds: Dataset, key: str) -> pa.Table:
-    return pq.read_table(ds.episode_dir(key) / "frames.parquet")
+    """The episode's ``frames.parquet`` as one table; BadDataset if it is missing or corrupt."""
+    path = ds.episode_dir(key) / "frames.parquet"
+    try:
+        return pq.read_table(path)
+    except (OSError, pa.ArrowException) as exc:
+        raise _unreadable_frames(path, exc) from None
 
 
 def iter_episode_batches(ds: Dataset, key: str) -> Iterator[pa.RecordBatch]:
-    yield from pq.ParquetFile(ds.episode_dir(key) / "frames.parquet").iter_batches(FRAME_BATCH)
+    """Stream the episode's frames in batches of ``FRAME_BATCH`` rows; BadDataset if corrupt."""
+    path = ds.episode_dir(key) / "frames.parquet"
+    try:
+        yield from pq.ParquetFile(path).iter_batches(FRAME_BATCH)
+    except (OSError, pa.ArrowException) as exc:
+        raise _unreadable_frames(path, exc) from None

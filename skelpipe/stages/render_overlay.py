@@ -104,8 +104,8 @@ def run(cfg: RenderOverlayConfig) -> RenderOverlayResult:
             raise BadDataset(ds.root, "has no finished episodes to draw overlays on")
         tasks = [_plan_episode(ds, key, cfg, style) for key in keys]
         todo = [t for t in tasks if cfg.force or not _is_up_to_date(ds, t)]
-        ds.add_video_feature(OVERLAY_FEATURE)
         reports = _run_tasks(ds, todo, cfg)
+        ds.add_video_feature(OVERLAY_FEATURE)  # only once every overlay exists (a failure changes nothing)
         packed = ds.pack()
     return RenderOverlayResult(ds.root, len(tasks), len(todo), len(tasks) - len(todo),
                                sum(r["frames"] for r in reports), cfg.width, cfg.height,
