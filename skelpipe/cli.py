@@ -101,6 +101,7 @@ def ingest_robot_cmd(
         fps: Annotated[Optional[int], typer.Option("--fps", min=1, help="Dataset frame rate in frames/s (default: the camera's nominal rate, rounded).")] = None,
         codec: Annotated[str, typer.Option("--codec", help="Video codec of the dataset: h264 (default; plays in Rerun) or av1.")] = "h264",
         shard: Annotated[Optional[str], typer.Option("--shard", help="I/N: process recordings I, I+N, ... of a shared dataset, without packing (see docs/scaling.md).")] = None,
+        allow_damaged: Annotated[bool, typer.Option("--allow-damaged", help="Convert the readable part of a damaged recording (a warning and a count in the sync report) instead of failing.")] = False,
         workers: Workers = None, quiet: Quiet = False) -> None:
     """Robot recordings -> 2.5-D hand keypoints (FK + camera projection), actions, state and RGB video, one episode per recording."""
     from .parallel import parse_shard
@@ -114,7 +115,7 @@ def ingest_robot_cmd(
         raise BadConfig(None, f"--codec must be h264 or av1, got {codec!r}")
     run(IngestRobotConfig(bags=tuple(bags), embodiment=embodiment, out=out, task=task,
                           overrides=tuple(set_ or ()), fps=fps, workers=workers, quiet=quiet,
-                          video=video, shard=parse_shard(shard)))
+                          video=video, shard=parse_shard(shard), allow_damaged=allow_damaged))
 
 
 @app.command("lift-human")

@@ -23,6 +23,7 @@ import numpy as np
 
 from ..camera import Intrinsics, intrinsics_from_camera_info, make_transform, quat_to_matrix
 from ..errors import BadInput
+from .integrity import readable_mcap_messages, recording_files
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 IMAGE = "sensor_msgs/msg/Image"
@@ -190,6 +191,15 @@ class Bag:
 
 
 def _read_error(path: Path, exc: BaseException) -> BadInput:
+    """The reader failed: name the damaged bytes when the file structure shows them."""
+    from .integrity import damage_error, scan_recording
+
+    try:
+        damage = scan_recording(path)
+    except Exception:  # noqa: BLE001 - the scan is best effort here; the reader's error stands
+        damage = []
+    if damage:
+        return damage_error(damage, reader_failed=True)
     text = " ".join(str(exc).split())[:160] or exc.__class__.__name__
     return BadInput(path, f"unreadable or truncated recording ({text})")
 
@@ -203,12 +213,15 @@ class _RosbagsReaderBag(Bag):
     def _deserialize(self, raw: bytes, msgtype: str) -> Any:
         raise NotImplementedError
 
+    def _raw_messages(self, conns: list) -> Iterator[tuple[Any, int, bytes]]:
+        return self._reader.messages(connections=conns)
+
     def messages(self, topics: Sequence[str] | None = None) -> Iterator[BagMessage]:
         conns = [c for c in self._reader.connections if topics is None or c.topic in topics]
         if not conns:
             return
         try:
-            for conn, log_ns, raw in self._reader.messages(connections=conns):
+            for conn, log_ns, raw in self._raw_messages(conns):
                 msgtype = canonical_type(conn.msgtype)
                 try:
                     obj = self._deserialize(raw, conn.msgtype)
@@ -233,10 +246,11 @@ class RosbagsBag(_RosbagsReaderBag):
 
     backend = "rosbags"
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, skip_damaged: bool = False):
         from rosbags.highlevel import AnyReader
 
         self.path = path
+        self.skip_damaged = skip_damaged
         self._reader = AnyReader([path])
         try:
             self._reader.open()
@@ -247,6 +261,13 @@ class RosbagsBag(_RosbagsReaderBag):
 
     def _deserialize(self, raw: bytes, msgtype: str) -> Any:
         return self._reader.deserialize(raw, msgtype)
+
+    def _raw_messages(self, conns: list) -> Iterator[tuple[Any, int, bytes]]:
+        files = [f for f in recording_files(self.path) if f.suffix == ".mcap"]
+        if not (self.skip_damaged and files):
+            return super()._raw_messages(conns)
+        by_topic = {c.topic: c for c in conns}  # MCAP: read around damaged records ourselves
+        return ((by_topic[t], log_ns, raw) for t, log_ns, raw in readable_mcap_messages(files, set(by_topic)))
 
 
 def ros1_typestore():
@@ -339,8 +360,9 @@ def _mcap_profile(path: Path) -> tuple[str, set[str]]:
     return profile, encodings
 
 
-def open_bag(path: str | Path) -> Bag:
-    """Open a recording (rosbag2 folder, ``.mcap``, ``.db3`` folder, ``.bag``). Raises BadInput."""
+def open_bag(path: str | Path, skip_damaged: bool = False) -> Bag:
+    """Open a recording (rosbag2 folder, ``.mcap``, ``.db3`` folder, ``.bag``). Raises BadInput.
+    ``skip_damaged``: read MCAP storage around damaged records (see :mod:`.integrity`)."""
     path = Path(path)
     if not path.exists():
         raise BadInput(path, "recording not found")
@@ -368,7 +390,7 @@ def open_bag(path: str | Path) -> Bag:
             except Exception:  # noqa: BLE001 - old embedded definitions: use the fallback
                 return Ros1FallbackBag(path)
         if path.is_dir() or is_mcap or path.suffix == ".db3":
-            return RosbagsBag(path.parent if path.suffix == ".db3" else path)
+            return RosbagsBag(path.parent if path.suffix == ".db3" else path, skip_damaged)
     except BadInput:
         raise
     except Exception as exc:  # noqa: BLE001 - any reader failure is one user-facing line

@@ -25,6 +25,7 @@ from .actions import action_names, build_actions
 from .bags import Bag, CameraInfo, ImageMessage, JointState, TfMessage, open_bag
 from .embodiment import SIDES, Embodiment
 from .images import FramePlan, decode_image
+from .integrity import damage_error, scan_recording
 from .rig import RigModel
 
 PROBE_MESSAGES = 20
@@ -62,10 +63,12 @@ def _stamp(choice: S.ClockChoice, header_ns: int, log_ns: int) -> int:
     return log_ns if choice.source == "log" else header_ns
 
 
-def probe_recording(path: str | Path, emb: Embodiment, bag: Bag | None = None) -> RecordingProbe:
-    """Check topics and joint names, find clocks, periods and intrinsics. Raises BadInput."""
+def probe_recording(path: str | Path, emb: Embodiment, bag: Bag | None = None,
+                    skip_damaged: bool = False) -> RecordingProbe:
+    """Check topics and joint names, find clocks, periods and intrinsics. Raises BadInput.
+    ``skip_damaged``: read around damaged MCAP records (``--allow-damaged``)."""
     own = bag is None
-    bag = bag or open_bag(path)
+    bag = bag or open_bag(path, skip_damaged)
     try:
         return _probe(Path(path), emb, bag)
     finally:
@@ -204,18 +207,36 @@ class RecordingConverter:
     ``action`` (D,) float32, ``source_timestamp`` (1,) float64 seconds (the camera stamp).
     """
 
-    def __init__(self, emb: Embodiment, chunk_frames: int = 64):
+    def __init__(self, emb: Embodiment, chunk_frames: int = 64, allow_damaged: bool = False):
         self.emb = emb
+        self.allow_damaged = allow_damaged
         self.rig = RigModel(emb)
         self.chunk = max(1, int(chunk_frames))
         self.state_names = emb.recorded_joint_names()
         self.action_names = action_names(emb, self.rig.hand_joint_names)
 
     def run(self, path: str | Path, emit: Callable[[dict], None]) -> ConvertResult:
+        """Convert the recording at ``path``; a damaged recording (unreadable chunks, records or
+        messages) is a BadInput unless ``allow_damaged``, which converts what is readable and
+        reports the damage in the sync report (``damaged``, ``messages_unreadable``, a warning)."""
         path = Path(path)
-        with open_bag(path) as bag:
+        damage = scan_recording(path)
+        if damage and not self.allow_damaged:
+            raise damage_error(damage)
+        with open_bag(path, skip_damaged=bool(damage)) as bag:
             probe = probe_recording(path, self.emb, bag)
-            return _Run(self, probe, emit).stream(bag)
+            run = _Run(self, probe, emit)
+            run.report.damaged = [d.to_json() for d in damage]
+            run.report.warnings += [f"damaged recording, converted what is readable: {d.describe()}" for d in damage]
+            result = run.stream(bag)
+        unreadable = result.report.messages_unreadable
+        if unreadable and not self.allow_damaged:
+            raise BadInput(path, f"damaged recording: {unreadable} messages do not deserialise "
+                                 f"({result.report.first_unreadable}); --allow-damaged converts the rest")
+        if unreadable:
+            result.report.warnings.append(f"{unreadable} messages do not deserialise and were skipped")
+            result.meta["sync"] = result.report.to_json()
+        return result
 
 
 class _Run:
@@ -269,6 +290,10 @@ class _Run:
         cam_clock = self.p.clocks[cam.image_topic]
         for m in bag.messages(topics):
             self.latest_log = max(self.latest_log, m.log_ns)
+            if m.msg is None and m.problem:
+                self.report.messages_unreadable += 1
+                self.report.first_unreadable = self.report.first_unreadable or (
+                    f"first: {m.topic} at log time {m.log_ns} ns {m.problem}")
             if m.topic == cam.image_topic:
                 if not isinstance(m.msg, ImageMessage):
                     self.report.frames_seen += 1

@@ -268,6 +268,9 @@ class SyncReport:
     largest_gap_s: float = 0.0
     clocks: dict[str, str] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    damaged: list[dict] = field(default_factory=list)  # integrity.Damage.to_json() per damaged region
+    messages_unreadable: int = 0  # messages that did not deserialise (skipped)
+    first_unreadable: str = field(default="", repr=False)
     _abs_dt_ns: list[int] = field(default_factory=list, repr=False)
 
     def drop(self, reason: str, n: int = 1) -> None:
@@ -288,7 +291,8 @@ class SyncReport:
         return {"frames_seen": self.frames_seen, "frames_kept": self.frames_kept,
                 "frames_dropped": int(sum(self.dropped.values())), "dropped_by_reason": dict(self.dropped),
                 "largest_joint_gap_s": self.largest_gap_s, "p95_abs_dt_s": self.p95_abs_dt_s,
-                "clocks": dict(self.clocks), "warnings": list(self.warnings)}
+                "clocks": dict(self.clocks), "warnings": list(self.warnings),
+                "damaged": list(self.damaged), "messages_unreadable": self.messages_unreadable}
 
     def summary(self) -> str:
         drops = ", ".join(f"{k} {v}" for k, v in sorted(self.dropped.items())) or "none"

@@ -37,7 +37,9 @@ class IngestRobotConfig:
     keys, e.g. ``hands.right.urdf=/opt/xhand_right.urdf``). fps: dataset frame rate (frames/s;
     default: the camera's nominal rate, rounded). workers: recordings converted in parallel
     (None: one per CPU core). chunk_frames: frames per batched FK call. shard: (I, N) to
-    process recordings I, I+N, ... of a shared dataset without packing (docs/scaling.md)."""
+    process recordings I, I+N, ... of a shared dataset without packing (docs/scaling.md).
+    allow_damaged: convert the readable part of a damaged recording (warning + count in the sync
+    report) instead of failing."""
 
     bags: tuple[Path, ...]
     embodiment: str
@@ -50,6 +52,7 @@ class IngestRobotConfig:
     video: VideoSettings = field(default_factory=VideoSettings)
     quiet: bool = False
     shard: tuple[int, int] | None = None
+    allow_damaged: bool = False
 
 
 @dataclass
@@ -68,6 +71,7 @@ class _Job:
     task: str
     chunk_frames: int
     sha256: str
+    allow_damaged: bool = False
 
 
 def parse_overrides(items: tuple[str, ...]) -> dict[str, Any]:
@@ -114,7 +118,7 @@ def ingest_worker(writer: EpisodeWriter, job: _Job) -> dict:
     """Convert one recording into one episode (top-level so process pools can pickle it)."""
     emb = load_embodiment(job.embodiment, job.overrides)
     writer.set_task(job.task)
-    converter = RecordingConverter(emb, job.chunk_frames)
+    converter = RecordingConverter(emb, job.chunk_frames, job.allow_damaged)
     writer.meta.update({"source": job.bag})
     result = converter.run(job.bag, writer.add_frame)
     writer.meta.update(result.meta)
@@ -131,7 +135,7 @@ def run(cfg: IngestRobotConfig) -> IngestRobotResult:
         raise BadConfig(None, "bags: give at least one recording")
     overrides = parse_overrides(cfg.overrides)
     emb = load_embodiment(cfg.embodiment, overrides)
-    probes = [probe_recording(b, emb) for b in cfg.bags]  # fail early, before writing anything
+    probes = [probe_recording(b, emb, skip_damaged=cfg.allow_damaged) for b in cfg.bags]  # fail early, before writing anything
     sizes = {p.plan.size for p in probes}
     if len(sizes) > 1:
         raise BadInput(cfg.bags[0], f"recordings store different frame sizes {sorted(sizes)}: set camera.resize")
@@ -146,7 +150,7 @@ def run(cfg: IngestRobotConfig) -> IngestRobotResult:
         digest = file_sha256(bag)
         identity = identity_key([digest], config_id, STAGE)
         jobs.append(EpisodeJob(key, identity, _Job(str(Path(bag).resolve()), str(emb.path), overrides,
-                                                    cfg.task, cfg.chunk_frames, digest)))
+                                                    cfg.task, cfg.chunk_frames, digest, cfg.allow_damaged)))
     out = Path(cfg.out)
     with stage_dataset(out, spec, shared=cfg.shard is not None) as ds:  # no partial dataset on error
         results = run_jobs(ds, jobs, ingest_worker, workers=cfg.workers, quiet=cfg.quiet,
