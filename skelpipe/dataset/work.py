@@ -255,15 +255,30 @@ class Dataset:
 
     def lock(self, shared: bool = False) -> "DatasetLock":
         """Exclusive (pack, normal stage runs) or shared (sharded stage runs) dataset lock."""
-        return DatasetLock(self.work / "lock", shared)
+        return DatasetLock(self.work / "lock", shared, self.worker_lock_path)
+
+    @property
+    def worker_lock_path(self) -> Path:
+        """The file every pool worker writing this dataset holds a shared flock on."""
+        return self.work / "workers.lock"
+
+
+#: Seconds an exclusive dataset lock waits for the pool workers of a killed run to exit.
+ORPHAN_WAIT_S = 10.0
 
 
 class DatasetLock:
-    """An exclusive advisory lock on the dataset (fcntl), held by the stage's main process."""
+    """An advisory lock on the dataset (fcntl), held by the stage's main process.
 
-    def __init__(self, path: Path, shared: bool = False):
+    The exclusive lock also waits (up to :data:`ORPHAN_WAIT_S`) until no pool worker of an earlier
+    run holds ``worker_lock`` (workers die with their parent, so this only bridges the moment
+    between a kill and their exit), and otherwise fails: a new run never races with orphans.
+    """
+
+    def __init__(self, path: Path, shared: bool = False, worker_lock: Path | None = None):
         self.path = path
         self.shared = shared
+        self.worker_lock = worker_lock
         self._fh = None
 
     def __enter__(self) -> "DatasetLock":
@@ -276,6 +291,12 @@ class DatasetLock:
         except BlockingIOError:
             self._fh.close()
             raise BadDataset(self.path.parents[1], "another skelpipe process is writing this dataset") from None
+        if not self.shared and self.worker_lock is not None:
+            try:
+                _wait_for_no_workers(self.worker_lock, self.path.parents[1])
+            except BaseException:
+                self.__exit__()
+                raise
         return self
 
     def __exit__(self, *exc: Any) -> None:
@@ -283,6 +304,24 @@ class DatasetLock:
 
         fcntl.flock(self._fh, fcntl.LOCK_UN)
         self._fh.close()
+
+
+def _wait_for_no_workers(path: Path, root: Path) -> None:
+    import fcntl
+    import time
+
+    deadline = time.monotonic() + ORPHAN_WAIT_S
+    with open(path, "a") as fh:
+        while True:
+            try:
+                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                fcntl.flock(fh, fcntl.LOCK_UN)
+                return
+            except BlockingIOError:
+                if time.monotonic() > deadline:
+                    raise BadDataset(root, "worker processes of an earlier skelpipe run are still writing "
+                                           "this dataset; wait for them to exit (or kill them) and rerun") from None
+                time.sleep(0.1)
 
 
 class EpisodeWriter:

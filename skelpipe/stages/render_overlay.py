@@ -158,7 +158,8 @@ def _run_tasks(ds: Dataset, todo: list[_EpisodeTask], cfg: RenderOverlayConfig) 
             reports[todo[i].key] = report
             bar.advance(progress)
 
-        pool_map(render_episode, [(str(ds.root), t) for t in todo], cfg.workers, done, initializer=_init_worker)
+        pool_map(render_episode, [(str(ds.root), t) for t in todo], cfg.workers, done, initializer=_init_worker,
+                 worker_lock=ds.worker_lock_path)
     return [reports[t.key] for t in todo if t.key in reports]
 
 
