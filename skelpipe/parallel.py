@@ -20,6 +20,7 @@ from typing import Any, Callable
 
 from .dataset.work import Dataset, EpisodeWriter
 from .errors import SkelpipeError
+from .memory import pin_malloc_mmap_threshold
 from .progress import progress_bar
 
 WorkerFn = Callable[[EpisodeWriter, Any], dict]
@@ -91,6 +92,7 @@ def _worker_start(parent_pid: int, worker_lock: str | None, initializer: Callabl
         ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
     if os.getppid() != parent_pid:
         os._exit(1)
+    pin_malloc_mmap_threshold()  # per-frame buffers must not fragment the heap (skelpipe.memory)
     if worker_lock is not None:
         import fcntl
 

@@ -31,6 +31,7 @@ from ..human.estimators.base import HandDetection
 from ..human.lift import HandObservations, LiftResult, LiftSettings, lift_hands
 from ..human.tracks import HandAssignment, assign_hands
 from ..keypoints import KEYPOINTS_FEATURE, empty, from_uvd, to_flat
+from ..memory import pin_malloc_mmap_threshold
 from ..parallel import EpisodeJob, JobResult, run_jobs
 from ..progress import echo, warn
 from ..skeleton import HANDS, NUM_KEYPOINTS
@@ -285,7 +286,9 @@ def _stored_frames(job: ClipJob):
 
 
 def detect_clip(job: ClipJob) -> tuple[list[list[HandDetection]], dict[str, Any], dict[str, float]]:
-    """Pass 1: decode and run the estimator. Returns (per-frame detections, estimator facts, seconds)."""
+    """Pass 1: decode and run the estimator. Returns (per-frame detections, estimator facts, seconds).
+    Memory: the detections (about 1.5 kB per hand-frame) plus one frame (see :mod:`skelpipe.memory`)."""
+    pin_malloc_mmap_threshold()
     estimator = create_estimator(job.estimator, job.estimator_options, job.clip)
     detections: list[list[HandDetection]] = []
     timing = {"decode_s": 0.0, "estimator_s": 0.0}
