@@ -2,7 +2,8 @@
 
 Encoding: constant frame rate, time base ``1/fps``, frame ``i`` has PTS ``i`` (i.e. ``i / fps``
 seconds), no B-frames (Rerun's viewer needs that), fixed GOP, yuv420p. H.264 (libx264) by
-default, AV1 (libsvtav1) selectable. Encoder threads are fixed so output bytes are reproducible.
+default, AV1 (libsvtav1) selectable. Every encoder setting and the encoder and decoder thread
+counts are fixed, so output bytes are reproducible on any machine.
 """
 
 from __future__ import annotations
@@ -18,6 +19,8 @@ import numpy as np
 from .errors import BadInput
 
 CODECS = {"h264": "libx264", "av1": "libsvtav1"}
+#: Decoder threads: fixed, so decoding never depends on the machine's core count.
+DECODE_THREADS = 2
 
 
 @dataclass(frozen=True)
@@ -46,10 +49,11 @@ class VideoSettings:
         if self.codec == "h264":
             return {"crf": str(self.crf), "preset": self.preset, "bf": "0", "g": str(self.gop),
                     "keyint_min": str(self.gop), "sc_threshold": "0", "threads": "1",
-                    "x264-params": "bframes=0:scenecut=0:sliced-threads=0:threads=1"}
+                    "x264-params": "bframes=0:scenecut=0:sliced-threads=0:threads=1:lookahead-threads=1:"
+                                   "sync-lookahead=0:deterministic=1:non-deterministic=0"}
         preset = self.preset if self.preset.isdigit() else "12"
-        return {"crf": str(self.crf), "preset": preset, "g": str(self.gop),
-                "svtav1-params": f"keyint={self.gop}:scd=0:lp=1"}
+        return {"crf": str(self.crf), "preset": preset, "g": str(self.gop), "threads": "1",
+                "svtav1-params": f"keyint={self.gop}:scd=0:lp=1:pin=0"}
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -85,6 +89,8 @@ class VideoWriter:
         stream.pix_fmt = settings.pix_fmt
         stream.time_base = Fraction(1, self.fps)
         stream.codec_context.time_base = Fraction(1, self.fps)
+        stream.codec_context.thread_count = 1  # bytes must not depend on the machine's core count
+        stream.codec_context.thread_type = "SLICE"
         self._stream = stream
         self.count = 0
 
@@ -151,6 +157,7 @@ def iter_frames(path: str | Path, start: int = 0, count: int | None = None) -> I
     with container:
         stream = container.streams.video[0]
         stream.thread_type = "AUTO"
+        stream.codec_context.thread_count = DECODE_THREADS  # pinned, not "one per core"
         fps = stream.average_rate
         if start > 0 and fps:
             # seek to the keyframe before the wanted frame, then decode forward

@@ -29,6 +29,8 @@ from .integrity import damage_error, scan_recording
 from .rig import RigModel
 
 PROBE_MESSAGES = 20
+#: Camera stamps the probe reads (about 4 s at 30 Hz): enough spacings for a robust frame rate.
+CAMERA_PROBE_MESSAGES = 120
 NS = S.NS
 #: Per-frame feature: the camera stamp the frame was synchronised to (seconds, recording clock).
 SOURCE_TIME_FEATURE = "source_timestamp"
@@ -52,6 +54,7 @@ class RecordingProbe:
     intrinsics: Intrinsics
     plan: FramePlan
     command_names: dict[str, list[str]] = field(default_factory=dict)
+    camera_spacings_ns: tuple[int, ...] = ()  # positive spacings of the probed camera stamps
 
     @property
     def camera_fps(self) -> float:
@@ -113,7 +116,7 @@ def _probe(path: Path, emb: Embodiment, bag: Bag) -> RecordingProbe:
                 else:
                     info_problem = m.msg.problem
         elif m.topic == cam.image_topic:
-            if isinstance(m.msg, ImageMessage) and len(firsts["camera"]) < PROBE_MESSAGES:
+            if isinstance(m.msg, ImageMessage) and len(firsts["camera"]) < CAMERA_PROBE_MESSAGES:
                 firsts["camera"].append((m.msg.stamp_ns, m.log_ns))
                 if first_image is None:
                     first_image = decode_image(m.msg)
@@ -121,7 +124,8 @@ def _probe(path: Path, emb: Embodiment, bag: Bag) -> RecordingProbe:
             if len(firsts[m.topic]) < PROBE_MESSAGES:
                 firsts[m.topic].append((m.msg.stamp_ns, m.log_ns))
                 names.setdefault(m.topic, m.msg.names)
-        done = all(len(v) >= PROBE_MESSAGES for v in firsts.values())
+        done = (all(len(v) >= PROBE_MESSAGES for v in firsts.values())
+                and len(firsts["camera"]) >= CAMERA_PROBE_MESSAGES)
         if done and (info is not None or not cam.info_topic) and first_image is not None:
             break
     if not firsts["camera"]:
@@ -152,6 +156,8 @@ def _probe(path: Path, emb: Embodiment, bag: Bag) -> RecordingProbe:
         key = cam.image_topic if t == "camera" else t
         clocks[key] = choice
         period[t] = S.nominal_period_ns([_stamp(choice, a, b) for a, b in pairs])
+    cam_stamps = sorted(_stamp(clocks[cam.image_topic], a, b) for a, b in firsts["camera"])
+    spacings = tuple(int(d) for d in np.diff(np.asarray(cam_stamps, dtype=np.int64)) if d > 0)
 
     if cam.intrinsics_file is not None:
         intr = load_intrinsics(cam.intrinsics_file)
@@ -167,7 +173,16 @@ def _probe(path: Path, emb: Embodiment, bag: Bag) -> RecordingProbe:
         raise BadInput(path, f"stored frames would be {plan.size[0]}x{plan.size[1]}; the video needs even "
                              f"sizes: set camera.resize")
     return RecordingProbe(path, bag.backend, {t: names[t] for t in joint_topics}, joint_source, period,
-                          clocks, intr, plan, command_names)
+                          clocks, intr, plan, command_names, spacings)
+
+
+def dataset_fps(probes: list[RecordingProbe]) -> int:
+    """The dataset frame rate (frames/s, rounded) of recordings from one camera: one over the
+    median camera-stamp spacing pooled over all recordings, so dropped frames or a jittery first
+    recording do not shift it."""
+    spacings = [d for p in probes for d in p.camera_spacings_ns]
+    period = float(np.median(spacings)) if spacings else NS / 30.0
+    return max(1, int(round(NS / period)))
 
 
 @dataclass

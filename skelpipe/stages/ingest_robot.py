@@ -21,7 +21,7 @@ from ..hashing import file_sha256, identity_key
 from ..parallel import EpisodeJob, run_jobs
 from ..progress import echo, warn
 from ..robot.actions import action_names
-from ..robot.convert import SOURCE_TIME_FEATURE, RecordingConverter, probe_recording
+from ..robot.convert import SOURCE_TIME_FEATURE, RecordingConverter, dataset_fps, probe_recording
 from ..robot.embodiment import Embodiment, load_embodiment
 from ..robot.rig import RigModel
 from ..video import VideoSettings
@@ -35,7 +35,7 @@ class IngestRobotConfig:
     out: dataset folder (created, or appended to when its schema matches). task: the language
     instruction of every episode. overrides: ``key=value`` config overrides (YAML values, dotted
     keys, e.g. ``hands.right.urdf=/opt/xhand_right.urdf``). fps: dataset frame rate (frames/s;
-    default: the camera's nominal rate, rounded). workers: recordings converted in parallel
+    default: one over the median camera-stamp spacing of all recordings, rounded). workers: recordings converted in parallel
     (None: one per CPU core). chunk_frames: frames per batched FK call. shard: (I, N) to
     process recordings I, I+N, ... of a shared dataset without packing (docs/scaling.md).
     allow_damaged: convert the readable part of a damaged recording (warning + count in the sync
@@ -140,7 +140,7 @@ def run(cfg: IngestRobotConfig) -> IngestRobotResult:
     if len(sizes) > 1:
         raise BadInput(cfg.bags[0], f"recordings store different frame sizes {sorted(sizes)}: set camera.resize")
     width, height = sizes.pop()
-    fps = cfg.fps or max(1, int(round(probes[0].camera_fps)))
+    fps = cfg.fps or dataset_fps(probes)
     spec = dataset_spec(emb, fps, width, height, cfg.video)
 
     urdfs = sorted({str(a.urdf) for a in emb.arms.values()} | {str(h.urdf) for h in emb.hands.values()})

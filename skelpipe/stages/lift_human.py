@@ -385,7 +385,9 @@ def lift_clip(writer, job: ClipJob) -> dict[str, Any]:
                             "crop_xywh": None if job.size == job.original_size else [0, 0, *job.size]},
         "keypoint_quality": [["estimated"] * NUM_KEYPOINTS for _ in HANDS],
         "hand_size_m": asdict(job.hand_size), "hand_length_definition": "wrist->middle MCP->PIP->DIP->tip bone chain",
-        "estimator": facts, "lift_settings": asdict(job.lift), "lift_report": report,
+        "estimator": facts, "lift_settings": asdict(job.lift),
+        # wall-clock timings stay out of the dataset (they differ run to run): only in the returned report
+        "lift_report": {k: v for k, v in report.items() if k != "timing_s"},
     })
     json.dumps(writer.meta)  # fail here, not at commit, if something is not json-able
     return report
