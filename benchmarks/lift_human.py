@@ -6,12 +6,18 @@ mirror image. Prints a table and writes it into docs/benchmarks.md between the
 ``<!-- lift_human:start -->`` / ``<!-- lift_human:end -->`` markers. Exits 1 if the
 optimisation costs more than 5 % of the estimator's time.
 
-    python benchmarks/lift_human.py [--quick]
+    python benchmarks/lift_human.py [--quick] [--memory 1,4,16]
+
+``--memory`` also runs the stage on the bundled clip looped 1x / 4x / 16x (forwards, backwards,
+...), each in a fresh process, and reports its peak RSS (section ``lift_human_memory``).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
 import sys
 import tempfile
 import time
@@ -56,6 +62,39 @@ def bench_clip(name: str, clip: Path, workdir: Path) -> dict:
             "write": t["write_s"], "total": total}
 
 
+PEAK_RUN = """
+import json, resource, sys
+from pathlib import Path
+from skelpipe.stages.lift_human import HandSize, LiftHumanConfig, run
+r = run(LiftHumanConfig(clips=(Path(sys.argv[1]),), out=Path(sys.argv[2]), hand_size=HandSize(0.18, 0.18),
+                        quiet=True, workers=1))
+print(json.dumps({"frames": r.episodes[0].report["frames"],
+                  "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+"""
+
+
+def looped_clip(source: Path, out: Path, times: int) -> Path:
+    """``source`` played forwards, backwards, forwards, ... ``times`` times (one frame in memory)."""
+    info = probe(source)
+    with VideoWriter(out, info.width, info.height, max(1, round(info.fps))) as vw:
+        for k in range(times):
+            frames = iter_frames(source) if k % 2 == 0 else reversed(list(iter_frames(source)))
+            for frame in frames:
+                vw.write(frame)
+    return out
+
+
+def memory_rows(times: list[int], workdir: Path) -> list[dict]:
+    """Peak RSS of the whole stage (fresh process, one worker) per clip length."""
+    rows = []
+    for n in times:
+        clip = looped_clip(demo_clip(), workdir / f"loop{n}.mp4", n)
+        proc = subprocess.run([sys.executable, "-c", PEAK_RUN, str(clip), str(workdir / f"mem{n}")], check=True,
+                              capture_output=True, text=True, env=os.environ | {"PYTHONPATH": str(REPO)})
+        rows.append(json.loads(proc.stdout.strip().splitlines()[-1]) | {"times": n})
+    return rows
+
+
 def fps(frames: int, seconds: float) -> str:
     return f"{frames / seconds:,.0f}" if seconds > 0 else "-"
 
@@ -76,7 +115,27 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="only the bundled clip")
     parser.add_argument("--no-doc", action="store_true", help="do not update docs/benchmarks.md")
+    parser.add_argument("--memory", default="", help="comma-separated loop counts for the peak-RSS table, e.g. 1,4,16")
+    parser.add_argument("--memory-only", action="store_true", help="only the peak-RSS table")
     args = parser.parse_args()
+    if args.memory:
+        with tempfile.TemporaryDirectory() as tmp:
+            rows = memory_rows([int(x) for x in args.memory.split(",")], Path(tmp))
+        base = rows[0]
+        lines = ["## lift-human peak memory", "",
+                 f"Peak RSS of the whole stage (MediaPipe, one worker, fresh process) on the bundled clip looped "
+                 f"forwards and backwards. Machine: {machine()}; {time.strftime('%Y-%m-%d')}.", "",
+                 "| clip | frames | peak RSS | growth per frame over the 1x clip |", "|---|---|---|---|"]
+        for r in rows:
+            per = (r["peak_mb"] - base["peak_mb"]) * 1024 / max(1, r["frames"] - base["frames"])
+            lines.append(f"| {r['times']}x | {r['frames']} | {r['peak_mb']:.0f} MiB | "
+                         f"{'-' if r is base else f'{per:.1f} kB'} |")
+        text = "\n".join(lines)
+        print(text)
+        if not args.no_doc:
+            write_section("lift_human_memory", text)
+        if args.memory_only:
+            return 0
     human = REPO.parent / "shared" / "data" / "human"
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
