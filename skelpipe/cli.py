@@ -10,11 +10,41 @@ import sys
 from pathlib import Path
 from typing import Annotated, Callable, Optional
 
+import click
 import typer
+import typer.core
 
 from .errors import SkelpipeError
 
+# typer >= 0.29 vendors click as typer._click; older typer uses click itself
+_click_errors = getattr(typer.core, "_click", click).exceptions
+
+
+class _OneLineUsageErrors(typer.core.TyperGroup):
+    """Option and usage errors (``--workers 0``, an unknown option) as one line and exit code 2,
+    like every other error, instead of click's boxed multi-line message."""
+
+    def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
+        if not standalone_mode:
+            return super().main(args, prog_name, complete_var, standalone_mode, **extra)
+        try:
+            code = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        except _click_errors.ClickException as exc:
+            ctx = getattr(exc, "ctx", None)
+            if exc.__class__.__name__ == "NoArgsIsHelpError":  # bare `skelpipe` / `skelpipe CMD`: the help
+                typer.echo(ctx.get_help() if ctx is not None else exc.format_message(), err=True)
+            else:
+                where = f" (see {ctx.command_path} --help)" if ctx is not None else ""
+                typer.echo(f"skelpipe: error: {' '.join(exc.format_message().split())}{where}", err=True)
+            sys.exit(exc.exit_code)
+        except (typer.Abort, getattr(_click_errors, "Abort", typer.Abort)):
+            typer.echo("skelpipe: aborted", err=True)
+            sys.exit(1)
+        sys.exit(code if isinstance(code, int) else 0)
+
+
 app = typer.Typer(
+    cls=_OneLineUsageErrors,
     help="skelpipe: robot bags and human videos -> LeRobot v3 datasets of 2.5-D hand keypoints "
          "and skeleton overlays, and the Skel-WAM model that trains on them.",
     no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False,
@@ -26,13 +56,19 @@ Workers = Annotated[Optional[int], typer.Option("--workers", "-j", min=1,
 
 
 def user_errors(fn: Callable) -> Callable:
-    """Turn SkelpipeError into ``skelpipe: <file>: <problem>`` and exit code 2 (no traceback)."""
+    """Turn SkelpipeError into ``skelpipe: <file>: <problem>`` and exit code 2 (no traceback);
+    so is an OSError (read-only folder, name too long, disk full, a folder where a file goes)."""
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         try:
             return fn(*args, **kwargs)
         except SkelpipeError as exc:
             typer.echo(f"skelpipe: error: {exc.one_line()}", err=True)
+            raise typer.Exit(2) from None
+        except OSError as exc:
+            where = ": ".join(str(f) for f in (exc.filename, exc.filename2) if f is not None)
+            what = exc.strerror or exc.__class__.__name__
+            typer.echo(f"skelpipe: error: {where + ': ' if where else ''}{what}", err=True)
             raise typer.Exit(2) from None
         except KeyboardInterrupt:
             typer.echo("skelpipe: interrupted; finished episodes are kept and a rerun resumes", err=True)
@@ -84,8 +120,11 @@ def view_cmd(dataset: Annotated[Path, typer.Argument(help="Dataset folder.")],
              episode: Annotated[Optional[int], typer.Option("--episode", "-e", min=0, help="Episode index (default: all).")] = None,
              out: Annotated[Optional[Path], typer.Option("-o", "--out", help="Write an .rrd file (or a folder of them) instead of spawning the viewer.")] = None) -> None:
     """Open a dataset in Rerun: videos, 2-D skeletons on the camera image, 3-D keypoints, state and action."""
+    from .dataset.reader import DatasetReader
     from .viz import view
 
+    if episode is not None:
+        DatasetReader(dataset).episode_row(episode)  # out of range: one line naming the valid range
     for path in view(dataset, episode, out):
         typer.echo(str(path))
 

@@ -131,15 +131,21 @@ def probe(path: str | Path) -> VideoInfo:
         raise BadInput(path, "video file not found")
     try:
         with av.open(str(path)) as c:
+            if not c.streams:
+                raise BadInput(path, "has no frames (an empty video file: no streams)")
             if not c.streams.video:
                 raise BadInput(path, "has no video stream")
             s = c.streams.video[0]
+            cc = s.codec_context
+            if cc is None or not cc.width or not cc.height:
+                raise BadInput(path, "video stream has no usable codec parameters (damaged?)")
             n = s.frames
             if not n:
                 n = sum(1 for p in c.demux(s) if p.size)  # packets, no decode
+            if not n:
+                raise BadInput(path, "has no frames")
             rate = s.average_rate or s.guessed_rate or 0
-            return VideoInfo(int(s.codec_context.width), int(s.codec_context.height),
-                             float(rate), int(n), s.codec_context.name)
+            return VideoInfo(int(cc.width), int(cc.height), float(rate), int(n), cc.name)
     except BadInput:
         raise
     except (av.error.FFmpegError, UnicodeDecodeError) as exc:
@@ -165,7 +171,7 @@ def iter_frames(path: str | Path, start: int = 0, count: int | None = None) -> I
             container.seek(target, stream=stream, backward=True, any_frame=False)
         index = None
         emitted = 0
-        for frame in container.decode(stream):
+        for frame in _decode_checked(container, stream, path):
             if frame.pts is not None and fps and stream.time_base:
                 index = int(round(float(frame.pts * stream.time_base * fps)))
             else:
@@ -176,6 +182,19 @@ def iter_frames(path: str | Path, start: int = 0, count: int | None = None) -> I
                 break
             yield np.ascontiguousarray(frame.to_ndarray(format="rgb24"))
             emitted += 1
+
+
+def _decode_checked(container, stream, path: Path) -> Iterator:
+    """Decoded frames of ``stream``; damaged data (the decoder gives up) is a BadInput naming
+    ``path`` and how many frames decoded before it."""
+    count = 0
+    try:
+        for frame in container.decode(stream):
+            yield frame
+            count += 1
+    except (av.error.FFmpegError, AttributeError) as exc:
+        raise BadInput(path, f"video is damaged after frame {count} ({exc.__class__.__name__}: the decoder "
+                             f"cannot read on)") from None
 
 
 def concat_remux(inputs: list[Path], output: Path) -> list[int]:

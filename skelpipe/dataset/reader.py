@@ -12,7 +12,7 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from ..camera import Intrinsics
-from ..errors import BadDataset
+from ..errors import BadConfig, BadDataset
 from ..keypoints import KEYPOINTS_FEATURE, from_flat
 from ..video import iter_frames
 from .schema import SCHEMA_VERSION, WORK_DIR
@@ -57,6 +57,14 @@ class DatasetReader:
     def num_episodes(self) -> int:
         return len(self.episodes)
 
+    def episode_row(self, ep: int) -> dict[str, Any]:
+        """The meta/episodes row of episode ``ep``; BadConfig naming the valid range otherwise."""
+        n = self.num_episodes
+        if not 0 <= int(ep) < n:
+            raise BadConfig(self.root, f"episode {ep}: the dataset has {n} episode{'s' if n != 1 else ''}"
+                                       + (f" (0..{n - 1})" if n else ""))
+        return self.episodes[int(ep)]
+
     @property
     def video_keys(self) -> list[str]:
         return [k for k, f in self.info["features"].items() if f["dtype"] == "video"]
@@ -75,7 +83,7 @@ class DatasetReader:
         return Intrinsics.from_json(meta["intrinsics"]) if meta.get("intrinsics") else None
 
     def data_file(self, ep: int) -> Path:
-        row = self.episodes[ep]
+        row = self.episode_row(ep)
         return self.root / self.info["data_path"].format(chunk_index=row["data/chunk_index"],
                                                          file_index=row["data/file_index"])
 
@@ -99,13 +107,13 @@ class DatasetReader:
         return from_flat(self.column(ep, KEYPOINTS_FEATURE))
 
     def video_file(self, ep: int, key: str) -> Path:
-        row = self.episodes[ep]
+        row = self.episode_row(ep)
         return self.root / self.info["video_path"].format(
             video_key=key, chunk_index=row[f"videos/{key}/chunk_index"], file_index=row[f"videos/{key}/file_index"])
 
     def video_window(self, ep: int, key: str) -> tuple[int, int]:
         """(first frame, frame count) of the episode inside its concatenated video file."""
-        row = self.episodes[ep]
+        row = self.episode_row(ep)
         start = int(round(row[f"videos/{key}/from_timestamp"] * self.fps))
         return start, int(row["length"])
 

@@ -39,16 +39,18 @@ def validate(root: str | Path) -> list[str]:
         info = json.loads(info_path.read_text())
     except json.JSONDecodeError as exc:
         return [f"{info_path}: not JSON ({exc})"]
+    if not isinstance(info, dict) or not isinstance(info.get("features"), dict):
+        return [f"{info_path}: not a LeRobot info object (no features)"]
     errors += _check_info(info)
-    if errors:
-        return errors
+    if any(k not in info for k in REQUIRED_INFO) or not isinstance(info["fps"], int) or info["fps"] <= 0:
+        return errors  # the other checks need these; every other class of violation is reported together
     features = info["features"]
     video_keys = [k for k, f in features.items() if f.get("dtype") == "video"]
 
     tasks = _check_tasks(root, errors)
     episodes = _read_episodes(root, errors)
     if episodes is None:
-        return errors
+        return errors + _check_files_readable(root) + _check_stats_file(root)
     if len(episodes) != info["total_episodes"]:
         errors.append(f"total_episodes is {info['total_episodes']} but meta/episodes has {len(episodes)} rows")
     if [e["episode_index"] for e in episodes] != list(range(len(episodes))):
@@ -56,7 +58,8 @@ def validate(root: str | Path) -> list[str]:
     missing = [col for col in REQUIRED_EPISODE_COLUMNS + tuple(f"videos/{k}/{c}" for k in video_keys for c in VIDEO_COLUMNS)
                if episodes and col not in episodes[0]]
     if missing:
-        return errors + [f"meta/episodes: missing column {col!r}" for col in missing]
+        return (errors + [f"meta/episodes: missing column {col!r}" for col in missing]
+                + _check_files_readable(root) + _check_stats_file(root))
     expected_from = 0
     for e in episodes:
         if e["dataset_from_index"] != expected_from or e["dataset_to_index"] - e["dataset_from_index"] != e["length"]:
@@ -74,8 +77,33 @@ def validate(root: str | Path) -> list[str]:
     errors += _check_data(root, info, episodes, tasks)
     for key in video_keys:
         errors += _check_videos(root, info, episodes, key)
-    if not (root / "meta" / "stats.json").is_file():
-        errors.append("meta/stats.json: missing (training normalisers need it)")
+    return errors + _check_stats_file(root)
+
+
+def _unreadable(path: Path, root: Path, exc: BaseException) -> str:
+    text = " ".join(str(exc).split())[:120] or exc.__class__.__name__
+    return f"{path.relative_to(root)}: unreadable or corrupt ({exc.__class__.__name__}: {text})"
+
+
+def _check_stats_file(root: Path) -> list[str]:
+    path = root / "meta" / "stats.json"
+    if not path.is_file():
+        return ["meta/stats.json: missing (training normalisers need it)"]
+    try:
+        json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        return [_unreadable(path, root, exc)]
+    return []
+
+
+def _check_files_readable(root: Path) -> list[str]:
+    """Without usable meta/episodes: at least say which data files are corrupt."""
+    errors = []
+    for path in sorted((root / "data").glob("chunk-*/file-*.parquet")):
+        try:
+            pq.ParquetFile(path).read()
+        except (OSError, pa.ArrowException) as exc:
+            errors.append(_unreadable(path, root, exc))
     return errors
 
 
@@ -122,7 +150,11 @@ def _check_tasks(root: Path, errors: list[str]) -> list[str] | None:
     if not path.is_file():
         errors.append("meta/tasks.parquet: missing (lerobot then silently reaches for the hub)")
         return None
-    t = pq.read_table(path)
+    try:
+        t = pq.read_table(path)
+    except (OSError, pa.ArrowException) as exc:
+        errors.append(_unreadable(path, root, exc))
+        return None
     meta = (t.schema.metadata or {}).get(b"pandas")
     if meta is None or json.loads(meta).get("index_columns") != ["task"]:
         errors.append("meta/tasks.parquet: 'task' must be the pandas index (else lerobot returns task 0)")
@@ -143,9 +175,16 @@ def _read_episodes(root: Path, errors: list[str]) -> list[dict[str, Any]] | None
         return None
     rows: list[dict[str, Any]] = []
     for f in files:
-        cols = pq.read_schema(f).names
-        keep = [c for c in cols if not c.startswith("stats/")]
-        rows.extend(pq.read_table(f, columns=keep).to_pylist())
+        try:
+            cols = pq.read_schema(f).names
+            keep = [c for c in cols if not c.startswith("stats/")]
+            rows.extend(pq.read_table(f, columns=keep).to_pylist())
+        except (OSError, pa.ArrowException) as exc:
+            errors.append(_unreadable(f, root, exc))
+            return None
+    if rows and "episode_index" not in rows[0]:
+        errors.append("meta/episodes: missing column 'episode_index'")
+        return None
     return sorted(rows, key=lambda r: r["episode_index"])
 
 
@@ -153,7 +192,7 @@ def _check_data(root: Path, info: dict[str, Any], episodes: list[dict], tasks: l
     errors: list[str] = []
     fps = info["fps"]
     features = info["features"]
-    columns = [k for k, f in features.items() if f["dtype"] != "video"]
+    columns = [k for k, f in features.items() if f.get("dtype") != "video"]
     by_file: dict[tuple[int, int], list[dict]] = {}
     for e in episodes:
         by_file.setdefault((e["data/chunk_index"], e["data/file_index"]), []).append(e)
@@ -162,7 +201,11 @@ def _check_data(root: Path, info: dict[str, Any], episodes: list[dict], tasks: l
         if not path.is_file():
             errors.append(f"{path.relative_to(root)}: missing")
             continue
-        pf = pq.ParquetFile(path)
+        try:
+            pf = pq.ParquetFile(path)
+        except (OSError, pa.ArrowException) as exc:
+            errors.append(_unreadable(path, root, exc))
+            continue
         names = pf.schema_arrow.names
         missing = [c for c in columns if c not in names]
         if missing:
@@ -173,6 +216,8 @@ def _check_data(root: Path, info: dict[str, Any], episodes: list[dict], tasks: l
         for name in columns:
             f = features[name]
             typ = pf.schema_arrow.field(name).type
+            if not isinstance(f.get("shape"), list) or not f["shape"]:
+                continue  # reported by the info checks
             if f["shape"] != [1]:
                 if not (pa.types.is_fixed_size_list(typ) and typ.list_size == f["shape"][0]):
                     errors.append(f"{path.relative_to(root)}: column {name} must be fixed_size_list[{f['shape'][0]}], is {typ}")
@@ -181,8 +226,12 @@ def _check_data(root: Path, info: dict[str, Any], episodes: list[dict], tasks: l
         if pf.metadata.num_row_groups != len(eps):
             errors.append(f"{path.relative_to(root)}: {pf.metadata.num_row_groups} row groups for {len(eps)} episodes "
                           "(write one row group per episode)")
-        table = pf.read(columns=["timestamp", "frame_index", "episode_index", "index", "task_index"]
-                        + ([KEYPOINTS_FEATURE] if KEYPOINTS_FEATURE in names else []))
+        try:
+            table = pf.read(columns=["timestamp", "frame_index", "episode_index", "index", "task_index"]
+                            + ([KEYPOINTS_FEATURE] if KEYPOINTS_FEATURE in names else []))
+        except (OSError, pa.ArrowException) as exc:
+            errors.append(_unreadable(path, root, exc))
+            continue
         ep_col = table.column("episode_index").to_numpy()
         for e in eps:
             sel = np.nonzero(ep_col == e["episode_index"])[0]

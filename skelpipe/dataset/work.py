@@ -44,11 +44,14 @@ _PA_TYPES = {"float32": pa.float32(), "float64": pa.float64(), "int64": pa.int64
 def atomic_write_text(path: Path, text: str) -> None:
     """Write a text file under a temporary name, fsync, then rename into place."""
     tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
-    with open(tmp, "w") as fh:
-        fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "w") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)  # only still there when something failed
 
 
 def write_json(path: Path, obj: Any) -> None:
@@ -454,7 +457,7 @@ def stage_dataset(root: str | Path, spec: DatasetSpec, shared: bool = False) -> 
     try:
         with ds.lock(shared):
             yield ds
-    except SkelpipeError:
+    except (SkelpipeError, OSError):
         if not existed:
             shutil.rmtree(root, ignore_errors=True)
             if was_empty_dir:

@@ -9,7 +9,7 @@ from pathlib import Path
 from ..dataset.reader import DatasetReader
 from ..dataset.validate import validate
 from ..dataset.work import Dataset, write_json
-from ..errors import BadDataset
+from ..errors import BadConfig, BadDataset
 from ..keypoints import KeypointStats, valid_points
 
 
@@ -45,6 +45,8 @@ class StatsConfig:
 
 def compute_stats(cfg: StatsConfig) -> KeypointStats:
     """Shared normalisation statistics over several datasets (human and robot together)."""
+    if Path(cfg.out).is_dir():
+        raise BadConfig(cfg.out, "--out is a folder; give the path of the .json file to write")
     parts = [keypoint_stats_of(Path(d)) for d in cfg.datasets]
     stats = KeypointStats.combine(parts)
     obj = stats.to_json() | {"datasets": [{"path": str(d), "count": p.count}

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..dataset.validate import validate
-from ..errors import SkelpipeError
+from ..errors import BadConfig, SkelpipeError
 from ..progress import echo
 from ..viz import view
 
@@ -44,6 +44,8 @@ def run(cfg: DemoConfig) -> dict[str, Path]:
     from .train import demo as train_demo
 
     out = Path(cfg.out)
+    if out.exists() and not out.is_dir():
+        raise BadConfig(out, "--out: exists and is not a folder (the demo writes several datasets into it)")
     out.mkdir(parents=True, exist_ok=True)
     robot, human = out / "robot", out / "human"
     echo("[bold]1/5[/bold] ingest-robot: generated FR3 + XHand bag -> robot dataset", cfg.quiet)

@@ -13,6 +13,8 @@ from skelwam_model.training.cache import EncoderSpec
 from skelwam_model.inference.predict import PredictConfig, predict
 from skelwam_model.training.train import Parallel, TrainConfig, TrainingMode, TrainResult, train
 
+from ..dataset.reader import DatasetReader
+from ..errors import BadDataset
 from ..progress import echo
 
 __all__ = ["TrainConfig", "TrainResult", "TrainingMode", "Parallel", "EncoderSpec", "run", "demo"]
@@ -20,6 +22,9 @@ __all__ = ["TrainConfig", "TrainResult", "TrainingMode", "Parallel", "EncoderSpe
 
 def run(cfg: TrainConfig) -> TrainResult:
     """Train (or resume) and report, per stage, the fixed-batch eval loss at its first and last check."""
+    for root in (*cfg.robot, *cfg.human):
+        if Path(root).is_dir() and (Path(root) / "meta" / "info.json").is_file() and DatasetReader(root).num_episodes == 0:
+            raise BadDataset(root, "the dataset has no episodes: nothing to train on")
     result = train(cfg)
     evals: dict[str, list[float]] = {}
     metrics = result.run / "metrics.jsonl"

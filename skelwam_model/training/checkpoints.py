@@ -10,7 +10,7 @@ import uuid
 from pathlib import Path
 
 import torch
-from safetensors import safe_open
+from safetensors import SafetensorError, safe_open
 from safetensors.torch import load_file, save_file
 from torch import nn
 
@@ -91,13 +91,35 @@ def latest_checkpoint(run: Path) -> Path | None:
     return path if (path / "state.json").is_file() else None
 
 
+def read_run_info(run: Path) -> dict:
+    """A run's ``run.json``; BadInput when it is missing, not JSON or not a run description."""
+    info_path = Path(run) / "run.json"
+    if not info_path.is_file():
+        raise BadInput(run, "is not a training run (no run.json)")
+    try:
+        info = json.loads(info_path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise BadInput(info_path, f"unreadable run description ({exc.__class__.__name__})") from None
+    if not isinstance(info, dict) or not isinstance(info.get("model"), dict):
+        raise BadInput(info_path, "not a skelwam run description (no 'model' section)")
+    return info
+
+
+def load_weights(path: Path) -> dict[str, torch.Tensor]:
+    """A safetensors state dict; BadInput when the file is missing, truncated or corrupt."""
+    try:
+        return load_file(str(path))
+    except FileNotFoundError:
+        raise BadInput(path, "checkpoint weights not found (deleted?)") from None
+    except (OSError, SafetensorError) as exc:
+        text = " ".join(str(exc).split())[:120]
+        raise BadInput(path, f"unreadable or truncated checkpoint weights ({text})") from None
+
+
 def load_model(run: Path, weights: Path | None = None, device="cpu") -> tuple[SkelWAM, dict]:
     """The trained model of a run (final weights, else the latest checkpoint) and its run.json."""
     run = Path(run)
-    info_path = run / "run.json"
-    if not info_path.is_file():
-        raise BadInput(run, "is not a training run (no run.json)")
-    info = json.loads(info_path.read_text())
+    info = read_run_info(run)
     if weights is None:
         weights = run / "model.safetensors"
         if not weights.is_file():
@@ -105,6 +127,12 @@ def load_model(run: Path, weights: Path | None = None, device="cpu") -> tuple[Sk
             if ckpt is None:
                 raise BadInput(run, "has no trained weights yet (no model.safetensors, no checkpoint)")
             weights = ckpt / "model.safetensors"
-    model = SkelWAM(model_config_from_json(info["model"]))
-    model.load_state_dict(load_file(str(weights)))
+    try:
+        model = SkelWAM(model_config_from_json(info["model"]))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise BadInput(run / "run.json", f"model section unusable ({exc.__class__.__name__}: {exc})") from None
+    try:
+        model.load_state_dict(load_weights(weights))
+    except RuntimeError as exc:
+        raise BadInput(weights, f"weights do not match the run's model ({' '.join(str(exc).split())[:120]})") from None
     return model.to(device).eval(), info

@@ -354,6 +354,8 @@ def prepare_run(cfg: TrainConfig, d: Dist) -> dict:
     run = Path(cfg.out)
     info_path = run / "run.json"
     if d.main:
+        if cfg.resume and not info_path.is_file():
+            raise BadConfig(run, "resume: nothing to resume (no run.json in this folder); drop --resume to start a run")
         check_datasets(cfg)
         if info_path.is_file() and not cfg.resume:
             raise BadConfig(run, "out: this run folder already holds a run; pass --resume to continue it "
