@@ -23,7 +23,7 @@ import numpy as np
 
 from ..camera import Intrinsics, intrinsics_from_camera_info, make_transform, quat_to_matrix
 from ..errors import BadInput
-from .integrity import readable_mcap_messages, recording_files
+from .integrity import damage_error, readable_mcap_messages, recording_files, scan_recording
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 IMAGE = "sensor_msgs/msg/Image"
@@ -192,8 +192,6 @@ class Bag:
 
 def _read_error(path: Path, exc: BaseException) -> BadInput:
     """The reader failed: name the damaged bytes when the file structure shows them."""
-    from .integrity import damage_error, scan_recording
-
     try:
         damage = scan_recording(path)
     except Exception:  # noqa: BLE001 - the scan is best effort here; the reader's error stands
