@@ -2,7 +2,8 @@
 
 Encoding: constant frame rate, time base ``1/fps``, frame ``i`` has PTS ``i`` (i.e. ``i / fps``
 seconds), no B-frames (Rerun's viewer needs that), fixed GOP, yuv420p. H.264 (libx264) by
-default, AV1 (libsvtav1) selectable. Encoder threads are fixed so output bytes are reproducible.
+default, AV1 (libsvtav1) selectable. Every encoder setting and the encoder and decoder thread
+counts are fixed, so output bytes are reproducible on any machine.
 """
 
 from __future__ import annotations
@@ -18,6 +19,8 @@ import numpy as np
 from .errors import BadInput
 
 CODECS = {"h264": "libx264", "av1": "libsvtav1"}
+#: Decoder threads: fixed, so decoding never depends on the machine's core count.
+DECODE_THREADS = 2
 
 
 @dataclass(frozen=True)
@@ -46,10 +49,11 @@ class VideoSettings:
         if self.codec == "h264":
             return {"crf": str(self.crf), "preset": self.preset, "bf": "0", "g": str(self.gop),
                     "keyint_min": str(self.gop), "sc_threshold": "0", "threads": "1",
-                    "x264-params": "bframes=0:scenecut=0:sliced-threads=0:threads=1"}
+                    "x264-params": "bframes=0:scenecut=0:sliced-threads=0:threads=1:lookahead-threads=1:"
+                                   "sync-lookahead=0:deterministic=1:non-deterministic=0"}
         preset = self.preset if self.preset.isdigit() else "12"
-        return {"crf": str(self.crf), "preset": preset, "g": str(self.gop),
-                "svtav1-params": f"keyint={self.gop}:scd=0:lp=1"}
+        return {"crf": str(self.crf), "preset": preset, "g": str(self.gop), "threads": "1",
+                "svtav1-params": f"keyint={self.gop}:scd=0:lp=1:pin=0"}
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -85,6 +89,8 @@ class VideoWriter:
         stream.pix_fmt = settings.pix_fmt
         stream.time_base = Fraction(1, self.fps)
         stream.codec_context.time_base = Fraction(1, self.fps)
+        stream.codec_context.thread_count = 1  # bytes must not depend on the machine's core count
+        stream.codec_context.thread_type = "SLICE"
         self._stream = stream
         self.count = 0
 
@@ -125,15 +131,21 @@ def probe(path: str | Path) -> VideoInfo:
         raise BadInput(path, "video file not found")
     try:
         with av.open(str(path)) as c:
+            if not c.streams:
+                raise BadInput(path, "has no frames (an empty video file: no streams)")
             if not c.streams.video:
                 raise BadInput(path, "has no video stream")
             s = c.streams.video[0]
+            cc = s.codec_context
+            if cc is None or not cc.width or not cc.height:
+                raise BadInput(path, "video stream has no usable codec parameters (damaged?)")
             n = s.frames
             if not n:
                 n = sum(1 for p in c.demux(s) if p.size)  # packets, no decode
+            if not n:
+                raise BadInput(path, "has no frames")
             rate = s.average_rate or s.guessed_rate or 0
-            return VideoInfo(int(s.codec_context.width), int(s.codec_context.height),
-                             float(rate), int(n), s.codec_context.name)
+            return VideoInfo(int(cc.width), int(cc.height), float(rate), int(n), cc.name)
     except BadInput:
         raise
     except (av.error.FFmpegError, UnicodeDecodeError) as exc:
@@ -151,6 +163,7 @@ def iter_frames(path: str | Path, start: int = 0, count: int | None = None) -> I
     with container:
         stream = container.streams.video[0]
         stream.thread_type = "AUTO"
+        stream.codec_context.thread_count = DECODE_THREADS  # pinned, not "one per core"
         fps = stream.average_rate
         if start > 0 and fps:
             # seek to the keyframe before the wanted frame, then decode forward
@@ -158,7 +171,7 @@ def iter_frames(path: str | Path, start: int = 0, count: int | None = None) -> I
             container.seek(target, stream=stream, backward=True, any_frame=False)
         index = None
         emitted = 0
-        for frame in container.decode(stream):
+        for frame in _decode_checked(container, stream, path):
             if frame.pts is not None and fps and stream.time_base:
                 index = int(round(float(frame.pts * stream.time_base * fps)))
             else:
@@ -169,6 +182,19 @@ def iter_frames(path: str | Path, start: int = 0, count: int | None = None) -> I
                 break
             yield np.ascontiguousarray(frame.to_ndarray(format="rgb24"))
             emitted += 1
+
+
+def _decode_checked(container, stream, path: Path) -> Iterator:
+    """Decoded frames of ``stream``; damaged data (the decoder gives up) is a BadInput naming
+    ``path`` and how many frames decoded before it."""
+    count = 0
+    try:
+        for frame in container.decode(stream):
+            yield frame
+            count += 1
+    except (av.error.FFmpegError, AttributeError) as exc:
+        raise BadInput(path, f"video is damaged after frame {count} ({exc.__class__.__name__}: the decoder "
+                             f"cannot read on)") from None
 
 
 def concat_remux(inputs: list[Path], output: Path) -> list[int]:
@@ -183,13 +209,19 @@ def concat_remux(inputs: list[Path], output: Path) -> list[int]:
         ostream = None
         offset = 0
         for path in inputs:
-            with av.open(str(path)) as inp:
+            try:
+                inp = av.open(str(path))
+            except (av.error.FFmpegError, OSError) as exc:
+                raise BadInput(path, f"not a readable video ({exc.__class__.__name__})") from None
+            with inp:
+                if not inp.streams.video:
+                    raise BadInput(path, "has no video stream")
                 istream = inp.streams.video[0]
                 if ostream is None:
                     ostream = out.add_stream_from_template(istream, opaque=True)
                     ostream.time_base = istream.time_base
                 n = 0
-                for packet in inp.demux(istream):
+                for packet in _demux_checked(inp, istream, path):
                     if packet.dts is None and packet.pts is None:
                         continue  # flush packet
                     pts = packet.pts
@@ -204,6 +236,14 @@ def concat_remux(inputs: list[Path], output: Path) -> list[int]:
         return counts
     finally:
         out.close()
+
+
+def _demux_checked(container, stream, path: Path):
+    """Packets of ``stream``; a damaged container (truncated, garbage) is a BadInput naming ``path``."""
+    try:
+        yield from container.demux(stream)
+    except av.error.FFmpegError as exc:
+        raise BadInput(path, f"video is damaged or truncated ({exc.__class__.__name__})") from None
 
 
 def _frames_per_tick(stream) -> int:

@@ -44,11 +44,14 @@ _PA_TYPES = {"float32": pa.float32(), "float64": pa.float64(), "int64": pa.int64
 def atomic_write_text(path: Path, text: str) -> None:
     """Write a text file under a temporary name, fsync, then rename into place."""
     tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
-    with open(tmp, "w") as fh:
-        fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "w") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)  # only still there when something failed
 
 
 def write_json(path: Path, obj: Any) -> None:
@@ -154,6 +157,36 @@ class Dataset:
         """Keys in episode order whose episodes are finished."""
         return [k for k in self.order() if self.record(k) is not None]
 
+    def packable_keys(self) -> list[str]:
+        """Keys in episode order whose episodes are finished, for packing: an episode folder
+        whose ``episode.json`` is unreadable or incomplete is a BadDataset (never silently left
+        out), and so is an episode of the live pack that is no longer finished."""
+        keys = []
+        for key in self.order():
+            folder = self.episode_dir(key)
+            if not folder.exists():
+                continue  # registered, not finished yet (e.g. another shard's)
+            rec = self.record(key)
+            missing = [f for f in ("identity", "task", "length", "stats", "keypoint_stats", "meta")
+                       if not isinstance(rec, dict) or f not in rec]
+            if missing:
+                what = "unreadable" if rec is None else f"lacks {', '.join(missing)}"
+                raise BadDataset(folder / "episode.json", f"episode record {what}; refusing to pack a dataset "
+                                 "with an episode it cannot read (rerun the stage that made it, or delete the folder)")
+            keys.append(key)
+        from .pack import current_pack
+
+        live = current_pack(self)
+        try:
+            live_keys = [e[0] for e in json.loads((live / "pack.json").read_text())["episodes"]] if live else []
+        except (OSError, ValueError, KeyError, TypeError, IndexError):
+            live_keys = []
+        lost = [k for k in live_keys if k not in keys]
+        if lost:
+            raise BadDataset(self.work / "episodes", f"episodes {lost} of the live dataset are no longer "
+                             "finished; refusing to pack a dataset without them")
+        return keys
+
     def writer(self, key: str, identity: str) -> "EpisodeWriter":
         return EpisodeWriter(self, key, identity)
 
@@ -225,15 +258,30 @@ class Dataset:
 
     def lock(self, shared: bool = False) -> "DatasetLock":
         """Exclusive (pack, normal stage runs) or shared (sharded stage runs) dataset lock."""
-        return DatasetLock(self.work / "lock", shared)
+        return DatasetLock(self.work / "lock", shared, self.worker_lock_path)
+
+    @property
+    def worker_lock_path(self) -> Path:
+        """The file every pool worker writing this dataset holds a shared flock on."""
+        return self.work / "workers.lock"
+
+
+#: Seconds an exclusive dataset lock waits for the pool workers of a killed run to exit.
+ORPHAN_WAIT_S = 10.0
 
 
 class DatasetLock:
-    """An exclusive advisory lock on the dataset (fcntl), held by the stage's main process."""
+    """An advisory lock on the dataset (fcntl), held by the stage's main process.
 
-    def __init__(self, path: Path, shared: bool = False):
+    The exclusive lock also waits (up to :data:`ORPHAN_WAIT_S`) until no pool worker of an earlier
+    run holds ``worker_lock`` (workers die with their parent, so this only bridges the moment
+    between a kill and their exit), and otherwise fails: a new run never races with orphans.
+    """
+
+    def __init__(self, path: Path, shared: bool = False, worker_lock: Path | None = None):
         self.path = path
         self.shared = shared
+        self.worker_lock = worker_lock
         self._fh = None
 
     def __enter__(self) -> "DatasetLock":
@@ -246,6 +294,12 @@ class DatasetLock:
         except BlockingIOError:
             self._fh.close()
             raise BadDataset(self.path.parents[1], "another skelpipe process is writing this dataset") from None
+        if not self.shared and self.worker_lock is not None:
+            try:
+                _wait_for_no_workers(self.worker_lock, self.path.parents[1])
+            except BaseException:
+                self.__exit__()
+                raise
         return self
 
     def __exit__(self, *exc: Any) -> None:
@@ -253,6 +307,24 @@ class DatasetLock:
 
         fcntl.flock(self._fh, fcntl.LOCK_UN)
         self._fh.close()
+
+
+def _wait_for_no_workers(path: Path, root: Path) -> None:
+    import fcntl
+    import time
+
+    deadline = time.monotonic() + ORPHAN_WAIT_S
+    with open(path, "a") as fh:
+        while True:
+            try:
+                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                fcntl.flock(fh, fcntl.LOCK_UN)
+                return
+            except BlockingIOError:
+                if time.monotonic() > deadline:
+                    raise BadDataset(root, "worker processes of an earlier skelpipe run are still writing "
+                                           "this dataset; wait for them to exit (or kill them) and rerun") from None
+                time.sleep(0.1)
 
 
 class EpisodeWriter:
@@ -385,7 +457,7 @@ def stage_dataset(root: str | Path, spec: DatasetSpec, shared: bool = False) -> 
     try:
         with ds.lock(shared):
             yield ds
-    except SkelpipeError:
+    except (SkelpipeError, OSError):
         if not existed:
             shutil.rmtree(root, ignore_errors=True)
             if was_empty_dir:
@@ -393,9 +465,24 @@ def stage_dataset(root: str | Path, spec: DatasetSpec, shared: bool = False) -> 
         raise
 
 
+def _unreadable_frames(path: Path, exc: BaseException) -> BadDataset:
+    text = " ".join(str(exc).split())[:160] or exc.__class__.__name__
+    return BadDataset(path, f"episode frames unreadable ({text}); rerun the stage that made the episode")
+
+
 def read_episode_frames(ds: Dataset, key: str) -> pa.Table:
-    return pq.read_table(ds.episode_dir(key) / "frames.parquet")
+    """The episode's ``frames.parquet`` as one table; BadDataset if it is missing or corrupt."""
+    path = ds.episode_dir(key) / "frames.parquet"
+    try:
+        return pq.read_table(path)
+    except (OSError, pa.ArrowException) as exc:
+        raise _unreadable_frames(path, exc) from None
 
 
 def iter_episode_batches(ds: Dataset, key: str) -> Iterator[pa.RecordBatch]:
-    yield from pq.ParquetFile(ds.episode_dir(key) / "frames.parquet").iter_batches(FRAME_BATCH)
+    """Stream the episode's frames in batches of ``FRAME_BATCH`` rows; BadDataset if corrupt."""
+    path = ds.episode_dir(key) / "frames.parquet"
+    try:
+        yield from pq.ParquetFile(path).iter_batches(FRAME_BATCH)
+    except (OSError, pa.ArrowException) as exc:
+        raise _unreadable_frames(path, exc) from None

@@ -25,9 +25,12 @@ from .actions import action_names, build_actions
 from .bags import Bag, CameraInfo, ImageMessage, JointState, TfMessage, open_bag
 from .embodiment import SIDES, Embodiment
 from .images import FramePlan, decode_image
+from .integrity import damage_error, scan_recording
 from .rig import RigModel
 
 PROBE_MESSAGES = 20
+#: Camera stamps the probe reads (about 4 s at 30 Hz): enough spacings for a robust frame rate.
+CAMERA_PROBE_MESSAGES = 120
 NS = S.NS
 #: Per-frame feature: the camera stamp the frame was synchronised to (seconds, recording clock).
 SOURCE_TIME_FEATURE = "source_timestamp"
@@ -51,6 +54,7 @@ class RecordingProbe:
     intrinsics: Intrinsics
     plan: FramePlan
     command_names: dict[str, list[str]] = field(default_factory=dict)
+    camera_spacings_ns: tuple[int, ...] = ()  # positive spacings of the probed camera stamps
 
     @property
     def camera_fps(self) -> float:
@@ -62,10 +66,12 @@ def _stamp(choice: S.ClockChoice, header_ns: int, log_ns: int) -> int:
     return log_ns if choice.source == "log" else header_ns
 
 
-def probe_recording(path: str | Path, emb: Embodiment, bag: Bag | None = None) -> RecordingProbe:
-    """Check topics and joint names, find clocks, periods and intrinsics. Raises BadInput."""
+def probe_recording(path: str | Path, emb: Embodiment, bag: Bag | None = None,
+                    skip_damaged: bool = False) -> RecordingProbe:
+    """Check topics and joint names, find clocks, periods and intrinsics. Raises BadInput.
+    ``skip_damaged``: read around damaged MCAP records (``--allow-damaged``)."""
     own = bag is None
-    bag = bag or open_bag(path)
+    bag = bag or open_bag(path, skip_damaged)
     try:
         return _probe(Path(path), emb, bag)
     finally:
@@ -110,7 +116,7 @@ def _probe(path: Path, emb: Embodiment, bag: Bag) -> RecordingProbe:
                 else:
                     info_problem = m.msg.problem
         elif m.topic == cam.image_topic:
-            if isinstance(m.msg, ImageMessage) and len(firsts["camera"]) < PROBE_MESSAGES:
+            if isinstance(m.msg, ImageMessage) and len(firsts["camera"]) < CAMERA_PROBE_MESSAGES:
                 firsts["camera"].append((m.msg.stamp_ns, m.log_ns))
                 if first_image is None:
                     first_image = decode_image(m.msg)
@@ -118,7 +124,8 @@ def _probe(path: Path, emb: Embodiment, bag: Bag) -> RecordingProbe:
             if len(firsts[m.topic]) < PROBE_MESSAGES:
                 firsts[m.topic].append((m.msg.stamp_ns, m.log_ns))
                 names.setdefault(m.topic, m.msg.names)
-        done = all(len(v) >= PROBE_MESSAGES for v in firsts.values())
+        done = (all(len(v) >= PROBE_MESSAGES for v in firsts.values())
+                and len(firsts["camera"]) >= CAMERA_PROBE_MESSAGES)
         if done and (info is not None or not cam.info_topic) and first_image is not None:
             break
     if not firsts["camera"]:
@@ -149,6 +156,8 @@ def _probe(path: Path, emb: Embodiment, bag: Bag) -> RecordingProbe:
         key = cam.image_topic if t == "camera" else t
         clocks[key] = choice
         period[t] = S.nominal_period_ns([_stamp(choice, a, b) for a, b in pairs])
+    cam_stamps = sorted(_stamp(clocks[cam.image_topic], a, b) for a, b in firsts["camera"])
+    spacings = tuple(int(d) for d in np.diff(np.asarray(cam_stamps, dtype=np.int64)) if d > 0)
 
     if cam.intrinsics_file is not None:
         intr = load_intrinsics(cam.intrinsics_file)
@@ -164,7 +173,16 @@ def _probe(path: Path, emb: Embodiment, bag: Bag) -> RecordingProbe:
         raise BadInput(path, f"stored frames would be {plan.size[0]}x{plan.size[1]}; the video needs even "
                              f"sizes: set camera.resize")
     return RecordingProbe(path, bag.backend, {t: names[t] for t in joint_topics}, joint_source, period,
-                          clocks, intr, plan, command_names)
+                          clocks, intr, plan, command_names, spacings)
+
+
+def dataset_fps(probes: list[RecordingProbe]) -> int:
+    """The dataset frame rate (frames/s, rounded) of recordings from one camera: one over the
+    median camera-stamp spacing pooled over all recordings, so dropped frames or a jittery first
+    recording do not shift it."""
+    spacings = [d for p in probes for d in p.camera_spacings_ns]
+    period = float(np.median(spacings)) if spacings else NS / 30.0
+    return max(1, int(round(NS / period)))
 
 
 @dataclass
@@ -204,18 +222,36 @@ class RecordingConverter:
     ``action`` (D,) float32, ``source_timestamp`` (1,) float64 seconds (the camera stamp).
     """
 
-    def __init__(self, emb: Embodiment, chunk_frames: int = 64):
+    def __init__(self, emb: Embodiment, chunk_frames: int = 64, allow_damaged: bool = False):
         self.emb = emb
+        self.allow_damaged = allow_damaged
         self.rig = RigModel(emb)
         self.chunk = max(1, int(chunk_frames))
         self.state_names = emb.recorded_joint_names()
         self.action_names = action_names(emb, self.rig.hand_joint_names)
 
     def run(self, path: str | Path, emit: Callable[[dict], None]) -> ConvertResult:
+        """Convert the recording at ``path``; a damaged recording (unreadable chunks, records or
+        messages) is a BadInput unless ``allow_damaged``, which converts what is readable and
+        reports the damage in the sync report (``damaged``, ``messages_unreadable``, a warning)."""
         path = Path(path)
-        with open_bag(path) as bag:
+        damage = scan_recording(path)
+        if damage and not self.allow_damaged:
+            raise damage_error(damage)
+        with open_bag(path, skip_damaged=bool(damage)) as bag:
             probe = probe_recording(path, self.emb, bag)
-            return _Run(self, probe, emit).stream(bag)
+            run = _Run(self, probe, emit)
+            run.report.damaged = [d.to_json() for d in damage]
+            run.report.warnings += [f"damaged recording, converted what is readable: {d.describe()}" for d in damage]
+            result = run.stream(bag)
+        unreadable = result.report.messages_unreadable
+        if unreadable and not self.allow_damaged:
+            raise BadInput(path, f"damaged recording: {unreadable} messages do not deserialise "
+                                 f"({result.report.first_unreadable}); --allow-damaged converts the rest")
+        if unreadable:
+            result.report.warnings.append(f"{unreadable} messages do not deserialise and were skipped")
+            result.meta["sync"] = result.report.to_json()
+        return result
 
 
 class _Run:
@@ -269,6 +305,10 @@ class _Run:
         cam_clock = self.p.clocks[cam.image_topic]
         for m in bag.messages(topics):
             self.latest_log = max(self.latest_log, m.log_ns)
+            if m.msg is None and m.problem:
+                self.report.messages_unreadable += 1
+                self.report.first_unreadable = self.report.first_unreadable or (
+                    f"first: {m.topic} at log time {m.log_ns} ns {m.problem}")
             if m.topic == cam.image_topic:
                 if not isinstance(m.msg, ImageMessage):
                     self.report.frames_seen += 1

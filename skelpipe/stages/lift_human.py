@@ -31,6 +31,7 @@ from ..human.estimators.base import HandDetection
 from ..human.lift import HandObservations, LiftResult, LiftSettings, lift_hands
 from ..human.tracks import HandAssignment, assign_hands
 from ..keypoints import KEYPOINTS_FEATURE, empty, from_uvd, to_flat
+from ..memory import pin_malloc_mmap_threshold
 from ..parallel import EpisodeJob, JobResult, run_jobs
 from ..progress import echo, warn
 from ..skeleton import HANDS, NUM_KEYPOINTS
@@ -285,7 +286,9 @@ def _stored_frames(job: ClipJob):
 
 
 def detect_clip(job: ClipJob) -> tuple[list[list[HandDetection]], dict[str, Any], dict[str, float]]:
-    """Pass 1: decode and run the estimator. Returns (per-frame detections, estimator facts, seconds)."""
+    """Pass 1: decode and run the estimator. Returns (per-frame detections, estimator facts, seconds).
+    Memory: the detections (about 1.5 kB per hand-frame) plus one frame (see :mod:`skelpipe.memory`)."""
+    pin_malloc_mmap_threshold()
     estimator = create_estimator(job.estimator, job.estimator_options, job.clip)
     detections: list[list[HandDetection]] = []
     timing = {"decode_s": 0.0, "estimator_s": 0.0}
@@ -382,7 +385,9 @@ def lift_clip(writer, job: ClipJob) -> dict[str, Any]:
                             "crop_xywh": None if job.size == job.original_size else [0, 0, *job.size]},
         "keypoint_quality": [["estimated"] * NUM_KEYPOINTS for _ in HANDS],
         "hand_size_m": asdict(job.hand_size), "hand_length_definition": "wrist->middle MCP->PIP->DIP->tip bone chain",
-        "estimator": facts, "lift_settings": asdict(job.lift), "lift_report": report,
+        "estimator": facts, "lift_settings": asdict(job.lift),
+        # wall-clock timings stay out of the dataset (they differ run to run): only in the returned report
+        "lift_report": {k: v for k, v in report.items() if k != "timing_s"},
     })
     json.dumps(writer.meta)  # fail here, not at commit, if something is not json-able
     return report

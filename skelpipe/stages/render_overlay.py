@@ -104,8 +104,8 @@ def run(cfg: RenderOverlayConfig) -> RenderOverlayResult:
             raise BadDataset(ds.root, "has no finished episodes to draw overlays on")
         tasks = [_plan_episode(ds, key, cfg, style) for key in keys]
         todo = [t for t in tasks if cfg.force or not _is_up_to_date(ds, t)]
-        ds.add_video_feature(OVERLAY_FEATURE)
         reports = _run_tasks(ds, todo, cfg)
+        ds.add_video_feature(OVERLAY_FEATURE)  # only once every overlay exists (a failure changes nothing)
         packed = ds.pack()
     return RenderOverlayResult(ds.root, len(tasks), len(todo), len(tasks) - len(todo),
                                sum(r["frames"] for r in reports), cfg.width, cfg.height,
@@ -158,7 +158,8 @@ def _run_tasks(ds: Dataset, todo: list[_EpisodeTask], cfg: RenderOverlayConfig) 
             reports[todo[i].key] = report
             bar.advance(progress)
 
-        pool_map(render_episode, [(str(ds.root), t) for t in todo], cfg.workers, done, initializer=_init_worker)
+        pool_map(render_episode, [(str(ds.root), t) for t in todo], cfg.workers, done, initializer=_init_worker,
+                 worker_lock=ds.worker_lock_path)
     return [reports[t.key] for t in todo if t.key in reports]
 
 
