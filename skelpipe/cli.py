@@ -251,6 +251,25 @@ def predict_cmd(run_dir: Annotated[Path, typer.Argument(help="Training run folde
     run(PredictConfig(run_dir, dataset, episode, frame, out, seed, None, quiet))
 
 
+@app.command("evaluate")
+@user_errors
+def evaluate_cmd(run_dir: Annotated[Path, typer.Argument(help="Training run folder.")],
+                 dataset: Annotated[list[Path], typer.Option("--dataset", "-d", help="Dataset to evaluate on (repeat for several).")],
+                 episodes: Annotated[Optional[str], typer.Option("--episodes", "-e", help="Episode indices of every dataset, 0-based, e.g. 3,5-9 (default: all).")] = None,
+                 anchor_stride: Annotated[Optional[int], typer.Option("--anchor-stride", min=1, help="Frames between evaluated anchors (default: the clip stride s).")] = None,
+                 batch_size: Annotated[int, typer.Option("--batch-size", "-b", min=1, help="Anchors sampled together (the numbers do not depend on it).")] = 8,
+                 seed: Annotated[int, typer.Option("--seed", help="Seed of the sampler noise (per anchor) and the bootstrap.")] = 0,
+                 out: Annotated[Optional[Path], typer.Option("-o", "--out", help="Output folder for eval.json, eval.md, eval.png (default RUN/eval/<datasets>).")] = None,
+                 rrd: Annotated[bool, typer.Option("--rrd", help="Also write Rerun recordings of the worst anchors (OUT/worst/*.rrd).")] = False,
+                 worst: Annotated[int, typer.Option("--worst", min=0, help="How many worst anchors --rrd records.")] = 3,
+                 quiet: Quiet = False) -> None:
+    """Open-loop evaluation: sample every anchor, compare with the recorded future (actions mm / deg / rad, keypoints px / mm, latent MSE), with bootstrap intervals over episodes."""
+    from .stages.evaluate import EvaluateConfig, parse_episodes, run
+
+    run(EvaluateConfig(run_dir, tuple(dataset), parse_episodes(episodes), anchor_stride, batch_size, seed, out,
+                       rrd, worst, None, None, quiet))
+
+
 @app.command("demo")
 @user_errors
 def demo_cmd(out: Annotated[Path, typer.Option("--out", "-o", help="Folder for the demo datasets and .rrd files.")] = Path("demo_out"),

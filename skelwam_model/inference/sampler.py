@@ -53,14 +53,23 @@ def _frame_t(sigma: float, batch: int, frames: int, device) -> torch.Tensor:
     return t
 
 
+def _randn(shape, generator, device, dtype) -> torch.Tensor:
+    if isinstance(generator, (list, tuple)):
+        return torch.stack([torch.randn(shape[1:], generator=g, device=device, dtype=dtype) for g in generator])
+    return torch.randn(shape, generator=generator, device=device, dtype=dtype)
+
+
 @torch.no_grad()
 def sample(model: SkelWAM, obs: Observation, steps: Steps | None = None, use_cache: bool = True,
-           generator: torch.Generator | None = None) -> Prediction:
-    """Sample an action chunk with the intermediate video latents and keypoints."""
+           generator: torch.Generator | list[torch.Generator] | None = None) -> Prediction:
+    """Sample an action chunk with the intermediate video latents and keypoints.
+
+    generator: one for the batch, or one per batch row (then each row's noise is independent of
+    the batch it is in: the same observation gives the same sample at any batch size)."""
     cfg, mot = model.cfg, model.mot
     steps = steps or Steps(cfg.flow.steps_video, cfg.flow.steps_keypoint, cfg.flow.steps_action)
     b, device, dtype = obs.keypoints.shape[0], obs.keypoints.device, obs.anchor_latent.dtype
-    randn = lambda shape: torch.randn(shape, generator=generator, device=device, dtype=dtype)  # noqa: E731
+    randn = lambda shape: _randn(shape, generator, device, dtype)  # noqa: E731
 
     context = mot.video.embed_text(obs.text)
     history = mot.keypoint_tokens(obs.history, torch.zeros(b, obs.history.shape[1], device=device),

@@ -22,7 +22,7 @@ import uuid
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
+from typing import Iterator, Sequence
 
 import cv2
 import numpy as np
@@ -265,15 +265,19 @@ class DatasetCache:
     def text_path(self, prompt: str) -> Path:
         return self.root / "text" / f"{text_key(self.text_id, prompt)}.safetensors"
 
-    def missing(self) -> tuple[list[int], list[str]]:
-        """Episodes without cached latents and prompts without cached embeddings."""
-        eps = [e for e in range(self.reader.num_episodes) if not self.latent_path(e).is_file()]
-        prompts = sorted({episode_task(self.reader, e) for e in range(self.reader.num_episodes)})
+    def missing(self, episodes: Sequence[int] | None = None) -> tuple[list[int], list[str]]:
+        """Episodes (of ``episodes``, default all) without cached latents and their prompts without
+        cached embeddings."""
+        episodes = range(self.reader.num_episodes) if episodes is None else episodes
+        eps = [e for e in episodes if not self.latent_path(e).is_file()]
+        prompts = sorted({episode_task(self.reader, e) for e in episodes})
         return eps, [p for p in prompts if not self.text_path(p).is_file()]
 
-    def encode(self, vae, text_encoder, batch: int = 8, progress=None) -> EncodeReport:
-        """Fill what is missing: stream each uncached episode's video once through the VAE."""
-        eps, prompts = self.missing()
+    def encode(self, vae, text_encoder, batch: int = 8, progress=None,
+               episodes: Sequence[int] | None = None) -> EncodeReport:
+        """Fill what is missing (of ``episodes``, default all): stream each uncached episode's video
+        once through the VAE."""
+        eps, prompts = self.missing(episodes)
         dtype = _DTYPES[self.latent_dtype]
         for ep in eps:
             length = int(self.reader.episodes[ep]["length"])

@@ -1,0 +1,28 @@
+"""``skelpipe evaluate``: batched open-loop evaluation of a trained run on dataset episodes.
+
+The evaluation lives in :mod:`skelwam_model.inference.evaluate` (metric math in
+:mod:`skelwam_model.inference.metrics`); this stage adds the progress bar and the summary lines.
+"""
+
+from __future__ import annotations
+
+from skelwam_model.inference.evaluate import EvalResult, EvaluateConfig, evaluate, parse_episodes
+
+from ..progress import echo, progress_bar
+
+__all__ = ["EvaluateConfig", "EvalResult", "parse_episodes", "run"]
+
+
+def run(cfg: EvaluateConfig) -> EvalResult:
+    """Evaluate with a progress bar; print each metric's mean and interval and the files."""
+    with progress_bar(cfg.quiet) as bar:
+        task = bar.add_task("evaluate", total=None)
+        result = evaluate(cfg, progress=lambda done, total: bar.update(task, completed=done, total=total))
+    for name, m in result.metrics.items():
+        lo, hi = m["ci95"]
+        echo(f"{name}: {m['mean']:.4g} {m['unit']} [95 % CI {lo:.4g}, {hi:.4g}]", cfg.quiet)
+    echo(f"{result.anchors} anchors in {result.seconds:.1f} s ({result.anchors_per_s:.2f} anchors/s); "
+         f"{result.files['json']}, {result.files['md']}, {result.files['png']}", cfg.quiet)
+    for path in result.files.get("rrd", []):
+        echo(f"worst anchor: {path}", cfg.quiet)
+    return result
