@@ -175,7 +175,7 @@ def render_overlay_cmd(
 @user_errors
 def encode_cmd(datasets: Annotated[list[Path], typer.Argument(help="Dataset folders with an overlay video.")],
                preset: Annotated[str, typer.Option("--preset", help="Model preset whose clip geometry is encoded: tiny, small, paper_real, paper_sim.")] = "tiny",
-               vae: Annotated[str, typer.Option("--vae", help="'tiny' (built-in conv VAE) or a local Wan2.2 VAE folder (needs the 'wan' extra).")] = "tiny",
+               vae: Annotated[str, typer.Option("--vae", help="'tiny' (built-in conv VAE, seeded), a `skelpipe train-vae` folder (the trained tiny VAE) or a local Wan2.2 VAE folder (needs the 'wan' extra).")] = "tiny",
                text_embeddings: Annotated[Optional[Path], typer.Option("--text-embeddings", help="Precomputed umT5 embeddings (.safetensors); default: deterministic hash encoder.")] = None,
                latent_dtype: Annotated[str, typer.Option("--latent-dtype", help="Storage dtype of cached latents: float32, bfloat16, float16.")] = "float32",
                anchor_stride: Annotated[int, typer.Option("--anchor-stride", min=1, help="Every n-th frame is a clip anchor (frames).")] = 1,
@@ -185,6 +185,26 @@ def encode_cmd(datasets: Annotated[list[Path], typer.Argument(help="Dataset fold
     from .stages.encode import EncodeConfig, run
 
     run(EncodeConfig(tuple(datasets), preset, vae, text_embeddings, latent_dtype, anchor_stride, cache_dir, None, quiet))
+
+
+@app.command("train-vae")
+@user_errors
+def train_vae_cmd(datasets: Annotated[list[Path], typer.Argument(help="Dataset folders whose videos the VAE learns.")],
+                  out: Annotated[Path, typer.Option("--out", "-o", help="VAE_DIR: vae.safetensors + vae.json (use it with --vae VAE_DIR).")],
+                  preset: Annotated[str, typer.Option("--preset", help="Model preset giving latent channels, image size and clip stride: tiny or small.")] = "tiny",
+                  video: Annotated[Optional[list[str]], typer.Option("--video", help="Video feature to train on (repeat; default: observation.images.overlay and observation.images.rgb, those present).")] = None,
+                  heldout: Annotated[Optional[list[Path]], typer.Option("--heldout", help="Dataset held out for the PSNR (repeat; default: the last episode of every dataset with >= 2 episodes).")] = None,
+                  steps: Annotated[int, typer.Option("--steps", min=1, help="Optimiser steps (count).")] = 400,
+                  batch_size: Annotated[int, typer.Option("--batch-size", "-b", min=1, help="5-frame windows per step.")] = 8,
+                  lr: Annotated[float, typer.Option("--lr", help="AdamW learning rate (cosine decay to 0).")] = 3e-3,
+                  seed: Annotated[int, typer.Option("--seed", help="Seed of the window order.")] = 0,
+                  quiet: Quiet = False) -> None:
+    """Train the tiny video VAE on the datasets' overlay (and RGB) frames, streaming; prints and stores the held-out reconstruction PSNR (dB)."""
+    from .stages.train_vae import VAETrainConfig, run
+
+    features = tuple(video) if video else VAETrainConfig.__dataclass_fields__["features"].default
+    run(VAETrainConfig(tuple(datasets), out, preset, features, tuple(heldout or ()), steps, batch_size, lr,
+                       seed=seed, quiet=quiet))
 
 
 def _ratio(text: str) -> tuple[int, int]:
@@ -215,7 +235,7 @@ def train_cmd(robot: Annotated[list[Path], typer.Option("--robot", help="Robot d
               checkpoint_every: Annotated[int, typer.Option("--checkpoint-every", min=1, help="Steps between checkpoints.")] = 500,
               resume: Annotated[bool, typer.Option("--resume", help="Continue the run in --out exactly from its latest checkpoint.")] = False,
               stop_after: Annotated[Optional[int], typer.Option("--stop-after", min=1, help="Stop after this global step (resumable), e.g. for time-limited jobs.")] = None,
-              vae: Annotated[str, typer.Option("--vae", help="'tiny' or a local Wan2.2 VAE folder.")] = "tiny",
+              vae: Annotated[str, typer.Option("--vae", help="'tiny' (seeded), a `skelpipe train-vae` folder or a local Wan2.2 VAE folder; the run stores its path and weights hash.")] = "tiny",
               text_embeddings: Annotated[Optional[Path], typer.Option("--text-embeddings", help="Precomputed umT5 embeddings (.safetensors).")] = None,
               latent_dtype: Annotated[str, typer.Option("--latent-dtype", help="Storage dtype of cached latents: float32, bfloat16, float16 (as in `encode`).")] = "float32",
               cache_dir: Annotated[Optional[Path], typer.Option("--cache-dir", help="Shared cache folder (default: DATASET/.skelpipe/cache).")] = None,

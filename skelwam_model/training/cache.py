@@ -46,9 +46,10 @@ _DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16, "float16": torc
 
 @dataclass(frozen=True)
 class EncoderSpec:
-    """The frozen encoders. vae: "tiny" (the built-in conv VAE, weights seeded by ``vae_seed``) or a
-    local Wan2.2 VAE folder; text_embeddings: a precomputed umT5 safetensors file, or None for the
-    deterministic hash encoder; latent_dtype: storage dtype of cached latents."""
+    """The frozen encoders. vae: "tiny" (the built-in conv VAE, weights seeded by ``vae_seed``), a
+    ``skelpipe train-vae`` folder (the trained tiny VAE) or a local Wan2.2 VAE folder;
+    text_embeddings: a precomputed umT5 safetensors file, or None for the deterministic hash
+    encoder; latent_dtype: storage dtype of cached latents."""
 
     vae: str = "tiny"
     vae_seed: int = 0
@@ -89,6 +90,10 @@ def build_vae(spec: EncoderSpec, latent_channels: int) -> tuple[torch.nn.Module,
         vae = vae.eval().requires_grad_(False)
         return vae, "tiny:" + state_dict_digest(vae)
     folder = Path(spec.vae)
+    from .vae_train import is_vae_dir, load_trained_vae
+    if is_vae_dir(folder):                     # a `skelpipe train-vae` folder: the trained tiny VAE
+        vae = load_trained_vae(folder, latent_channels)
+        return vae, "tiny:" + state_dict_digest(vae)
     vae = WanVAE.from_local(folder)
     if vae.latent_channels != latent_channels:
         raise BadConfig(folder, f"vae: {vae.latent_channels} latent channels, the preset needs {latent_channels}")
