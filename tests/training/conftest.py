@@ -64,3 +64,27 @@ def cotrain_run(datasets, tmp_path_factory):
     from skelwam_model.training.train import train
     out = tmp_path_factory.mktemp("runs") / "cotrain"
     return train(cotrain_config(datasets["robot"], datasets["human"], out))
+
+
+
+@pytest.fixture(scope="session")
+def robot_split(tmp_path_factory) -> dict[str, Path]:
+    """Robot datasets of different 2 s episodes (synthetic FR3 + XHand ROS 2 MCAPs -> ingest-robot
+    -> render-overlay at 128 x 128): ``train`` (seeds 1, 2) and ``heldout`` (seed 3)."""
+    from skelpipe.robot.synth import SynthSpec, write_synthetic_bag
+    from skelpipe.stages.ingest_robot import IngestRobotConfig
+    from skelpipe.stages.ingest_robot import run as ingest
+    from skelpipe.stages.render_overlay import RenderOverlayConfig
+    from skelpipe.stages.render_overlay import run as render
+
+    root = tmp_path_factory.mktemp("robot_split")
+    out = {}
+    for name, seeds in (("train", (1, 2)), ("heldout", (3,))):
+        bags = [write_synthetic_bag(root / f"bag{s}", SynthSpec(embodiment="fr3_xhand", fmt="ros2_mcap",
+                                                                duration_s=2.0, width=480, height=360, seed=s)).path
+                for s in seeds]
+        out[name] = root / name
+        ingest(IngestRobotConfig(bags=tuple(bags), embodiment="fr3_xhand", out=out[name], task="stack cups",
+                                 quiet=True, workers=1))
+        render(RenderOverlayConfig(out[name], width=128, height=128, quiet=True, workers=1))
+    return out
