@@ -32,6 +32,7 @@ from skelpipe.errors import BadConfig, BadInput
 from skelpipe.keypoints import KeypointStats, normalise
 
 from ..config import Condition
+from ..training.train import DEFAULT_THREADS
 from ..training.cache import DatasetCache, EncoderSpec, build_text_encoder, cache_dir_for
 from ..training.checkpoints import load_model
 from ..training.data import (ActionNorm, EpisodeData, action_indices, build_clip, clip_frame_indices, episode_task,
@@ -61,7 +62,8 @@ class EvaluateConfig:
     of every dataset, None = all; anchor_stride: frames between anchors (None: the clip stride s);
     batch_size: anchors sampled together; seed: sampler noise and bootstrap; out: output folder
     (default RUN/eval/<names>); rrd: write .rrd files of the ``worst`` anchors; steps: (V, K, A)
-    Euler steps (default: the preset's); cache_dir: latent caches (default DATASET/.skelpipe/cache)."""
+    Euler steps (default: the preset's); cache_dir: latent caches (default DATASET/.skelpipe/cache);
+    threads: torch intra-op threads (set before any torch work)."""
 
     run: Path
     datasets: tuple[Path, ...]
@@ -74,6 +76,7 @@ class EvaluateConfig:
     worst: int = 3
     steps: tuple[int, int, int] | None = None
     cache_dir: Path | None = None
+    threads: int = DEFAULT_THREADS
     quiet: bool = False
 
     def __post_init__(self) -> None:
@@ -249,11 +252,11 @@ def summarise(per_anchor: list[dict], seed: int) -> tuple[dict, dict, list[dict]
 @torch.no_grad()
 def evaluate(cfg: EvaluateConfig, progress: Callable[[int, int], None] | None = None) -> EvalResult:
     """Evaluate, write the files; ``progress(done, total)`` is called after every batch."""
-    torch.set_grad_enabled(False)
+    torch.set_num_threads(cfg.threads)
     model, info = load_model(cfg.run)
     mcfg = model.cfg
     clip = mcfg.clip
-    condition = Condition(info.get("condition", Condition.SKELETON.value))
+    condition = mcfg.condition
     kp_stats = KeypointStats.from_json(info["keypoint_stats"])
     action_norm = ActionNorm.from_json(info["action"])
     invalid_kp = invalid_keypoints(kp_stats)
@@ -285,9 +288,10 @@ def evaluate(cfg: EvaluateConfig, progress: Callable[[int, int], None] | None = 
             texts.append(src.cache.text([clips[-1].task])[0])
             gens.append(torch.Generator().manual_seed(anchor_seed(cfg.seed, src.index, ep, a)))
         latents = torch.from_numpy(np.stack([z for z, _ in lats]))
+        with_kp = condition.has_keypoints
         obs = Observation(anchor_latent=latents[:, :, :1],
-                          keypoints=torch.from_numpy(np.stack([c.keypoints[0] for c in clips])),
-                          history=torch.from_numpy(np.stack([c.keypoint_history for c in clips])),
+                          keypoints=torch.from_numpy(np.stack([c.keypoints[0] for c in clips])) if with_kp else None,
+                          history=torch.from_numpy(np.stack([c.keypoint_history for c in clips])) if with_kp else None,
                           text=torch.stack(texts))
         t0 = time.perf_counter()
         pred = sample(model, obs, steps, generator=gens)
@@ -295,7 +299,7 @@ def evaluate(cfg: EvaluateConfig, progress: Callable[[int, int], None] | None = 
         for i, (src, ep, a) in enumerate(batch):
             episode = loaded[(src.index, ep)]
             actions = action_norm.denormalise(pred.actions[i].numpy())
-            keypoints = keypoints_in_units(pred.keypoints[i].numpy(), kp_stats) if condition.has_keypoints else None
+            keypoints = None if pred.keypoints is None else keypoints_in_units(pred.keypoints[i].numpy(), kp_stats)
             errors = clip_errors(actions, keypoints, pred.video_latents[i].numpy(), episode, a, clip, src.parts,
                                  src.frame_size, lats[i][0], lats[i][1])
             per_anchor.append({"dataset": str(src.root), "dataset_index": src.index, "episode": ep, "anchor": a,

@@ -48,7 +48,8 @@ class VAETrainConfig:
     clip stride; features: videos to train on (those a dataset has); heldout: datasets held out
     entirely (default: the last episode of every dataset with >= 2 episodes); steps, batch_size
     (windows), lr (AdamW); window_stride: frames between window starts; shuffle_buffer: windows
-    held for shuffling; heldout_windows: at most this many held-out windows per episode and video."""
+    held for shuffling; heldout_windows: at most this many held-out windows per episode and video;
+    threads: torch intra-op threads (set first)."""
 
     datasets: tuple[Path, ...]
     out: Path
@@ -63,6 +64,7 @@ class VAETrainConfig:
     shuffle_buffer: int = 64
     heldout_windows: int = 16
     seed: int = 0
+    threads: int = 1
     quiet: bool = False
 
     def __post_init__(self) -> None:
@@ -198,6 +200,7 @@ def seeded_vae(latent_channels: int, seed: int = 0) -> TinyVideoVAE:
 
 def train_vae(cfg: VAETrainConfig, progress: Callable[[int, float], None] | None = None) -> VAETrainResult:
     """Train, measure held-out PSNR, write VAE_DIR; ``progress(step, loss)`` after every step."""
+    torch.set_num_threads(cfg.threads)
     try:
         mcfg = SkelWAMConfig.preset(cfg.preset)
     except KeyError as exc:
