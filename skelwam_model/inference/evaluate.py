@@ -197,19 +197,21 @@ def keypoints_in_units(x: np.ndarray, stats: KeypointStats) -> np.ndarray:
 # ---- the evaluation ----------------------------------------------------------------------------
 
 def clip_errors(pred_actions: np.ndarray | None, pred_keypoints: np.ndarray | None, pred_latents: np.ndarray,
-                ep: _Episode, anchor: int, clip, parts: M.ActionParts | None, frame_size: tuple[int, int],
-                latents: np.ndarray, latent_valid: np.ndarray) -> dict[str, np.ndarray]:
+                raw_actions: np.ndarray | None, raw_keypoints: np.ndarray, anchor: int, clip,
+                parts: M.ActionParts | None, frame_size: tuple[int, int], latents: np.ndarray,
+                latent_valid: np.ndarray) -> dict[str, np.ndarray]:
     """All metrics of one anchor, each a per-step array (nan at steps without ground truth).
 
     pred_actions (L_a, D) and pred_keypoints (T, 2, 21, 4) in dataset units (None: not predicted);
-    pred_latents, latents (C, F', H', W'); latent_valid (F',). The observed frame 0 (keypoints, latent)
-    is given to the model, so it is not scored."""
+    raw_actions (N, D) / raw_keypoints (N, 2, 21, 4): the episode's recorded columns; pred_latents,
+    latents (C, F', H', W'): predicted and encoded; latent_valid (F',). The observed frame 0
+    (keypoints, latent) is given to the model, so it is not scored."""
     out: dict[str, np.ndarray] = {}
-    if pred_actions is not None and parts is not None and ep.raw_actions is not None:
-        gt, valid = take(ep.raw_actions, action_indices(anchor, clip), 0.0)
+    if pred_actions is not None and parts is not None and raw_actions is not None:
+        gt, valid = take(raw_actions, action_indices(anchor, clip), 0.0)
         out.update({f"action.{k}": v for k, v in M.action_errors(pred_actions, gt, valid, parts).items()})
     if pred_keypoints is not None:
-        gt, valid = take(ep.raw_keypoints, clip_frame_indices(anchor, clip), 0.0)
+        gt, valid = take(raw_keypoints, clip_frame_indices(anchor, clip), 0.0)
         valid[0] = False
         out.update({f"keypoint.{k}": v for k, v in M.keypoint_errors(pred_keypoints, gt, valid, frame_size).items()})
     lat_valid = np.asarray(latent_valid, bool).copy()
@@ -300,8 +302,8 @@ def evaluate(cfg: EvaluateConfig, progress: Callable[[int, int], None] | None = 
             episode = loaded[(src.index, ep)]
             actions = action_norm.denormalise(pred.actions[i].numpy())
             keypoints = None if pred.keypoints is None else keypoints_in_units(pred.keypoints[i].numpy(), kp_stats)
-            errors = clip_errors(actions, keypoints, pred.video_latents[i].numpy(), episode, a, clip, src.parts,
-                                 src.frame_size, lats[i][0], lats[i][1])
+            errors = clip_errors(actions, keypoints, pred.video_latents[i].numpy(), episode.raw_actions,
+                                 episode.raw_keypoints, a, clip, src.parts, src.frame_size, lats[i][0], lats[i][1])
             per_anchor.append({"dataset": str(src.root), "dataset_index": src.index, "episode": ep, "anchor": a,
                                "errors": errors})
         if progress is not None:
