@@ -1,6 +1,7 @@
 """Batched open-loop evaluation of a trained run on dataset episodes (seen in training or not).
 
-For every anchor ``t`` (every ``anchor_stride``-th frame of each chosen episode) the inputs are
+For every anchor ``t`` (every ``anchor_stride``-th control step of each chosen episode; datasets
+of another frame rate are resampled to the preset's control rate as training does) the inputs are
 cut exactly as training and ``predict`` cut them, V -> K -> A is sampled with the run's sampler
 and the prediction is compared with the recorded future (metrics: :mod:`.metrics`). Each anchor's
 noise comes from its own generator seeded by (seed, dataset, episode, anchor), so the numbers do
@@ -32,6 +33,7 @@ from skelpipe.errors import BadConfig, BadInput
 from skelpipe.keypoints import KeypointStats, normalise
 
 from ..config import Condition
+from ..training.timebase import control_length, needs_resampling, resample_keypoints, resample_linear, source_positions
 from ..training.train import DEFAULT_THREADS
 from ..training.cache import DatasetCache, EncoderSpec, build_text_encoder, cache_dir_for
 from ..training.checkpoints import load_model
@@ -176,9 +178,14 @@ class _Episode:
     data: EpisodeData                   # normalised
 
 
-def _load_episode(src: _Source, ep: int, kp_stats: KeypointStats, action_norm: ActionNorm) -> _Episode:
+def _load_episode(src: _Source, ep: int, kp_stats: KeypointStats, action_norm: ActionNorm, hz: float) -> _Episode:
+    """The recorded columns at the control rate ``hz`` (resampled as training does) and normalised."""
     raw_kp = src.reader.keypoints(ep)
     raw_actions = src.reader.column(ep, "action") if src.parts is not None else None
+    if needs_resampling(src.reader.fps, hz):
+        pos = source_positions(control_length(len(raw_kp), src.reader.fps, hz), src.reader.fps, hz)
+        raw_kp = resample_keypoints(raw_kp, pos)
+        raw_actions = None if raw_actions is None else resample_linear(np.asarray(raw_actions, np.float64), pos)
     data = EpisodeData(normalise(raw_kp, kp_stats), None if raw_actions is None else action_norm.normalise(raw_actions),
                        episode_task(src.reader, ep))
     return _Episode(raw_kp, raw_actions, data)
@@ -270,8 +277,9 @@ def evaluate(cfg: EvaluateConfig, progress: Callable[[int, int], None] | None = 
                for i, root in enumerate(cfg.datasets)]
     for src in sources:                       # the run's VAE on the run's video, once per episode
         src.cache.encode(vae, text_encoder, episodes=src.episodes)
+    hz = clip.control_hz                      # anchors and steps count control steps (like training)
     refs = [(src, ep, a) for src in sources for ep in src.episodes
-            for a in range(0, int(src.reader.episodes[ep]["length"]), stride)]
+            for a in range(0, control_length(int(src.reader.episodes[ep]["length"]), src.reader.fps, hz), stride)]
     steps = Steps(*cfg.steps) if cfg.steps else None
 
     per_anchor: list[dict] = []
@@ -284,7 +292,7 @@ def evaluate(cfg: EvaluateConfig, progress: Callable[[int, int], None] | None = 
         clips, lats, texts, gens = [], [], [], []
         for src, ep, a in batch:
             if (src.index, ep) not in loaded:
-                loaded[(src.index, ep)] = _load_episode(src, ep, kp_stats, action_norm)
+                loaded[(src.index, ep)] = _load_episode(src, ep, kp_stats, action_norm, hz)
             clips.append(build_clip(loaded[(src.index, ep)].data, a, clip, invalid_kp, mcfg.action.action_dim))
             lats.append(src.cache.latents(ep, a))
             texts.append(src.cache.text([clips[-1].task])[0])
