@@ -32,6 +32,8 @@ def digest(folder):
     ["encode", "{missing}"],
     ["train", "--robot", "{missing}", "--out", "{out}", "--steps", "1"],
     ["predict", "{missing}", "--dataset", "{missing}", "--episode", "0", "--frame", "0"],
+    ["train-vae", "{missing}", "--out", "{out}"],
+    ["evaluate", "{missing}", "--dataset", "{missing}", "--out", "{out}"],
     ["view", "{missing}", "-o", "{out}.rrd"],
     ["validate", "{missing}"],
     ["stats", "{missing}", "--out", "{out}.json"],

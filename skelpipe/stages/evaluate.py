@@ -16,8 +16,14 @@ __all__ = ["EvaluateConfig", "EvalResult", "parse_episodes", "run"]
 def run(cfg: EvaluateConfig) -> EvalResult:
     """Evaluate with a progress bar; print each metric's mean and interval and the files."""
     with progress_bar(cfg.quiet) as bar:
-        task = bar.add_task("evaluate", total=None)
-        result = evaluate(cfg, progress=lambda done, total: bar.update(task, completed=done, total=total))
+        tasks = []                             # added at the first batch: input errors print alone
+
+        def progress(done: int, total: int) -> None:
+            if not tasks:
+                tasks.append(bar.add_task("evaluate", total=total))
+            bar.update(tasks[0], completed=done)
+
+        result = evaluate(cfg, progress=progress)
     for name, m in result.metrics.items():
         lo, hi = m["ci95"]
         echo(f"{name}: {m['mean']:.4g} {m['unit']} [95 % CI {lo:.4g}, {hi:.4g}]", cfg.quiet)

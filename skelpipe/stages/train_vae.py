@@ -15,9 +15,14 @@ __all__ = ["VAETrainConfig", "VAETrainResult", "run"]
 
 def run(cfg: VAETrainConfig) -> VAETrainResult:
     with progress_bar(cfg.quiet) as bar:
-        task = bar.add_task("train-vae", total=cfg.steps)
-        result = train_vae(cfg, progress=lambda step, loss: bar.update(task, completed=step,
-                                                                       description=f"train-vae loss {loss:.4f}"))
+        tasks = []                             # added at the first step: input errors print alone
+
+        def progress(step: int, loss: float) -> None:
+            if not tasks:
+                tasks.append(bar.add_task("train-vae", total=cfg.steps))
+            bar.update(tasks[0], completed=step, description=f"train-vae loss {loss:.4f}")
+
+        result = train_vae(cfg, progress=progress)
     p = result.psnr_db
     echo(f"{result.out}: held-out reconstruction PSNR {p['trained']:.2f} dB (seeded VAE {p['seeded']:.2f} dB) "
          f"over {len(result.heldout)} held-out episode videos; use it with --vae {result.out}", cfg.quiet)
