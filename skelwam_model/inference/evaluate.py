@@ -33,12 +33,12 @@ from skelpipe.errors import BadConfig, BadInput
 from skelpipe.keypoints import KeypointStats, normalise
 
 from ..config import Condition
-from ..training.timebase import control_length, needs_resampling, resample_keypoints, resample_linear, source_positions
+from ..training.timebase import control_length
 from ..training.train import DEFAULT_THREADS
 from ..training.cache import DatasetCache, EncoderSpec, build_text_encoder, cache_dir_for
 from ..training.checkpoints import load_model
-from ..training.data import (ActionNorm, EpisodeData, action_indices, build_clip, clip_frame_indices, episode_task,
-                             invalid_keypoints, take)
+from ..training.data import (ActionNorm, EpisodeData, action_indices, build_clip, clip_frame_indices,
+                             columns_at_rate, episode_task, invalid_keypoints, take)
 from . import metrics as M
 from .predict import PredictConfig, load_vae, predict
 from .sampler import Observation, Steps, sample
@@ -180,12 +180,7 @@ class _Episode:
 
 def _load_episode(src: _Source, ep: int, kp_stats: KeypointStats, action_norm: ActionNorm, hz: float) -> _Episode:
     """The recorded columns at the control rate ``hz`` (resampled as training does) and normalised."""
-    raw_kp = src.reader.keypoints(ep)
-    raw_actions = src.reader.column(ep, "action") if src.parts is not None else None
-    if needs_resampling(src.reader.fps, hz):
-        pos = source_positions(control_length(len(raw_kp), src.reader.fps, hz), src.reader.fps, hz)
-        raw_kp = resample_keypoints(raw_kp, pos)
-        raw_actions = None if raw_actions is None else resample_linear(np.asarray(raw_actions, np.float64), pos)
+    raw_kp, raw_actions = columns_at_rate(src.reader, ep, hz, src.parts is not None)
     data = EpisodeData(normalise(raw_kp, kp_stats), None if raw_actions is None else action_norm.normalise(raw_actions),
                        episode_task(src.reader, ep))
     return _Episode(raw_kp, raw_actions, data)
