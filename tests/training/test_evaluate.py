@@ -200,3 +200,37 @@ def test_cli_bad_input_is_one_line(eval_run, robot_split, tmp_path):
                           capture_output=True, text=True)
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "out of range" in proc.stderr
     assert not (tmp_path / "x").exists()
+
+
+def test_evaluate_follows_the_run_condition_and_data_without_actions(eval_run, robot_split, datasets, tmp_path):
+    from skelwam_model.training.train import train
+    run = tmp_path / "rgb_run"
+    train(joint_config(robot_split["train"], run, steps=2, checkpoint_every=2, condition="rgb"))
+    rgb = evaluate(EvaluateConfig(run, (robot_split["heldout"],), anchor_stride=12, out=tmp_path / "rgb", quiet=True))
+    assert set(rgb.metrics) == {"action.ee_position", "action.ee_rotation", "action.hand_joints", "video.latent_mse"}
+    assert json.loads(rgb.files["json"].read_text())["condition"] == "rgb"
+    human = evaluate(EvaluateConfig(eval_run, (datasets["human"],), anchor_stride=24, out=tmp_path / "h", quiet=True))
+    assert not any(name.startswith("action.") for name in human.metrics)
+    assert {"keypoint.u", "keypoint.v", "keypoint.d", "keypoint.validity_accuracy"} <= set(human.metrics)
+
+
+def test_a_dataset_of_another_fps_is_evaluated_at_the_control_rate(eval_run, robot_split, tmp_path):
+    """A 15 fps recording of the held-out motion: anchors and steps count 30 Hz control steps."""
+    from skelpipe.robot.synth import SynthSpec, write_synthetic_bag
+    from skelpipe.stages.ingest_robot import IngestRobotConfig
+    from skelpipe.stages.ingest_robot import run as ingest
+    from skelpipe.stages.render_overlay import RenderOverlayConfig
+    from skelpipe.stages.render_overlay import run as render
+    from skelwam_model.training.timebase import control_length
+
+    bag = write_synthetic_bag(tmp_path / "bag", SynthSpec(embodiment="fr3_xhand", fmt="ros2_mcap", duration_s=2.0,
+                                                          fps=15, width=480, height=360, seed=3)).path
+    ingest(IngestRobotConfig(bags=(bag,), embodiment="fr3_xhand", out=tmp_path / "slow", quiet=True, workers=1))
+    render(RenderOverlayConfig(tmp_path / "slow", width=128, height=128, quiet=True, workers=1))
+    reader = DatasetReader(tmp_path / "slow")
+    assert reader.fps == 15
+    steps = control_length(int(reader.episodes[0]["length"]), 15, 30.0)
+    result = evaluate(EvaluateConfig(eval_run, (tmp_path / "slow",), anchor_stride=6, out=tmp_path / "e", quiet=True))
+    assert result.anchors == len(range(0, steps, 6)) and steps > int(reader.episodes[0]["length"])
+    ee = result.metrics["action.ee_position"]["mean"]
+    assert np.isfinite(ee) and 0 < ee < 1000                                # mm, a recorded-scale error
