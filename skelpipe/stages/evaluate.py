@@ -16,12 +16,12 @@ __all__ = ["EvaluateConfig", "EvalResult", "parse_episodes", "run"]
 def run(cfg: EvaluateConfig) -> EvalResult:
     """Evaluate with a progress bar; print each metric's mean and interval and the files."""
     with progress_bar(cfg.quiet) as bar:
-        tasks = []                             # added at the first batch: input errors print alone
+        tasks: dict[str, int] = {}              # added when a phase starts: input errors print alone
 
-        def progress(done: int, total: int) -> None:
-            if not tasks:
-                tasks.append(bar.add_task("evaluate", total=total))
-            bar.update(tasks[0], completed=done)
+        def progress(phase: str, done: int, total: int) -> None:
+            if phase not in tasks:
+                tasks[phase] = bar.add_task(phase, total=total)
+            bar.update(tasks[phase], completed=done)
 
         result = evaluate(cfg, progress=progress)
     for name, m in result.metrics.items():

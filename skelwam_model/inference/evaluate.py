@@ -28,6 +28,7 @@ import numpy as np
 import torch
 
 from skelpipe.dataset.reader import DatasetReader
+from skelpipe.dataset.schema import RGB_FEATURE
 from skelpipe.dataset.work import atomic_write_text
 from skelpipe.errors import BadConfig, BadInput
 from skelpipe.keypoints import KeypointStats, normalise
@@ -55,7 +56,6 @@ METRICS: dict[str, tuple[str, str]] = {
     "keypoint.validity_accuracy": ("1", "fraction of points whose predicted validity is right"),
     "video.latent_mse": ("latent^2", "MSE of the predicted future video latents"),
 }
-RGB_FEATURE = "observation.images.rgb"
 
 
 @dataclass(frozen=True)
@@ -254,8 +254,9 @@ def summarise(per_anchor: list[dict], seed: int) -> tuple[dict, dict, list[dict]
 
 
 @torch.no_grad()
-def evaluate(cfg: EvaluateConfig, progress: Callable[[int, int], None] | None = None) -> EvalResult:
-    """Evaluate, write the files; ``progress(done, total)`` is called after every batch."""
+def evaluate(cfg: EvaluateConfig, progress: Callable[[str, int, int], None] | None = None) -> EvalResult:
+    """Evaluate, write the files; ``progress(phase, done, total)`` is called after every episode
+    encoded (phase "encode", only where the latent cache lacks it) and every batch ("evaluate")."""
     torch.set_num_threads(cfg.threads)
     model, info = load_model(cfg.run)
     mcfg = model.cfg
@@ -270,8 +271,17 @@ def evaluate(cfg: EvaluateConfig, progress: Callable[[int, int], None] | None = 
     text_encoder, _ = build_text_encoder(spec, mcfg.video.text_dim, mcfg.video.text_len)
     sources = [_open_source(i, Path(root), cfg, info, clip, condition, action_norm, stride)
                for i, root in enumerate(cfg.datasets)]
+    todo = sum(len(src.cache.missing(src.episodes)[0]) for src in sources)
+    encoded = 0
+
+    def one_encoded() -> None:
+        nonlocal encoded
+        encoded += 1
+        if progress is not None:
+            progress("encode", encoded, todo)
+
     for src in sources:                       # the run's VAE on the run's video, once per episode
-        src.cache.encode(vae, text_encoder, episodes=src.episodes)
+        src.cache.encode(vae, text_encoder, progress=one_encoded, episodes=src.episodes)
     hz = clip.control_hz                      # anchors and steps count control steps (like training)
     refs = [(src, ep, a) for src in sources for ep in src.episodes
             for a in range(0, control_length(int(src.reader.episodes[ep]["length"]), src.reader.fps, hz), stride)]
@@ -310,7 +320,7 @@ def evaluate(cfg: EvaluateConfig, progress: Callable[[int, int], None] | None = 
             per_anchor.append({"dataset": str(src.root), "dataset_index": src.index, "episode": ep, "anchor": a,
                                "errors": errors})
         if progress is not None:
-            progress(min(first + cfg.batch_size, len(refs)), len(refs))
+            progress("evaluate", min(first + cfg.batch_size, len(refs)), len(refs))
     if not per_anchor:
         raise BadInput(cfg.datasets[0], "no anchors to evaluate (empty episodes)")
 
