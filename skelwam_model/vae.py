@@ -74,6 +74,13 @@ class TinyVideoVAE(nn.Module):
         self.decoder = nn.Sequential(nn.Conv2d(latent_channels, width, 3, padding=1), nn.SiLU(), *up,
                                      nn.Conv2d(width, 3 * r, 3, padding=1), nn.Tanh())
 
+    @staticmethod
+    def seeded(latent_channels: int = 4, seed: int = 0) -> "TinyVideoVAE":
+        """The untrained VAE with weights drawn under ``seed`` (global RNG state untouched), in eval mode."""
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            return TinyVideoVAE(latent_channels).eval()
+
     def encode(self, frames: torch.Tensor) -> torch.Tensor:
         """(B, 3, T, H, W) in [-1, 1] -> (B, C, T', H/16, W/16)."""
         check_clip(frames, self.temporal_compression, self.spatial_compression)

@@ -153,7 +153,8 @@ def _open_source(index: int, root: Path, cfg: EvaluateConfig, info: dict, clip, 
     episodes = cfg.episodes if cfg.episodes is not None else tuple(range(reader.num_episodes))
     bad = [e for e in episodes if e >= reader.num_episodes]
     if bad:
-        raise BadConfig(None, f"episodes: {bad[0]} is out of range; {root} has {reader.num_episodes} episodes (0-based)")
+        raise BadConfig(None, f"episodes: {bad[0]} is out of range; {root} has {reader.num_episodes} "
+                              "episodes (0-based)")
     parts = None
     if "action" in reader.info["features"]:
         names = tuple(reader.info["features"]["action"].get("names") or ())
@@ -339,11 +340,16 @@ def evaluate(cfg: EvaluateConfig, progress: Callable[[str, int, int], None] | No
               "metrics": metrics, "per_step": per_step, "per_episode": per_episode, "worst_anchors": worst}
     files = write_report(report, out)
     if cfg.rrd:
-        files["rrd"] = [predict(PredictConfig(cfg.run, Path(w["dataset"]), w["episode"], w["anchor"],
-                                              out / "worst" / f"{Path(w['dataset']).name}_ep{w['episode']}_t{w['anchor']}.rrd",
-                                              seed=anchor_seed(cfg.seed, w["dataset_index"], w["episode"], w["anchor"]),
-                                              steps=cfg.steps, quiet=True)).files["rrd"] for w in worst]
+        files["rrd"] = [record_anchor(cfg, w, out / "worst") for w in worst]
     return EvalResult(metrics, per_step, per_episode, len(per_anchor), seconds, files)
+
+
+def record_anchor(cfg: EvaluateConfig, anchor: dict, folder: Path) -> Path:
+    """predict's files (.rrd beside .npz / .json / video) for one evaluated anchor, with its own seed."""
+    name = f"{Path(anchor['dataset']).name}_ep{anchor['episode']}_t{anchor['anchor']}.rrd"
+    seed = anchor_seed(cfg.seed, anchor["dataset_index"], anchor["episode"], anchor["anchor"])
+    return predict(PredictConfig(cfg.run, Path(anchor["dataset"]), anchor["episode"], anchor["anchor"], folder / name,
+                                 seed=seed, steps=cfg.steps, quiet=True)).files["rrd"]
 
 
 def worst_anchors(per_anchor: list[dict], k: int) -> list[dict]:

@@ -88,10 +88,7 @@ def state_dict_digest(module: torch.nn.Module) -> str:
 def build_vae(spec: EncoderSpec, latent_channels: int) -> tuple[torch.nn.Module, str]:
     """The frozen VAE (eval, no grad) and its identity string."""
     if spec.vae == "tiny":
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(spec.vae_seed)
-            vae = TinyVideoVAE(latent_channels)
-        vae = vae.eval().requires_grad_(False)
+        vae = TinyVideoVAE.seeded(latent_channels, spec.vae_seed).requires_grad_(False)
         return vae, "tiny:" + state_dict_digest(vae)
     folder = Path(spec.vae)
     from .vae_train import is_vae_dir, load_trained_vae

@@ -191,13 +191,6 @@ def heldout_psnr(vae: TinyVideoVAE, streams: list[_Stream], size, stride: int, m
 
 # ---- train / load -----------------------------------------------------------------------------
 
-def seeded_vae(latent_channels: int, seed: int = 0) -> TinyVideoVAE:
-    """The tiny VAE exactly as ``EncoderSpec(vae="tiny", vae_seed=seed)`` builds it."""
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(seed)
-        return TinyVideoVAE(latent_channels).eval()
-
-
 def train_vae(cfg: VAETrainConfig, progress: Callable[[int, float], None] | None = None) -> VAETrainResult:
     """Train, measure held-out PSNR, write VAE_DIR; ``progress(step, loss)`` after every step."""
     torch.set_num_threads(cfg.threads)
@@ -207,8 +200,8 @@ def train_vae(cfg: VAETrainConfig, progress: Callable[[int, float], None] | None
         raise BadConfig(None, f"preset: {exc.args[0]}") from None
     channels, size, stride = mcfg.video.latent_channels, mcfg.clip.image_size, mcfg.clip.stride
     train_streams, held_streams = split_streams(cfg)
-    seeded = seeded_vae(channels)
-    vae = seeded_vae(channels).train()           # trained from the seeded weights
+    seeded = TinyVideoVAE.seeded(channels)
+    vae = TinyVideoVAE.seeded(channels).train()          # trained from the seeded weights
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(cfg.seed)
         optimizer = torch.optim.AdamW(vae.parameters(), lr=cfg.lr, weight_decay=0.0)
@@ -227,6 +220,9 @@ def train_vae(cfg: VAETrainConfig, progress: Callable[[int, float], None] | None
                 progress(step + 1, loss_value)
     vae = vae.eval().requires_grad_(False)
     trained = heldout_psnr(vae, held_streams, size, stride, cfg.heldout_windows)
+    if not trained:
+        raise BadInput(held_streams[0].dataset,
+                       f"held-out episodes are shorter than one window ({4 * stride + 1} frames)")
     before = heldout_psnr(seeded, held_streams, size, stride, cfg.heldout_windows)
     psnr = {"trained": trained["all"], "seeded": before["all"],
             "by_feature": {f: {"trained": trained[f], "seeded": before[f]} for f in trained if f != "all"}}

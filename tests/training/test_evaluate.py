@@ -151,7 +151,8 @@ def test_trained_run_beats_an_untrained_run_on_its_training_clips(eval_run, untr
     for name in ("action.ee_position", "action.ee_rotation", "action.hand_joints", "keypoint.u", "keypoint.v",
                  "keypoint.d", "video.latent_mse"):
         assert trained.metrics[name]["mean"] < untrained.metrics[name]["mean"], name
-    assert trained.metrics["keypoint.validity_accuracy"]["mean"] > untrained.metrics["keypoint.validity_accuracy"]["mean"]
+    accuracy = "keypoint.validity_accuracy"
+    assert trained.metrics[accuracy]["mean"] > untrained.metrics[accuracy]["mean"]
     ee = trained.metrics["action.ee_position"]
     assert ee["unit"] == "mm" and ee["ci95"][0] <= ee["mean"] <= ee["ci95"][1]
     assert [(r["episode"], r["anchors"]) for r in trained.per_episode] == [(0, 10), (1, 10)]

@@ -15,9 +15,9 @@ import torch
 from skelpipe.dataset import OVERLAY_FEATURE, DatasetReader
 from skelpipe.dataset.schema import RGB_FEATURE
 from skelwam_model.training.cache import EncoderSpec, build_vae, resize_frame, state_dict_digest
-from skelwam_model.training.vae_train import (VAETrainConfig, iter_windows, load_trained_vae, psnr_db, seeded_vae,
-                                              split_streams, train_vae)
-from skelwam_model.vae import frames_to_tensor, tensor_to_frames
+from skelwam_model.training.vae_train import (VAETrainConfig, iter_windows, load_trained_vae, psnr_db, split_streams,
+                                              train_vae)
+from skelwam_model.vae import TinyVideoVAE, frames_to_tensor, tensor_to_frames
 
 
 @pytest.fixture(scope="module")
@@ -55,7 +55,7 @@ def test_trained_vae_reconstructs_heldout_overlay_frames_better_than_the_seeded_
     frames = [resize_frame(f, (64, 64)) for f in reader.iter_video(0, OVERLAY_FEATURE, 0, 25)][::6]
     x = frames_to_tensor(np.stack(frames))
     psnr = {}
-    for name, vae in (("trained", load_trained_vae(trained_vae.out, 4)), ("seeded", seeded_vae(4))):
+    for name, vae in (("trained", load_trained_vae(trained_vae.out, 4)), ("seeded", TinyVideoVAE.seeded(4))):
         with torch.no_grad():
             recon = tensor_to_frames(vae.decode(vae.encode(x))).astype(np.float64)
         psnr[name] = 10 * np.log10(255.0 ** 2 / np.mean((recon - np.stack(frames)) ** 2))
