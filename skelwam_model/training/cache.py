@@ -25,7 +25,7 @@ import uuid
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
+from typing import Iterator, Sequence
 
 import cv2
 import numpy as np
@@ -50,9 +50,10 @@ _DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16, "float16": torc
 
 @dataclass(frozen=True)
 class EncoderSpec:
-    """The frozen encoders. vae: "tiny" (the built-in conv VAE, weights seeded by ``vae_seed``) or a
-    local Wan2.2 VAE folder; text_embeddings: a precomputed umT5 safetensors file, or None for the
-    deterministic hash encoder; latent_dtype: storage dtype of cached latents."""
+    """The frozen encoders. vae: "tiny" (the built-in conv VAE, weights seeded by ``vae_seed``), a
+    ``skelpipe train-vae`` folder (the trained tiny VAE) or a local Wan2.2 VAE folder;
+    text_embeddings: a precomputed umT5 safetensors file, or None for the deterministic hash
+    encoder; latent_dtype: storage dtype of cached latents."""
 
     vae: str = "tiny"
     vae_seed: int = 0
@@ -87,12 +88,13 @@ def state_dict_digest(module: torch.nn.Module) -> str:
 def build_vae(spec: EncoderSpec, latent_channels: int) -> tuple[torch.nn.Module, str]:
     """The frozen VAE (eval, no grad) and its identity string."""
     if spec.vae == "tiny":
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(spec.vae_seed)
-            vae = TinyVideoVAE(latent_channels)
-        vae = vae.eval().requires_grad_(False)
+        vae = TinyVideoVAE.seeded(latent_channels, spec.vae_seed).requires_grad_(False)
         return vae, "tiny:" + state_dict_digest(vae)
     folder = Path(spec.vae)
+    from .vae_train import is_vae_dir, load_trained_vae
+    if is_vae_dir(folder):                     # a `skelpipe train-vae` folder: the trained tiny VAE
+        vae = load_trained_vae(folder, latent_channels)
+        return vae, "tiny:" + state_dict_digest(vae)
     vae = WanVAE.from_local(folder)
     if vae.latent_channels != latent_channels:
         raise BadConfig(folder, f"vae: {vae.latent_channels} latent channels, the preset needs {latent_channels}")
@@ -283,15 +285,19 @@ class DatasetCache:
     def text_path(self, prompt: str) -> Path:
         return self.root / "text" / f"{text_key(self.text_id, prompt)}.safetensors"
 
-    def missing(self) -> tuple[list[int], list[str]]:
-        """Episodes without cached latents and prompts without cached embeddings."""
-        eps = [e for e in range(self.reader.num_episodes) if not self.latent_path(e).is_file()]
-        prompts = sorted({episode_task(self.reader, e) for e in range(self.reader.num_episodes)})
+    def missing(self, episodes: Sequence[int] | None = None) -> tuple[list[int], list[str]]:
+        """Episodes (of ``episodes``, default all) without cached latents and their prompts without
+        cached embeddings."""
+        episodes = range(self.reader.num_episodes) if episodes is None else episodes
+        eps = [e for e in episodes if not self.latent_path(e).is_file()]
+        prompts = sorted({episode_task(self.reader, e) for e in episodes})
         return eps, [p for p in prompts if not self.text_path(p).is_file()]
 
-    def encode(self, vae, text_encoder, batch: int = 8, progress=None) -> EncodeReport:
-        """Fill what is missing: stream each uncached episode's video once through the VAE."""
-        eps, prompts = self.missing()
+    def encode(self, vae, text_encoder, batch: int = 8, progress=None,
+               episodes: Sequence[int] | None = None) -> EncodeReport:
+        """Fill what is missing (of ``episodes``, default all): stream each uncached episode's video
+        once through the VAE."""
+        eps, prompts = self.missing(episodes)
         dtype = _DTYPES[self.latent_dtype]
         for ep in eps:
             length, frames = self.control_frames(ep)
