@@ -60,12 +60,18 @@ def save_optimizer(path: Path, osd: dict) -> None:
 
 
 def load_optimizer(path: Path) -> dict:
+    """The AdamW state written by :func:`save_optimizer`; BadInput when missing or corrupt."""
     state: dict[str, dict[str, torch.Tensor]] = {}
-    with safe_open(str(path), framework="pt") as f:
-        groups = json.loads(f.metadata()["param_groups"])
-        for key in f.keys():
-            fqn, name = key.split("::")
-            state.setdefault(fqn, {})[name] = f.get_tensor(key)
+    try:
+        with safe_open(str(path), framework="pt") as f:
+            groups = json.loads(f.metadata()["param_groups"])
+            for key in f.keys():
+                fqn, name = key.split("::")
+                state.setdefault(fqn, {})[name] = f.get_tensor(key)
+    except FileNotFoundError:
+        raise BadInput(path, "optimizer state not found (deleted?)") from None
+    except (OSError, SafetensorError, KeyError, TypeError, ValueError) as exc:
+        raise BadInput(path, f"unreadable or truncated optimizer state ({exc.__class__.__name__})") from None
     for g in groups:
         if "betas" in g:
             g["betas"] = tuple(g["betas"])
@@ -110,6 +116,18 @@ def read_run_info(run: Path) -> dict:
     if not isinstance(info, dict) or not isinstance(info.get("model"), dict):
         raise BadInput(info_path, "not a skelwam run description (no 'model' section)")
     return info
+
+
+def read_checkpoint_state(ckpt: Path) -> dict:
+    """A checkpoint's ``state.json`` (step, stage, RNG); BadInput when unreadable or without a step."""
+    path = Path(ckpt) / "state.json"
+    try:
+        state = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise BadInput(path, f"unreadable checkpoint state ({exc.__class__.__name__})") from None
+    if not isinstance(state, dict) or not isinstance(state.get("step"), int):
+        raise BadInput(path, "not a checkpoint state (no integer 'step')")
+    return state
 
 
 def load_weights(path: Path) -> dict[str, torch.Tensor]:

@@ -45,7 +45,7 @@ from typing import Any
 
 import numpy as np
 import torch
-from safetensors.torch import load_file, save_file
+from safetensors.torch import save_file
 from torch import nn
 
 from skelpipe.dataset.reader import DatasetReader
@@ -60,7 +60,8 @@ from .cache import (DatasetCache, EncodeReport, EncoderSpec, build_text_encoder,
 from ..config import Condition, SkelWAMConfig
 from .data import (ActionNorm, BatchSource, ClipSampler, DatasetSource, Domain, batches, clip_refs,
                    invalid_keypoints, load_episodes)
-from .checkpoints import latest_checkpoint, load_optimizer, model_config_from_json, write_checkpoint
+from .checkpoints import (latest_checkpoint, load_optimizer, load_weights, model_config_from_json,
+                          read_checkpoint_state, write_checkpoint)
 from .init import InitSource, apply_init, check_init
 from .timebase import needs_resampling, resampling_note
 from .distributed import Dist, all_mean, barrier, init_distributed
@@ -514,9 +515,9 @@ def train(cfg: TrainConfig) -> TrainResult:
     if cfg.resume and ckpt is None and (run / "checkpoints").exists():
         raise BadInput(run, "resume: no complete checkpoint to resume from")
     if ckpt is not None:
-        ckpt_state = json.loads((ckpt / "state.json").read_text())
+        ckpt_state = read_checkpoint_state(ckpt)
         start = int(ckpt_state["step"])
-        model.load_state_dict(load_file(str(ckpt / "model.safetensors")))  # before any wrapping
+        model.load_state_dict(load_weights(ckpt / "model.safetensors"))  # before any wrapping
     if d.main:
         truncate_metrics(run, start)
 

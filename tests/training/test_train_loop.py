@@ -78,6 +78,21 @@ def test_resume_at_step_25_reproduces_the_uninterrupted_run(joint_run, datasets,
     assert strip(read_metrics(out)) == strip(read_metrics(joint_run.run))
 
 
+def test_resume_from_a_damaged_checkpoint_is_bad_input(datasets, tmp_path):
+    out = tmp_path / "damaged"
+    train(joint_config(datasets["robot"], out, stop_after=25))
+    ckpt = out / "checkpoints" / "step_0000025"
+    for name, needle in (("optimizer.safetensors", "optimizer state"), ("model.safetensors", "checkpoint weights"),
+                         ("state.json", "checkpoint state")):
+        path = ckpt / name
+        raw = path.read_bytes()
+        path.write_bytes(raw[: len(raw) // 2])
+        with pytest.raises(BadInput, match=needle) as err:
+            train(joint_config(datasets["robot"], out, resume=True))
+        assert err.value.path == str(path)
+        path.write_bytes(raw)
+
+
 def test_cotrain_draws_robot_and_human_at_two_to_one(cotrain_run):
     mot = _train_rows(cotrain_run.run, "mot")
     action = _train_rows(cotrain_run.run, "action")
