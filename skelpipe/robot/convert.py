@@ -29,7 +29,8 @@ from .rig import RigModel
 
 PROBE_MESSAGES = 20
 NS = S.NS
-#: Per-frame feature: the camera stamp the frame was synchronised to (seconds, recording clock).
+#: Per-frame feature: the camera stamp the frame was synchronised to (int64 nanoseconds, recording clock;
+#: float seconds would lose it: epoch seconds in float32 have a resolution of about 2 minutes).
 SOURCE_TIME_FEATURE = "source_timestamp"
 
 
@@ -201,7 +202,7 @@ class RecordingConverter:
 
     ``emit(frame)`` receives dicts with ``observation.images.rgb`` (H, W, 3) uint8,
     ``observation.keypoints`` (168,) float32, ``observation.state`` (n,) float32,
-    ``action`` (D,) float32, ``source_timestamp`` (1,) float64 seconds (the camera stamp).
+    ``action`` (D,) float32, ``source_timestamp`` (1,) int64 nanoseconds (the camera stamp).
     """
 
     def __init__(self, emb: Embodiment, chunk_frames: int = 64):
@@ -465,7 +466,7 @@ class _Run:
                    "observation.keypoints": to_flat(frame.keypoints[None])[0],
                    "observation.state": frame.state.astype(np.float32),
                    "action": action.astype(np.float32),
-                   SOURCE_TIME_FEATURE: np.array([frame.stamp_ns / NS], dtype=np.float64)})
+                   SOURCE_TIME_FEATURE: np.array([frame.stamp_ns], dtype=np.int64)})
         self.timings["write"] += time.perf_counter() - t0
         self.frames += 1
 

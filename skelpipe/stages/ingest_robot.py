@@ -95,7 +95,7 @@ def dataset_spec(emb: Embodiment, fps: int, width: int, height: int, video: Vide
         extra_features=(Feature.vector("observation.state", emb.state_names(), unit="rad"),
                         Feature.vector("action", action_names(emb, rig.hand_joint_names),
                                        unit="m, 1 (6-D rotation), rad" if emb.actions.layout == "ee_pose" else "rad"),
-                        Feature.vector(SOURCE_TIME_FEATURE, ["t"], dtype="float64", unit="s")),
+                        Feature.vector(SOURCE_TIME_FEATURE, ["t"], dtype="int64", unit="ns")),
         video=video)
 
 

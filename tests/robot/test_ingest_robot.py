@@ -42,11 +42,11 @@ def two_bags(tmp_path_factory):
 def _check_episode(reader, ep, truth):
     emb = load_embodiment(EMB)
     kp = reader.keypoints(ep)  # (T, 2, 21, 4)
-    stamps = np.round(reader.column(ep, "source_timestamp").reshape(-1) * 1e9).astype(np.int64)
+    stamps = reader.column(ep, "source_timestamp").reshape(-1)
     # every written camera frame but the last (its action needs a later frame) is kept
     written = truth.camera_stamps_ns
     assert len(kp) == len(written) - 1
-    assert np.all(np.abs(stamps - written[:-1]) < 1000)  # float64 seconds round-trip, < 1 us
+    assert stamps.dtype == np.int64 and np.array_equal(stamps, written[:-1])  # int64 ns: exact
     intr = reader.intrinsics(ep)
     assert intr == truth.intrinsics  # no resize configured
     meta = reader.episode_meta(ep)
@@ -138,8 +138,7 @@ def test_gap_nan_zero_clock_and_resize_crop(tmp_path):
     # keypoints of a kept frame, against the independent projection into the cropped frame
     emb = load_embodiment(EMB)
     kp = reader.keypoints(0)
-    t_s = reader.column(0, "source_timestamp").reshape(-1)
-    log = np.round(t_s[3] * 1e9).astype(np.int64)  # log-time clock: joint samples' log == stamp here
+    log = reader.column(0, "source_timestamp").reshape(-1)[3]  # log-time clock: joint samples' log == stamp here
     q = joints_at(truth, int(log))
     ref = reference_keypoints_base(emb, q).reshape(-1, 3)
     px, depth = cv_project(ref, truth.T_base_camera, expected.K, expected.dist_array[:5])
@@ -158,7 +157,7 @@ def test_command_actions_use_latest_command_not_future(tmp_path):
     reader = DatasetReader(out)
     emb = load_embodiment(EMB)
     a = reader.column(0, "action")
-    stamps = np.round(reader.column(0, "source_timestamp").reshape(-1) * 1e9).astype(np.int64)
+    stamps = reader.column(0, "source_timestamp").reshape(-1)
     # the command written at joint stamp s is the trajectory at s + lead; take the latest s <= t
     st, _ = truth.joint_samples["/arm/joint_states"]
     i = 5
