@@ -33,6 +33,15 @@ def flat_names() -> list[str]:
             for h in range(NUM_HANDS) for k in range(NUM_KEYPOINTS) for c in CHANNELS]
 
 
+def validity_gate() -> np.ndarray:
+    """(168,) int64: for each element of the flat vector, the index of the ``valid`` element that
+    says whether it holds a measurement (``u``, ``v``, ``d``), or -1 for the ``valid`` elements
+    themselves (always measured). Used for valid-only statistics."""
+    idx = np.arange(FLAT_SIZE)
+    channel = idx % len(CHANNELS)
+    return np.where(channel == 3, -1, idx - channel + 3).astype(np.int64)
+
+
 def empty(num_frames: int) -> np.ndarray:
     """All-invalid keypoints, (T, 2, 21, 4) float32 zeros."""
     return np.zeros((num_frames, NUM_HANDS, NUM_KEYPOINTS, 4), dtype=np.float32)

@@ -22,12 +22,12 @@ import pyarrow.parquet as pq
 from .. import __version__
 from ..errors import BadDataset
 from ..hashing import canonical_json
-from ..keypoints import KeypointStats
+from ..keypoints import KEYPOINTS_FEATURE, KeypointStats, validity_gate
 from ..video import concat_remux
 from .schema import (CHUNKS_SIZE, CODEBASE_VERSION, DATA_FILES_SIZE_IN_MB, DATA_PATH,
                      DEFAULT_FEATURES, RGB_FEATURE, VIDEO_FILES_SIZE_IN_MB, VIDEO_PATH,
                      data_path, episodes_path, info_features, video_path)
-from .stats import aggregate, array_stats
+from .stats import VectorStats, aggregate, array_stats
 from .work import Dataset, read_episode_frames, write_json
 
 LIVE_DIRS = ("meta", "data", "videos")
@@ -135,6 +135,7 @@ def _build(ds: Dataset, keys: list[str], out: Path, progress: Callable[[str], No
     writers: dict[tuple[int, int], pq.ParquetWriter] = {}
     starts = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
     default_stats: list[dict[str, dict]] = []
+    pooled_keypoints = VectorStats(len(validity_gate()), validity_gate())  # valid-only, over every frame
     for ep, (key, rec) in enumerate(zip(keys, records)):
         if progress:
             progress(f"data {ep + 1}/{n_eps}")
@@ -153,6 +154,7 @@ def _build(ds: Dataset, keys: list[str], out: Path, progress: Callable[[str], No
         for name, col in defaults.items():
             table = table.append_column(name, pa.array(col))
         default_stats.append({name: array_stats(col) for name, col in defaults.items()})
+        pooled_keypoints.add_many(np.asarray(table.column(KEYPOINTS_FEATURE).combine_chunks().flatten()).reshape(T, -1))
         chunk, file = data_files[ep]
         if (chunk, file) not in writers:
             for w in writers.values():
@@ -234,6 +236,8 @@ def _build(ds: Dataset, keys: list[str], out: Path, progress: Callable[[str], No
     pq.write_table(tasks_table, out / "meta" / "tasks.parquet")
 
     global_stats = {name: aggregate([s[name] for s in ep_stats]) for name in feature_names} if n_eps else {}
+    if n_eps:
+        global_stats[KEYPOINTS_FEATURE] = pooled_keypoints.result()
     write_json(out / "meta" / "stats.json", global_stats)
 
     video_sizes = {}

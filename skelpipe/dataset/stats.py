@@ -1,7 +1,10 @@
 """Streaming per-episode feature statistics and their aggregation (LeRobot v3 ``stats``).
 
 Vectors: exact min, max, mean, std, count per element; quantiles q01..q99 from a deterministic
-stride subsample of at most ``MAX_SAMPLES`` frames. Videos: per channel over all pixels of a
+stride subsample of at most ``MAX_SAMPLES`` frames. A *gated* vector (``observation.keypoints``)
+counts an element only in frames where its gate element (the keypoint's ``valid``) is 1; an
+element never measured gets mean 0, std 1, min = max = quantiles = 0 (the identity normaliser of
+the zeros stored there). Videos: per channel over all pixels of a
 strided grid of every frame, scaled to [0, 1]; quantiles exact from 256-bin histograms.
 Aggregation over episodes follows lerobot: min of mins, max of maxes, count-weighted mean,
 parallel-variance std, quantiles as count-weighted means (documented as approximate).
@@ -19,10 +22,16 @@ MAX_SAMPLES = 2048
 
 
 class VectorStats:
-    """Accumulates stats of a (D,) feature frame by frame in O(D * MAX_SAMPLES) memory."""
+    """Accumulates stats of a (D,) feature frame by frame in O(D * MAX_SAMPLES) memory.
 
-    def __init__(self, dim: int):
+    gate: optional (D,) int; element i is counted only where ``x[gate[i]] > 0.5`` (-1: always).
+    ``count`` stays the number of frames (LeRobot's shape (1,)).
+    """
+
+    def __init__(self, dim: int, gate: np.ndarray | None = None):
         self.n = 0
+        self.gate = None if gate is None else np.asarray(gate, dtype=np.int64)
+        self.n_el = np.zeros(dim, dtype=np.int64)
         self.sum = np.zeros(dim)
         self.sumsq = np.zeros(dim)
         self.min = np.full(dim, np.inf)
@@ -32,24 +41,51 @@ class VectorStats:
 
     def add(self, x: np.ndarray) -> None:
         x = np.asarray(x, dtype=np.float64)
+        if self.gate is not None:
+            measured = np.where(self.gate >= 0, x[np.maximum(self.gate, 0)] > 0.5, True)
+            self.n_el += measured
+            lo, hi = np.where(measured, x, np.inf), np.where(measured, x, -np.inf)
+            x = np.where(measured, x, np.nan)
+        else:
+            self.n_el += 1
+            lo = hi = x
         if self.n % self._stride == 0:
             self._samples.append(x.copy())
             if len(self._samples) > MAX_SAMPLES:
                 self._samples = self._samples[::2]
                 self._stride *= 2
         self.n += 1
+        x = np.nan_to_num(x, nan=0.0) if self.gate is not None else x
         self.sum += x
         self.sumsq += x * x
-        np.minimum(self.min, x, out=self.min)
-        np.maximum(self.max, x, out=self.max)
+        np.minimum(self.min, lo, out=self.min)
+        np.maximum(self.max, hi, out=self.max)
+
+    def add_many(self, xs: np.ndarray) -> None:
+        """Add (T, D) frames in order."""
+        for x in np.asarray(xs):
+            self.add(x)
 
     def result(self) -> dict[str, list[float]]:
         if self.n == 0:
             return {}
-        mean = self.sum / self.n
-        std = np.sqrt(np.maximum(self.sumsq / self.n - mean * mean, 0.0))
-        q = np.quantile(np.stack(self._samples), QUANTILES, axis=0)
-        out = {"min": self.min, "max": self.max, "mean": mean, "std": std}
+        if self.gate is None:
+            mean = self.sum / self.n
+            std = np.sqrt(np.maximum(self.sumsq / self.n - mean * mean, 0.0))
+            q = np.quantile(np.stack(self._samples), QUANTILES, axis=0)
+            out = {"min": self.min, "max": self.max, "mean": mean, "std": std}
+        else:
+            seen = self.n_el > 0
+            n = np.maximum(self.n_el, 1)
+            mean = np.where(seen, self.sum / n, 0.0)
+            std = np.where(seen, np.sqrt(np.maximum(self.sumsq / n - mean * mean, 0.0)), 1.0)
+            samples = np.stack(self._samples)
+            samples[:, ~seen] = 0.0
+            sampled = ~np.isnan(samples).all(axis=0)  # a rare measurement may miss the subsample
+            samples[:, ~sampled] = np.where(seen, self.sum / n, 0.0)[~sampled]
+            q = np.nanquantile(samples, QUANTILES, axis=0)
+            out = {"min": np.where(seen, self.min, 0.0), "max": np.where(seen, self.max, 0.0),
+                   "mean": mean, "std": std}
         out.update({name: q[i] for i, name in enumerate(QUANTILE_NAMES)})
         res = {k: [float(v) for v in np.asarray(val).reshape(-1)] for k, val in out.items()}
         res["count"] = [int(self.n)]

@@ -32,7 +32,7 @@ import pyarrow.parquet as pq
 
 from .. import __version__
 from ..errors import BadDataset, BadInput, SkelpipeError
-from ..keypoints import KEYPOINTS_FEATURE, from_flat, valid_points, KeypointStats
+from ..keypoints import KEYPOINTS_FEATURE, KeypointStats, from_flat, valid_points, validity_gate
 from ..video import VideoWriter
 from .schema import RGB_FEATURE, SCHEMA_VERSION, WORK_DIR, DatasetSpec, Feature
 from .stats import ImageStats, VectorStats
@@ -276,7 +276,8 @@ class EpisodeWriter:
         self._schema = vector_schema(self._features)
         self._pq = pq.ParquetWriter(self.tmp / "frames.parquet", self._schema)
         self._buffer: dict[str, list[np.ndarray]] = {f.key: [] for f in self._features}
-        self._vstats = {f.key: VectorStats(f.shape[0]) for f in self._features}
+        self._vstats = {f.key: VectorStats(f.shape[0], validity_gate() if f.key == KEYPOINTS_FEATURE else None)
+                        for f in self._features}
         self._istats = ImageStats()
         self._kp_points: list[np.ndarray] = []
         self._kp_stats: list[KeypointStats] = []
