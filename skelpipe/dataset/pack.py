@@ -27,6 +27,7 @@ from ..video import concat_remux
 from .schema import (CHUNKS_SIZE, CODEBASE_VERSION, DATA_FILES_SIZE_IN_MB, DATA_PATH,
                      DEFAULT_FEATURES, RGB_FEATURE, VIDEO_FILES_SIZE_IN_MB, VIDEO_PATH,
                      data_path, episodes_path, info_features, video_path)
+from .card import CARD_NAME, dataset_card
 from .stats import VectorStats, aggregate, array_stats
 from .work import Dataset, read_episode_frames, write_json
 
@@ -105,6 +106,9 @@ def pack(ds: Dataset, progress: Callable[[str], None] | None = None) -> bool:
 
 
 def _ensure_live_links(ds: Dataset) -> None:
+    card = ds.root / CARD_NAME  # the dataset card; a card of the user's own is left alone
+    if not card.exists() and not card.is_symlink():
+        os.symlink(os.path.join(".skelpipe", "current", CARD_NAME), card)
     for name in LIVE_DIRS:
         link = ds.root / name
         target = os.path.join(".skelpipe", "current", name)
@@ -263,6 +267,7 @@ def _build(ds: Dataset, keys: list[str], out: Path, progress: Callable[[str], No
         "features": info_features(spec, video_sizes),
     }
     write_json(out / "meta" / "info.json", info)
+    (out / CARD_NAME).write_text(dataset_card(info, spec.kind))
     write_json(out / "meta" / "skelpipe.json", {
         "skelpipe_version": __version__,
         "kind": spec.kind,

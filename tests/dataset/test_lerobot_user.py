@@ -74,3 +74,20 @@ def test_gated_vector_stats_never_seen_hand_is_identity():
     assert np.allclose(r["mean"][1, :, :3], kp[::2, 1, :, :3].mean(0))
     assert np.allclose(r["q10"][1, :, :3], np.quantile(kp[::2, 1, :, :3], 0.1, axis=0))
     assert np.allclose(r["mean"][1, :, 3], 0.5)
+
+
+def test_hf_datasets_loads_the_frames_through_the_card(stage_datasets, tmp_path, monkeypatch):
+    """``datasets.load_dataset(DATASET)`` finds the frame parquet files (not the meta ones) via
+    README.md's ``configs:`` block, through the live-pack links, and keeps int64 stamps exact."""
+    datasets = __import__("pytest").importorskip("datasets")
+    monkeypatch.setenv("HF_DATASETS_CACHE", str(tmp_path / "hf-cache"))
+    root = stage_datasets["robot"]
+    card = (root / "README.md").read_text()
+    assert card.startswith("---\n") and "data_files: data/*/*.parquet" in card
+    info = json.loads((root / "meta" / "info.json").read_text())
+    ds = datasets.load_dataset(str(root), split="train")
+    assert len(ds) == info["total_frames"]
+    assert set(ds.column_names) == {k for k, f in info["features"].items() if f["dtype"] != "video"}
+    stamps = np.array(ds["source_timestamp"])
+    assert stamps.dtype == np.int64 and len(np.unique(stamps)) == len(stamps)
+    assert np.array_equal(stamps, _data_table(root).column("source_timestamp").to_numpy())
