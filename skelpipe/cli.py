@@ -18,6 +18,7 @@ app = typer.Typer(
     help="skelpipe: robot bags and human videos -> LeRobot v3 datasets of 2.5-D hand keypoints "
          "and skeleton overlays, and the Skel-WAM model that trains on them.",
     no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False,
+    rich_markup_mode=None,  # help texts are plain: "[m]" is a unit, not Rich markup
 )
 
 Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bars (status lines are also suppressed).")]
