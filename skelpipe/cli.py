@@ -83,11 +83,13 @@ def stats_cmd(datasets: Annotated[list[Path], typer.Argument(help="One or more d
 @user_errors
 def view_cmd(dataset: Annotated[Path, typer.Argument(help="Dataset folder.")],
              episode: Annotated[Optional[int], typer.Option("--episode", "-e", min=0, help="Episode index (default: all).")] = None,
-             out: Annotated[Optional[Path], typer.Option("-o", "--out", help="Write an .rrd file (or a folder of them) instead of spawning the viewer.")] = None) -> None:
+             out: Annotated[Optional[Path], typer.Option("-o", "--out", help="Write an .rrd file (or a folder of them) instead of spawning the viewer.")] = None,
+             web: Annotated[bool, typer.Option("--web", help="Serve Rerun's web viewer on a local port instead of spawning the native viewer (no display needed); Ctrl-C stops it.")] = False,
+             web_port: Annotated[int, typer.Option("--web-port", min=1, max=65535, help="Port of the web viewer (with --web).")] = 9090) -> None:
     """Open a dataset in Rerun: videos, 2-D skeletons on the camera image, 3-D keypoints, state and action."""
     from .viz import view
 
-    for path in view(dataset, episode, out):
+    for path in view(dataset, episode, out, web=web, web_port=web_port):
         typer.echo(str(path))
 
 

@@ -3,9 +3,16 @@
 Entity layout of one episode's recording::
 
     world                          RIGHT_HAND_Z_UP is not assumed: everything is camera-centred
-    world/camera                   camera frame (OpenCV RDF): 3-D keypoints (Points3D, metres)
-    world/camera/image             Pinhole (K, resolution); RGB AssetVideo + VideoFrameReference;
-                                   2-D skeletons (Points2D, pixels) with the AnnotationContext
+    world/camera                   camera frame (OpenCV RDF); the AnnotationContext (labels, bones)
+                                   that both the 2-D and the 3-D keypoints find
+    world/camera/keypoints         3-D keypoints (Points3D, metres, camera frame)
+    world/camera/image             Pinhole (K, resolution: no distortion); RGB AssetVideo +
+                                   VideoFrameReference
+    world/camera/image/skeleton    2-D skeletons (Points2D, pixels) as stored: on the recorded,
+                                   distorted image
+    world/camera/image/skeleton_undistorted
+                                   only with lens distortion: the same points undistorted, where
+                                   the Pinhole projects the 3-D keypoints
     overlay                        the overlay video, if the dataset has one
     series/<feature>/<name>        time series of observation.state and action (Scalars)
 
@@ -14,6 +21,10 @@ Timelines: ``frame_index`` (sequence) and ``time`` (duration, seconds = frame_in
 
 from __future__ import annotations
 
+import os
+import socket
+import sys
+import time
 from pathlib import Path
 from typing import Sequence
 
@@ -23,10 +34,14 @@ import rerun as rr
 from .camera import Intrinsics
 from .dataset.reader import DatasetReader
 from .dataset.schema import OVERLAY_FEATURE, RGB_FEATURE, WORK_DIR
+from .errors import BadConfig
+from .progress import echo, warn
 from .skeleton import BONES, HANDS, KEYPOINT_NAMES, NUM_KEYPOINTS, colour_table
 
 IMAGE_ENTITY = "world/camera/image"
 CAMERA_ENTITY = "world/camera"
+#: Field of view assumed where a dataset has no intrinsics (no meta/skelpipe.json), degrees.
+FALLBACK_FOV_DEG = 60.0
 
 
 def annotation_context() -> rr.AnnotationContext:
@@ -51,7 +66,9 @@ def log_keypoints(rec: rr.RecordingStream, keypoints: np.ndarray, intr: Intrinsi
                   image_entity: str = IMAGE_ENTITY, camera_entity: str | None = CAMERA_ENTITY,
                   first_frame: int = 0) -> None:
     """Log (T, 2, 21, 4) keypoints column-wise: 2-D skeletons in pixels under ``image_entity``
-    and 3-D camera-frame points (metres) under ``camera_entity``. Invalid points are skipped."""
+    (``skeleton``: as stored, distorted like the image) and 3-D camera-frame points (metres) under
+    ``camera_entity``; with lens distortion also ``skeleton_undistorted``, the pinhole projection
+    of the 3-D points (what Rerun draws them at). Invalid points are skipped."""
     kp = np.asarray(keypoints, dtype=np.float64)
     T = kp.shape[0]
     frames = np.arange(first_frame, first_frame + T)
@@ -70,6 +87,14 @@ def log_keypoints(rec: rr.RecordingStream, keypoints: np.ndarray, intr: Intrinsi
                         columns=rr.Points3D.columns(positions=pts, class_ids=hand_ids[valid],
                                                     keypoint_ids=kp_ids[valid]).partition(counts),
                         recording=rec)
+        if intr.dist and any(intr.dist):
+            with np.errstate(divide="ignore", invalid="ignore"):
+                pin = (intr.K @ pts.T).T
+                pin = pin[:, :2] / pin[:, 2:3] if len(pts) else np.zeros((0, 2))
+            rr.send_columns(f"{image_entity}/skeleton_undistorted", indexes=_time_columns(frames, fps),
+                            columns=rr.Points2D.columns(positions=pin, class_ids=hand_ids[valid],
+                                                        keypoint_ids=kp_ids[valid]).partition(counts),
+                            recording=rec)
 
 
 def log_series(rec: rr.RecordingStream, entity: str, values: np.ndarray, names: Sequence[str] | None,
@@ -110,9 +135,9 @@ def log_episode(rec: rr.RecordingStream, reader: DatasetReader, ep: int) -> None
     feats = reader.info["features"]
     if intr is None:
         h, w = feats[RGB_FEATURE]["shape"][:2]
-        intr = Intrinsics.from_fov(w, h, 60.0)
+        intr = Intrinsics.from_fov(w, h, FALLBACK_FOV_DEG)
     rec.log("world", rr.ViewCoordinates.RDF, static=True)
-    rec.log(IMAGE_ENTITY, annotation_context(), static=True)
+    rec.log(CAMERA_ENTITY, annotation_context(), static=True)  # above both 2-D and 3-D points
     rec.log(IMAGE_ENTITY, rr.Pinhole(image_from_camera=intr.K, resolution=[intr.width, intr.height],
                                      camera_xyz=rr.ViewCoordinates.RDF), static=True)
     if RGB_FEATURE in reader.video_keys:
@@ -127,15 +152,39 @@ def log_episode(rec: rr.RecordingStream, reader: DatasetReader, ep: int) -> None
             log_series(rec, f"series/{key}", reader.column(ep, key), feats[key].get("names"), fps)
 
 
-def view(root: str | Path, episode: int | None = None, out: str | Path | None = None) -> list[Path]:
-    """Log one episode (or all, one recording each) to ``out`` (.rrd) or spawn the viewer.
+def has_display() -> bool:
+    """Whether a native viewer window can open (on Linux: $DISPLAY or $WAYLAND_DISPLAY set)."""
+    if not sys.platform.startswith("linux"):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def view(root: str | Path, episode: int | None = None, out: str | Path | None = None,
+         web: bool = False, web_port: int = 9090, serve_seconds: float | None = None) -> list[Path]:
+    """Log one episode (or all, one recording each) to ``out`` (.rrd), to Rerun's web viewer
+    (``web``: served on http://localhost:``web_port``, until Ctrl-C or ``serve_seconds``) or to a
+    spawned native viewer (needs a display: BadConfig without one).
 
     With several episodes and ``out`` given, ``out`` is a folder or ``name.rrd`` becomes
     ``name_episode_000003.rrd``. Returns the files written.
     """
+    if out is None and not web and not has_display():
+        raise BadConfig(None, "no display to open the Rerun viewer on ($DISPLAY and $WAYLAND_DISPLAY are "
+                              "unset): write a recording with -o out.rrd, or serve the web viewer with --web")
     reader = DatasetReader(root)
     episodes = [episode] if episode is not None else list(range(reader.num_episodes))
+    if not (Path(root) / "meta" / "skelpipe.json").is_file():
+        warn(f"{root}: no meta/skelpipe.json (not written by skelpipe, or edited by another tool): no camera "
+             f"intrinsics, the 3-D keypoints assume a {FALLBACK_FOV_DEG:g} deg horizontal field of view")
     written: list[Path] = []
+    grpc_url = None
+    streams = []
     for ep in episodes:
         rec = rr.RecordingStream("skelpipe", recording_id=f"{Path(root).name}_episode_{ep:06d}")
         if out is not None:
@@ -150,9 +199,28 @@ def view(root: str | Path, episode: int | None = None, out: str | Path | None = 
             path.parent.mkdir(parents=True, exist_ok=True)
             rec.save(str(path))
             written.append(path)
+        elif web:
+            if grpc_url is None:
+                grpc_url = rec.serve_grpc(grpc_port=_free_port())
+            else:
+                rec.connect_grpc(grpc_url)
         else:
             rec.spawn()
         log_episode(rec, reader, ep)
         rec.flush()
-        rec.disconnect()
+        if web and out is None:
+            streams.append(rec)  # the first one owns the gRPC server: keep them all open
+        else:
+            rec.disconnect()
+    if streams:
+        rr.serve_web_viewer(web_port=web_port, open_browser=False, connect_to=grpc_url)
+        echo(f"Rerun web viewer: http://localhost:{web_port}/?url={grpc_url}  (Ctrl-C to stop)")
+        try:
+            deadline = None if serve_seconds is None else time.monotonic() + serve_seconds
+            while deadline is None or time.monotonic() < deadline:
+                time.sleep(0.2)
+        except KeyboardInterrupt:
+            pass
+        for rec in streams:
+            rec.disconnect()
     return written

@@ -40,3 +40,95 @@ def test_view_rrd_skeleton_points_read_back_equal(tmp_path):
         assert np.allclose(INTRINSICS.project(pts3d[t])[:, :2], expected, atol=1e-3)
     entities = {c.entity_path for c in RrdReader(out).stream().to_chunks()}
     assert {"/world/camera/image/rgb", "/series/observation.state", "/world/camera/image"} <= entities
+
+
+def _static_archetypes(path, entity):
+    names = set()
+    for chunk in RrdReader(path).stream().to_chunks():
+        if chunk.entity_path == entity and chunk.is_static:
+            names |= set(chunk.to_record_batch().schema.names)
+    return names
+
+
+def test_robot_rrd_context_above_3d_points_and_undistorted_2d_agrees(stage_datasets, tmp_path):
+    """The AnnotationContext sits above both point sets; the 3-D points projected by the (undistorted)
+    Pinhole land on skeleton_undistorted, and the raw skeleton matches the stored keypoints."""
+    root = stage_datasets["robot"]
+    out = tmp_path / "robot.rrd"
+    result = CliRunner().invoke(app, ["view", str(root), "-e", "0", "-o", str(out)])
+    assert result.exit_code == 0, result.output
+    assert any("AnnotationContext" in n for n in _static_archetypes(out, "/world/camera"))
+    reader = DatasetReader(root)
+    intr = reader.intrinsics(0)
+    assert any(intr.dist)  # the demo camera has lens distortion
+    kp = reader.keypoints(0)
+    raw = read_points(out, "/world/camera/image/skeleton", "Points2D:positions")
+    und = read_points(out, "/world/camera/image/skeleton_undistorted", "Points2D:positions")
+    pts3d = read_points(out, "/world/camera/keypoints", "Points3D:positions")
+    worst_raw_vs_pinhole = 0.0
+    for t in range(0, len(kp), 10):
+        valid = kp[t, ..., 3] > 0.5
+        assert np.allclose(raw[t], np.stack([kp[t, ..., 0] * intr.width, kp[t, ..., 1] * intr.height], -1)[valid],
+                           atol=1e-3)
+        pin = (intr.K @ pts3d[t].T).T
+        pin = pin[:, :2] / pin[:, 2:3]
+        assert np.allclose(und[t], pin, atol=1e-3)
+        assert np.allclose(intr.project(pts3d[t])[:, :2], raw[t], atol=1e-3)  # with distortion: the raw ones
+        worst_raw_vs_pinhole = max(worst_raw_vs_pinhole, np.abs(und[t] - raw[t]).max())
+    assert worst_raw_vs_pinhole > 0.1  # the two differ: they are not the same layer twice
+
+
+def test_view_without_display_says_what_to_do(tmp_path, monkeypatch):
+    root = tmp_path / "d"
+    write_synthetic(root, [SyntheticEpisode(4, 0)])
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    result = CliRunner().invoke(app, ["view", str(root)])
+    assert result.exit_code == 2
+    lines = [l for l in result.output.splitlines() if l.strip()]
+    assert len(lines) == 1 and "-o out.rrd" in lines[0] and "--web" in lines[0]
+
+
+def test_view_warns_without_skelpipe_metadata(tmp_path):
+    import shutil
+
+    root = tmp_path / "d"
+    write_synthetic(root, [SyntheticEpisode(4, 0)])
+    plain = tmp_path / "plain"
+    shutil.copytree(root, plain, symlinks=False, ignore=shutil.ignore_patterns(".skelpipe"))
+    (plain / "meta" / "skelpipe.json").unlink()
+    result = CliRunner().invoke(app, ["view", str(plain), "-o", str(tmp_path / "p.rrd")])
+    assert result.exit_code == 0, result.output
+    assert "skelpipe.json" in result.output and "60 deg" in result.output
+    assert (tmp_path / "p.rrd").stat().st_size > 0
+
+
+def test_view_web_serves_the_viewer(tmp_path):
+    """``skelpipe view --web`` serves Rerun's web viewer on a local port (a real subprocess)."""
+    import os
+    import signal
+    import socket
+    import subprocess
+    import sys
+    import urllib.request
+
+    root = tmp_path / "d"
+    write_synthetic(root, [SyntheticEpisode(4, 0)])
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    proc = subprocess.Popen([sys.executable, "-m", "skelpipe.cli", "view", str(root), "--web", "--web-port", str(port)],
+                            stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        line = ""
+        for line in proc.stderr:
+            if "web viewer" in line:
+                break
+        assert f"http://localhost:{port}/?url=rerun+http://" in line, line
+        page = urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=30).read().decode()
+        assert "<html" in page.lower()
+    finally:
+        proc.send_signal(signal.SIGINT)
+        rc = proc.wait(timeout=60)
+    assert rc == 0

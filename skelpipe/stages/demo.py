@@ -65,5 +65,6 @@ def run(cfg: DemoConfig) -> dict[str, Path]:
     train_demo(robot, human, made["run"], steps=cfg.train_steps, quiet=cfg.quiet)
     for name, root in made.items():
         echo(f"[green]{name}[/green]: {root}", cfg.quiet)
-    echo(f"open with: skelpipe view {robot}   (or: rerun {out}/robot.rrd)", cfg.quiet)
+    echo(f"open with: skelpipe view {robot}   (without a display: skelpipe view {robot} --web, "
+         f"or copy {out}/robot.rrd to a machine with rerun)", cfg.quiet)
     return made
