@@ -488,7 +488,8 @@ class _Run:
                            "source": "tf" if cam.extrinsics_tf else "config",
                            "tf_frames": list(cam.extrinsics_tf) if cam.extrinsics_tf else None},
             "keypoint_quality": self.quality,
-            "state_names": list(self.c.state_names),
+            "state_names": emb.state_names(),  # as in info.json: <side>.<URDF joint>
+            "state_recorded_names": list(self.c.state_names),  # the same joints as the recording names them
             "action": {"layout": emb.actions.layout, "source": emb.actions.source,
                        "horizon": emb.actions.horizon, "ee_frame": emb.actions.ee_frame,
                        "rotation": "6d: first two columns of R (r11 r21 r31 r12 r22 r32)",

@@ -91,3 +91,13 @@ def test_hf_datasets_loads_the_frames_through_the_card(stage_datasets, tmp_path,
     stamps = np.array(ds["source_timestamp"])
     assert stamps.dtype == np.int64 and len(np.unique(stamps)) == len(stamps)
     assert np.array_equal(stamps, _data_table(root).column("source_timestamp").to_numpy())
+
+
+def test_state_joint_names_are_one_name(stage_datasets):
+    root = stage_datasets["robot"]
+    info = json.loads((root / "meta" / "info.json").read_text())
+    meta = json.loads((root / "meta" / "skelpipe.json").read_text())["episodes"][0]["meta"]
+    names = info["features"]["observation.state"]["names"]
+    assert meta["state_names"] == names and "left.fr3_joint1" in names
+    assert len(meta["state_recorded_names"]) == len(names) and "left_fr3_joint1" in meta["state_recorded_names"]
+    assert names.index("left.fr3_joint1") == meta["state_recorded_names"].index("left_fr3_joint1")
