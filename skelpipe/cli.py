@@ -93,6 +93,20 @@ def view_cmd(dataset: Annotated[Path, typer.Argument(help="Dataset folder.")],
         typer.echo(str(path))
 
 
+@app.command("config-schema")
+@user_errors
+def config_schema_cmd(kind: Annotated[str, typer.Argument(help="Which config: embodiment.")]) -> None:
+    """Print the JSON Schema of a config file format (point your editor's YAML plug-in at it)."""
+    import json
+
+    from .errors import BadConfig
+    from .robot.embodiment import embodiment_json_schema
+
+    if kind != "embodiment":
+        raise BadConfig(None, f"config-schema: unknown config {kind!r} (known: embodiment)")
+    typer.echo(json.dumps(embodiment_json_schema(), indent=2))
+
+
 @app.command("ingest-robot")
 @user_errors
 def ingest_robot_cmd(

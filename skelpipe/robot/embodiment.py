@@ -1,7 +1,10 @@
 """The embodiment config: which URDFs, joints, topics, camera and action layout a robot rig has.
 
-A YAML file (bundled ones live in ``skelpipe/embodiments/``), validated on load: every error is a
-:class:`BadConfig` naming the dotted key (``hands.left.keypoints.thumb_ip: unknown link``).
+A YAML file (bundled ones live in ``skelpipe/embodiments/``), validated on load by the pydantic
+models below (their JSON Schema: ``skelpipe config-schema embodiment``), then against the URDFs:
+every error is a one-line :class:`BadConfig` naming the dotted key
+(``hands.left.keypoints.thumb_ip: ... has no link ...``). The loaded config is the frozen
+dataclasses below (poses as (4, 4) arrays, paths resolved).
 The format is documented in ``docs/embodiment.md``. Relative URDF/calibration paths resolve
 against the config file's folder, then against each folder of ``$SKELPIPE_URDF_PATH``.
 """
@@ -12,10 +15,12 @@ import difflib
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Annotated, Any, Literal, Mapping, Optional, Union
 
 import numpy as np
 import yaml
+from pydantic import (BaseModel, BeforeValidator, ConfigDict, Field, StringConstraints, ValidationError,
+                      create_model, model_validator)
 
 from ..camera import make_transform, quat_to_matrix, rpy_to_matrix
 from ..errors import BadConfig
@@ -218,7 +223,18 @@ def load_embodiment(name_or_path: str | Path, overrides: Mapping[str, Any] | Non
         raise BadConfig(path, "the embodiment config must be a mapping")
     for key, value in (overrides or {}).items():
         _set_dotted(raw, key, value)
-    return _Parser(path).embodiment(raw)
+    try:
+        model = EmbodimentModel.model_validate(raw)
+    except ValidationError as exc:
+        raise BadConfig(path, _one_line(exc)) from None
+    return _Builder(path).embodiment(model, raw)
+
+
+def embodiment_json_schema() -> dict[str, Any]:
+    """The JSON Schema of the embodiment YAML (for editors: validation and completion)."""
+    schema = EmbodimentModel.model_json_schema()
+    schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
+    return schema
 
 
 def _set_dotted(obj: dict, key: str, value: Any) -> None:
@@ -228,8 +244,235 @@ def _set_dotted(obj: dict, key: str, value: Any) -> None:
     obj[parts[-1]] = value
 
 
-class _Parser:
-    """Strict section-by-section validation; every error names the dotted key."""
+# ---- the YAML schema (pydantic) ----------------------------------------------------------------
+
+def _one_or_many(v: Any) -> Any:
+    return [v] if isinstance(v, str) else v
+
+
+def _keypoint_shorthand(v: Any) -> Any:
+    if v is None or v == "missing":
+        return {"missing": True}
+    return {"link": v} if isinstance(v, str) else v
+
+
+Name = Annotated[str, StringConstraints(min_length=1)]
+Names = Annotated[list[Name], BeforeValidator(_one_or_many, json_schema_input_type=Union[Name, list[Name]])]
+Number = Annotated[float, Field(allow_inf_nan=False)]
+Vec3 = Annotated[list[Number], Field(min_length=3, max_length=3)]
+Vec4 = Annotated[list[Number], Field(min_length=4, max_length=4)]
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+
+class PoseModel(_Model):
+    """A rigid transform: {xyz: [m], rpy: [rad]}, {xyz, quat_xyzw} or {matrix: 4 rows of 4}."""
+
+    xyz: Optional[Vec3] = None
+    rpy: Optional[Vec3] = None
+    quat_xyzw: Optional[Vec4] = None
+    matrix: Optional[Annotated[list[Vec4], Field(min_length=4, max_length=4)]] = None
+
+    @model_validator(mode="after")
+    def _one_form(self) -> "PoseModel":
+        if self.matrix is not None:
+            if self.xyz is not None or self.rpy is not None or self.quat_xyzw is not None:
+                raise ValueError("give matrix alone, or xyz with rpy or quat_xyzw")
+            if not np.allclose(self.matrix[3], [0, 0, 0, 1]):
+                raise ValueError("matrix: last row must be 0 0 0 1")
+        if self.rpy is not None and self.quat_xyzw is not None:
+            raise ValueError("give rpy or quat_xyzw, not both")
+        return self
+
+    def matrix4(self) -> np.ndarray:
+        if self.matrix is not None:
+            return np.array(self.matrix, dtype=np.float64)
+        R = quat_to_matrix(self.quat_xyzw) if self.quat_xyzw is not None else rpy_to_matrix(self.rpy or (0, 0, 0))
+        return make_transform(R, self.xyz or (0, 0, 0))
+
+
+class ArmModel(_Model):
+    urdf: Name
+    flange_link: Name
+    joint_names: Names
+    base_pose: PoseModel = PoseModel()
+    root_link: Optional[str] = None
+    recorded_prefix: Optional[str] = None
+
+
+class ArmsModel(_Model):
+    left: Optional[ArmModel] = None
+    right: Optional[ArmModel] = None
+
+
+class KeypointModel(_Model):
+    """One keypoint: a link origin (+ offset, metres), a lerp between two links, or missing.
+    Shorthands: ``link_name`` and ``missing`` (or null)."""
+
+    link: Optional[Name] = None
+    offset: Optional[Vec3] = None
+    lerp: Optional[Annotated[list[Name], Field(min_length=2, max_length=2)]] = None
+    fraction: Optional[Annotated[Number, Field(ge=0.0, le=1.0)]] = None
+    missing: Optional[Literal[True]] = None
+
+    @model_validator(mode="after")
+    def _one_form(self) -> "KeypointModel":
+        if self.missing:
+            if self.link or self.lerp or self.offset or self.fraction is not None:
+                raise ValueError("a missing keypoint has no link, lerp, offset or fraction")
+        elif self.lerp is not None:
+            if self.link is not None or self.offset is not None:
+                raise ValueError("use either lerp (+ fraction) or link (+ offset), not both")
+        elif self.link is None:
+            raise ValueError("needs 'link' or 'lerp' (or the string 'missing')")
+        elif self.fraction is not None:
+            raise ValueError("fraction goes with lerp")
+        return self
+
+
+Keypoint = Annotated[KeypointModel, BeforeValidator(
+    _keypoint_shorthand, json_schema_input_type=Union[Name, None, KeypointModel])]
+KeypointsModel = create_model("KeypointsModel", __base__=_Model, **{n: (Keypoint, ...) for n in KEYPOINT_NAMES})
+
+
+class CouplingModel(_Model):
+    source: Name
+    multiplier: Number = 1.0
+    offset: Number = 0.0
+
+
+class HandModel(_Model):
+    urdf: Name
+    root_link: Name
+    joint_names: Names
+    keypoints: KeypointsModel
+    mount: PoseModel = PoseModel()
+    coupled: dict[Name, CouplingModel] = {}
+    recorded_prefix: Optional[str] = None
+
+
+class HandsModel(_Model):
+    left: Optional[HandModel] = None
+    right: Optional[HandModel] = None
+
+
+class TfFramesModel(_Model):
+    parent: Name
+    child: Name
+
+
+class ExtrinsicsModel(PoseModel):
+    """T_base_camera: a pose, ``{file: path}`` or ``{tf: {parent, child}}``."""
+
+    tf: Optional[TfFramesModel] = None
+    file: Optional[Name] = None
+
+    @model_validator(mode="after")
+    def _one_source(self) -> "ExtrinsicsModel":
+        pose = any(v is not None for v in (self.xyz, self.rpy, self.quat_xyzw, self.matrix))
+        if (self.tf is not None) + (self.file is not None) + pose > 1:
+            raise ValueError("give one of tf, file or a pose")
+        return self
+
+
+class ResizeModel(_Model):
+    width: Annotated[int, Field(ge=2, multiple_of=2)]
+    height: Annotated[int, Field(ge=2, multiple_of=2)]
+    mode: Literal["stretch", "crop"] = "stretch"
+
+
+class CameraModel(_Model):
+    image_topic: Name
+    extrinsics: ExtrinsicsModel
+    info_topic: Optional[Name] = None
+    intrinsics_file: Optional[Name] = None
+    resize: Optional[ResizeModel] = None
+
+    @model_validator(mode="after")
+    def _one_intrinsics(self) -> "CameraModel":
+        if (self.info_topic is None) == (self.intrinsics_file is None):
+            raise ValueError("give exactly one of info_topic or intrinsics_file")
+        return self
+
+
+class ActionsModel(_Model):
+    layout: Literal["ee_pose", "joints"] = "ee_pose"
+    source: Literal["observed", "command"] = "observed"
+    horizon: Annotated[int, Field(ge=1)] = 1
+    ee_frame: Name = "hand_root"
+    command_topics: Optional[Names] = None
+    max_age_s: Annotated[Number, Field(ge=0.0)] = 0.05
+
+    @model_validator(mode="after")
+    def _commands(self) -> "ActionsModel":
+        if self.source == "command" and not self.command_topics:
+            raise ValueError("command_topics: required when source is 'command'")
+        return self
+
+
+class SyncModel(_Model):
+    max_gap_periods: Annotated[Number, Field(ge=1.0)] = 3.0
+    clock: Literal["auto", "header", "log"] = "auto"
+    clock_tolerance_s: Annotated[Number, Field(ge=0.0)] = 1.0
+
+
+class EmbodimentModel(_Model):
+    """A skelpipe embodiment config (docs/embodiment.md)."""
+
+    model_config = ConfigDict(extra="forbid", strict=True, title="skelpipe embodiment")
+
+    name: Name
+    arms: ArmsModel
+    camera: CameraModel
+    joint_state_topics: Names
+    robot_type: Optional[Name] = None
+    base_frame: Name = "base"
+    hands: HandsModel = HandsModel()
+    tf_topics: Names = ["/tf"]
+    tf_static_topics: Names = ["/tf_static"]
+    actions: ActionsModel = ActionsModel()
+    sync: SyncModel = SyncModel()
+    description: Optional[str] = None
+
+
+def _all_keys(model: type[BaseModel], out: set[str]) -> set[str]:
+    for name, f in model.model_fields.items():
+        out.add(name)
+        for t in getattr(f.annotation, "__args__", ()) + (f.annotation,):
+            if isinstance(t, type) and issubclass(t, BaseModel):
+                _all_keys(t, out)
+    return out
+
+
+_KNOWN_KEYS = sorted(_all_keys(EmbodimentModel, set()) | set(KEYPOINT_NAMES))
+
+
+def _one_line(exc: ValidationError, most: int = 3) -> str:
+    """pydantic errors -> ``key.path: problem; ...`` on one line (the first ``most`` of them)."""
+    parts = []
+    for err in exc.errors()[:most]:
+        loc = ""
+        for p in err["loc"]:
+            if isinstance(p, int):
+                loc += f"[{p}]"
+            elif not str(p).startswith("function-"):
+                loc += f".{p}" if loc else str(p)
+        if err["type"] == "extra_forbidden":
+            close = difflib.get_close_matches(str(err["loc"][-1]), _KNOWN_KEYS, n=1)
+            msg = "unknown key" + (f" (did you mean {close[0]!r}?)" if close else "")
+        elif err["type"] == "missing":
+            msg = "missing required key"
+        else:
+            msg = err["msg"].removeprefix("Value error, ")
+        parts.append(f"{loc or '(top level)'}: {msg}")
+    more = len(exc.errors()) - most
+    return "; ".join(parts) + (f" (and {more} more)" if more > 0 else "")
+
+
+class _Builder:
+    """Validated model -> the frozen dataclasses: resolves files, builds poses, checks URDFs."""
 
     def __init__(self, path: Path):
         self.path = path
@@ -237,63 +480,8 @@ class _Parser:
     def fail(self, key: str, problem: str) -> BadConfig:
         return BadConfig(self.path, f"{key}: {problem}")
 
-    def section(self, obj: Any, key: str, allowed: set[str], required: set[str] = frozenset()) -> dict:
-        if not isinstance(obj, Mapping):
-            raise self.fail(key, "must be a mapping")
-        for k in obj:
-            if k not in allowed:
-                close = difflib.get_close_matches(str(k), sorted(allowed), n=1)
-                hint = f" (did you mean {close[0]!r}?)" if close else f" (allowed: {', '.join(sorted(allowed))})"
-                raise self.fail(f"{key}.{k}" if key else str(k), f"unknown key{hint}")
-        for k in required:
-            if k not in obj:
-                raise self.fail(f"{key}.{k}" if key else k, "missing required key")
-        return dict(obj)
-
-    def string(self, obj: Any, key: str) -> str:
-        if not isinstance(obj, str) or not obj:
-            raise self.fail(key, "must be a non-empty string")
-        return obj
-
-    def strings(self, obj: Any, key: str) -> tuple[str, ...]:
-        if isinstance(obj, str):
-            obj = [obj]
-        if not isinstance(obj, list) or not all(isinstance(x, str) and x for x in obj):
-            raise self.fail(key, "must be a list of strings")
-        return tuple(obj)
-
-    def number(self, obj: Any, key: str, lo: float | None = None) -> float:
-        if isinstance(obj, bool) or not isinstance(obj, (int, float)) or not np.isfinite(obj):
-            raise self.fail(key, "must be a number")
-        if lo is not None and obj < lo:
-            raise self.fail(key, f"must be >= {lo}")
-        return float(obj)
-
-    def vector(self, obj: Any, key: str, n: int) -> tuple[float, ...]:
-        if not isinstance(obj, list) or len(obj) != n:
-            raise self.fail(key, f"must be a list of {n} numbers")
-        return tuple(self.number(x, f"{key}[{i}]") for i, x in enumerate(obj))
-
-    def pose(self, obj: Any, key: str) -> np.ndarray:
-        """{xyz: [3], rpy: [3]} or {xyz, quat_xyzw: [4]} or {matrix: 4x4} -> (4, 4)."""
-        sec = self.section(obj, key, {"xyz", "rpy", "quat_xyzw", "matrix"})
-        if "matrix" in sec:
-            m = sec["matrix"]
-            if not isinstance(m, list) or len(m) != 4:
-                raise self.fail(f"{key}.matrix", "must be 4 rows of 4 numbers")
-            T = np.array([self.vector(r, f"{key}.matrix[{i}]", 4) for i, r in enumerate(m)])
-            if not np.allclose(T[3], [0, 0, 0, 1]):
-                raise self.fail(f"{key}.matrix", "last row must be 0 0 0 1")
-            return T
-        xyz = self.vector(sec.get("xyz", [0, 0, 0]), f"{key}.xyz", 3)
-        if "quat_xyzw" in sec:
-            R = quat_to_matrix(self.vector(sec["quat_xyzw"], f"{key}.quat_xyzw", 4))
-        else:
-            R = rpy_to_matrix(self.vector(sec.get("rpy", [0, 0, 0]), f"{key}.rpy", 3))
-        return make_transform(R, xyz)
-
-    def file(self, obj: Any, key: str) -> Path:
-        rel = Path(os.path.expandvars(os.path.expanduser(self.string(obj, key))))
+    def file(self, value: str, key: str) -> Path:
+        rel = Path(os.path.expandvars(os.path.expanduser(value)))
         candidates = [rel] if rel.is_absolute() else [self.path.parent / rel] + [
             Path(d) / rel for d in os.environ.get(URDF_PATH_ENV, "").split(os.pathsep) if d]
         for c in candidates:
@@ -302,164 +490,67 @@ class _Parser:
         where = ", ".join(str(c) for c in candidates)
         raise self.fail(key, f"file not found (looked in {where}; set ${URDF_PATH_ENV} or override the key)")
 
-    # ---- sections ----------------------------------------------------------------------------
-    def embodiment(self, raw: dict) -> Embodiment:
-        top = self.section(raw, "", {"name", "robot_type", "base_frame", "arms", "hands", "camera",
-                                     "joint_state_topics", "tf_topics", "tf_static_topics", "actions",
-                                     "sync", "description"},
-                           {"name", "arms", "camera", "joint_state_topics"})
-        arms_raw = self.section(top["arms"], "arms", set(SIDES))
-        if not arms_raw:
+    def embodiment(self, m: EmbodimentModel, raw: dict) -> Embodiment:
+        arms = {s: self.arm(a, f"arms.{s}") for s in SIDES if (a := getattr(m.arms, s)) is not None}
+        if not arms:
             raise self.fail("arms", "at least one of left/right is required")
-        arms = {s: self.arm(v, f"arms.{s}") for s, v in arms_raw.items()}
-        hands_raw = self.section(top.get("hands", {}), "hands", set(SIDES))
         hands = {}
-        for s, v in hands_raw.items():
-            if s not in arms:
-                raise self.fail(f"hands.{s}", f"a hand needs an arm on the same side (arms.{s})")
-            hands[s] = self.hand(v, f"hands.{s}")
+        for s in SIDES:
+            h = getattr(m.hands, s)
+            if h is not None:
+                if s not in arms:
+                    raise self.fail(f"hands.{s}", f"a hand needs an arm on the same side (arms.{s})")
+                hands[s] = self.hand(h, f"hands.{s}")
+        a = m.actions
         emb = Embodiment(
-            name=self.string(top["name"], "name"),
-            robot_type=self.string(top.get("robot_type", top["name"]), "robot_type"),
-            path=self.path,
-            base_frame=self.string(top.get("base_frame", "base"), "base_frame"),
-            arms=arms, hands=hands,
-            camera=self.camera(top["camera"], "camera"),
-            joint_state_topics=self.strings(top["joint_state_topics"], "joint_state_topics"),
-            tf_topics=self.strings(top.get("tf_topics", ["/tf"]), "tf_topics"),
-            tf_static_topics=self.strings(top.get("tf_static_topics", ["/tf_static"]), "tf_static_topics"),
-            actions=self.actions(top.get("actions", {}), "actions"),
-            sync=self.sync(top.get("sync", {}), "sync"),
+            name=m.name, robot_type=m.robot_type or m.name, path=self.path, base_frame=m.base_frame,
+            arms=arms, hands=hands, camera=self.camera(m.camera, "camera"),
+            joint_state_topics=tuple(m.joint_state_topics), tf_topics=tuple(m.tf_topics),
+            tf_static_topics=tuple(m.tf_static_topics),
+            actions=ActionConfig(a.layout, a.source, a.horizon, a.ee_frame, tuple(a.command_topics or ()),
+                                 a.max_age_s),
+            sync=SyncConfig(m.sync.max_gap_periods, m.sync.clock, m.sync.clock_tolerance_s),
             raw=raw,
         )
-        if emb.actions.source == "command" and not emb.actions.command_topics:
-            raise self.fail("actions.command_topics", "required when actions.source is 'command'")
         from .kinematics import validate_embodiment_urdfs  # URDF-dependent checks
 
         validate_embodiment_urdfs(emb, self.fail)
         return emb
 
-    def arm(self, obj: Any, key: str) -> ArmConfig:
-        sec = self.section(obj, key, {"urdf", "flange_link", "joint_names", "base_pose", "root_link",
-                                      "recorded_prefix"}, {"urdf", "flange_link", "joint_names"})
-        return ArmConfig(
-            urdf=self.file(sec["urdf"], f"{key}.urdf"),
-            flange_link=self.string(sec["flange_link"], f"{key}.flange_link"),
-            joint_names=self.strings(sec["joint_names"], f"{key}.joint_names"),
-            base_pose=self.pose(sec.get("base_pose", {}), f"{key}.base_pose"),
-            root_link=str(sec.get("root_link", "") or ""),
-            recorded_prefix=str(sec.get("recorded_prefix", "") or ""),
-        )
+    def arm(self, a: ArmModel, key: str) -> ArmConfig:
+        return ArmConfig(urdf=self.file(a.urdf, f"{key}.urdf"), flange_link=a.flange_link,
+                         joint_names=tuple(a.joint_names), base_pose=a.base_pose.matrix4(),
+                         root_link=a.root_link or "", recorded_prefix=a.recorded_prefix or "")
 
-    def hand(self, obj: Any, key: str) -> HandConfig:
-        sec = self.section(obj, key, {"urdf", "root_link", "mount", "joint_names", "coupled",
-                                      "keypoints", "recorded_prefix"},
-                           {"urdf", "root_link", "joint_names", "keypoints"})
-        couplings = []
-        coupled = self.section(sec.get("coupled", {}), f"{key}.coupled", set(sec.get("coupled", {}) or {}))
-        for joint, spec in coupled.items():
-            ck = f"{key}.coupled.{joint}"
-            c = self.section(spec, ck, {"source", "multiplier", "offset"}, {"source"})
-            couplings.append(Coupling(joint, self.string(c["source"], f"{ck}.source"),
-                                      self.number(c.get("multiplier", 1.0), f"{ck}.multiplier"),
-                                      self.number(c.get("offset", 0.0), f"{ck}.offset")))
-        kp = self.section(sec["keypoints"], f"{key}.keypoints", set(KEYPOINT_NAMES), set(KEYPOINT_NAMES))
-        sources = tuple(self.keypoint(kp[n], f"{key}.keypoints.{n}") for n in KEYPOINT_NAMES)
-        return HandConfig(
-            urdf=self.file(sec["urdf"], f"{key}.urdf"),
-            root_link=self.string(sec["root_link"], f"{key}.root_link"),
-            joint_names=self.strings(sec["joint_names"], f"{key}.joint_names"),
-            keypoints=sources,
-            mount=self.pose(sec.get("mount", {}), f"{key}.mount"),
-            couplings=tuple(couplings),
-            recorded_prefix=str(sec.get("recorded_prefix", "") or ""),
-        )
+    def hand(self, h: HandModel, key: str) -> HandConfig:
+        sources = []
+        for name in KEYPOINT_NAMES:
+            k: KeypointModel = getattr(h.keypoints, name)
+            if k.missing:
+                sources.append(KeypointSource("missing"))
+            elif k.lerp is not None:
+                sources.append(KeypointSource("lerp", link=k.lerp[0], link_b=k.lerp[1],
+                                              fraction=0.5 if k.fraction is None else k.fraction))
+            else:
+                sources.append(KeypointSource("link", link=k.link, offset=tuple(k.offset or (0.0, 0.0, 0.0))))
+        return HandConfig(urdf=self.file(h.urdf, f"{key}.urdf"), root_link=h.root_link,
+                          joint_names=tuple(h.joint_names), keypoints=tuple(sources), mount=h.mount.matrix4(),
+                          couplings=tuple(Coupling(j, c.source, c.multiplier, c.offset) for j, c in h.coupled.items()),
+                          recorded_prefix=h.recorded_prefix or "")
 
-    def keypoint(self, obj: Any, key: str) -> KeypointSource:
-        if obj is None or obj == "missing":
-            return KeypointSource("missing")
-        if isinstance(obj, str):
-            return KeypointSource("link", link=obj)
-        sec = self.section(obj, key, {"link", "offset", "lerp", "fraction"})
-        if "lerp" in sec:
-            pair = self.strings(sec["lerp"], f"{key}.lerp")
-            if len(pair) != 2:
-                raise self.fail(f"{key}.lerp", "must name two links [from, to]")
-            f = self.number(sec.get("fraction", 0.5), f"{key}.fraction")
-            if not 0.0 <= f <= 1.0:
-                raise self.fail(f"{key}.fraction", "must be within [0, 1]")
-            if "link" in sec or "offset" in sec:
-                raise self.fail(key, "use either lerp (+ fraction) or link (+ offset), not both")
-            return KeypointSource("lerp", link=pair[0], link_b=pair[1], fraction=f)
-        if "link" not in sec:
-            raise self.fail(key, "needs 'link' or 'lerp' (or the string 'missing')")
-        offset = self.vector(sec.get("offset", [0, 0, 0]), f"{key}.offset", 3)
-        return KeypointSource("link", link=self.string(sec["link"], f"{key}.link"), offset=offset)
-
-    def camera(self, obj: Any, key: str) -> CameraConfig:
-        sec = self.section(obj, key, {"image_topic", "info_topic", "intrinsics_file", "extrinsics", "resize"},
-                           {"image_topic", "extrinsics"})
-        sec = {k: v for k, v in sec.items() if v is not None}  # `null` (e.g. from --set) = absent
-        if ("info_topic" in sec) == ("intrinsics_file" in sec):
-            raise self.fail(f"{key}.info_topic", "give exactly one of info_topic or intrinsics_file")
-        ext = sec["extrinsics"]
+    def camera(self, c: CameraModel, key: str) -> CameraConfig:
+        e = c.extrinsics
         matrix, tf_pair = None, None
-        if isinstance(ext, Mapping) and "tf" in ext:
-            e = self.section(ext, f"{key}.extrinsics", {"tf"})
-            t = self.section(e["tf"], f"{key}.extrinsics.tf", {"parent", "child"}, {"parent", "child"})
-            tf_pair = (self.string(t["parent"], f"{key}.extrinsics.tf.parent"),
-                       self.string(t["child"], f"{key}.extrinsics.tf.child"))
-        elif isinstance(ext, Mapping) and "file" in ext:
-            e = self.section(ext, f"{key}.extrinsics", {"file"})
-            fpath = self.file(e["file"], f"{key}.extrinsics.file")
+        if e.tf is not None:
+            tf_pair = (e.tf.parent, e.tf.child)
+        elif e.file is not None:
             from ..camera import load_transform
 
-            matrix = load_transform(fpath)
+            matrix = load_transform(self.file(e.file, f"{key}.extrinsics.file"))
         else:
-            matrix = self.pose(ext, f"{key}.extrinsics")
-        resize = None
-        if sec.get("resize") is not None:
-            r = self.section(sec["resize"], f"{key}.resize", {"width", "height", "mode"}, {"width", "height"})
-            w = int(self.number(r["width"], f"{key}.resize.width", 2))
-            h = int(self.number(r["height"], f"{key}.resize.height", 2))
-            if w % 2 or h % 2:
-                raise self.fail(f"{key}.resize", "width and height must be even (yuv420p video)")
-            mode = r.get("mode", "stretch")
-            if mode not in ("stretch", "crop"):
-                raise self.fail(f"{key}.resize.mode", "must be 'stretch' or 'crop'")
-            resize = (w, h, mode)
+            matrix = e.matrix4()
         return CameraConfig(
-            image_topic=self.string(sec["image_topic"], f"{key}.image_topic"),
-            info_topic=self.string(sec["info_topic"], f"{key}.info_topic") if "info_topic" in sec else None,
-            intrinsics_file=self.file(sec["intrinsics_file"], f"{key}.intrinsics_file")
-            if "intrinsics_file" in sec else None,
-            extrinsics=matrix, extrinsics_tf=tf_pair, resize=resize,
-        )
-
-    def actions(self, obj: Any, key: str) -> ActionConfig:
-        sec = self.section(obj, key, {"layout", "source", "horizon", "ee_frame", "command_topics", "max_age_s"})
-        a = ActionConfig(
-            layout=str(sec.get("layout", "ee_pose")),
-            source=str(sec.get("source", "observed")),
-            horizon=int(self.number(sec.get("horizon", 1), f"{key}.horizon", 1)),
-            ee_frame=self.string(sec.get("ee_frame", "hand_root"), f"{key}.ee_frame"),
-            command_topics=self.strings(sec.get("command_topics", []), f"{key}.command_topics")
-            if sec.get("command_topics") else (),
-            max_age_s=self.number(sec.get("max_age_s", 0.05), f"{key}.max_age_s", 0.0),
-        )
-        if a.layout not in ("ee_pose", "joints"):
-            raise self.fail(f"{key}.layout", "must be 'ee_pose' or 'joints'")
-        if a.source not in ("observed", "command"):
-            raise self.fail(f"{key}.source", "must be 'observed' or 'command'")
-        return a
-
-    def sync(self, obj: Any, key: str) -> SyncConfig:
-        sec = self.section(obj, key, {"max_gap_periods", "clock", "clock_tolerance_s"})
-        s = SyncConfig(
-            max_gap_periods=self.number(sec.get("max_gap_periods", 3.0), f"{key}.max_gap_periods", 1.0),
-            clock=str(sec.get("clock", "auto")),
-            clock_tolerance_s=self.number(sec.get("clock_tolerance_s", 1.0), f"{key}.clock_tolerance_s", 0.0),
-        )
-        if s.clock not in ("auto", "header", "log"):
-            raise self.fail(f"{key}.clock", "must be 'auto', 'header' or 'log'")
-        return s
+            image_topic=c.image_topic, info_topic=c.info_topic,
+            intrinsics_file=self.file(c.intrinsics_file, f"{key}.intrinsics_file") if c.intrinsics_file else None,
+            extrinsics=matrix, extrinsics_tf=tf_pair,
+            resize=(c.resize.width, c.resize.height, c.resize.mode) if c.resize else None)

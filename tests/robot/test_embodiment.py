@@ -82,3 +82,54 @@ def test_coupled_joint_listed_as_actuated_is_rejected(urdf_path):
         load_embodiment("fr3_inspire", {"hands.left.joint_names": [
             "thumb_proximal_yaw_joint", "thumb_proximal_pitch_joint", "index_intermediate_joint",
             "index_proximal_joint", "middle_proximal_joint", "ring_proximal_joint", "pinky_proximal_joint"]})
+
+
+def test_config_schema_validates_bundled_configs_and_catches_typos(tmp_path):
+    """``skelpipe config-schema embodiment`` prints a JSON Schema that accepts every bundled config
+    (as an editor would check the YAML) and rejects a misspelt key."""
+    import json
+
+    import jsonschema
+    import yaml
+    from typer.testing import CliRunner
+
+    from skelpipe.cli import app
+    from skelpipe.robot.embodiment import BUNDLED_DIR
+
+    result = CliRunner().invoke(app, ["config-schema", "embodiment"])
+    assert result.exit_code == 0, result.output
+    schema = json.loads(result.output)
+    validator = jsonschema.Draft202012Validator(schema)
+    for name in bundled_names():
+        raw = yaml.safe_load((BUNDLED_DIR / f"{name}.yaml").read_text())
+        assert not list(validator.iter_errors(raw)), name
+    raw = yaml.safe_load((BUNDLED_DIR / "fr3_xhand.yaml").read_text())
+    raw["arms"]["left"]["flange_lnk"] = raw["arms"]["left"].pop("flange_link")
+    raw["hands"]["right"]["keypoints"]["wrist"] = 3
+    errors = list(validator.iter_errors(raw))
+    assert {tuple(e.absolute_path) for e in errors} == {("arms", "left"), ("hands", "right")}
+    deep = {tuple(c.absolute_path) for e in errors for c in e.context}  # inside Optional's anyOf
+    assert ("hands", "right", "keypoints", "wrist") in deep
+
+
+def test_bad_embodiment_is_one_line_with_key_path_exit_2(tmp_path):
+    """A real YAML with two mistakes: one line naming both key paths, exit 2, no traceback."""
+    import yaml
+    from typer.testing import CliRunner
+
+    from skelpipe.cli import app
+    from skelpipe.robot.embodiment import BUNDLED_DIR
+
+    raw = yaml.safe_load((BUNDLED_DIR / "fr3_xhand.yaml").read_text())
+    raw["sync"]["clock"] = "gps"
+    raw["arms"]["left"]["jiont_names"] = raw["arms"]["left"].pop("joint_names")
+    cfg = tmp_path / "rig.yaml"
+    cfg.write_text(yaml.safe_dump(raw))
+    result = CliRunner().invoke(app, ["ingest-robot", str(tmp_path / "none.mcap"), "-e", str(cfg), "-o", str(tmp_path / "o")])
+    assert result.exit_code == 2
+    lines = [l for l in result.output.splitlines() if l.strip()]
+    assert len(lines) == 1 and "Traceback" not in result.output, result.output
+    assert "rig.yaml" in lines[0] and "sync.clock" in lines[0] and "'auto', 'header' or 'log'" in lines[0]
+    assert "arms.left.jiont_names: unknown key (did you mean 'joint_names'?)" in lines[0]
+    assert "arms.left.joint_names: missing required key" in lines[0]
+    assert not (tmp_path / "o").exists()
