@@ -276,7 +276,9 @@ class _Run:
                     self.report.drop(S.UNDECODABLE)
                     continue
                 self.report.frames_seen += 1
-                self.pending.append(_Pending(_stamp(cam_clock, m.msg.stamp_ns, m.log_ns), m.log_ns, m.msg))
+                stamp = _stamp(cam_clock, m.msg.stamp_ns, m.log_ns)
+                self.report.note_camera_stamp(stamp, self.p.period_ns.get("camera", 0))
+                self.pending.append(_Pending(stamp, m.log_ns, m.msg))
             elif m.topic in self.buffers and isinstance(m.msg, JointState):
                 self._add_joint(self.buffers[m.topic], self.col[m.topic], m.topic, m.msg, m.log_ns)
             elif m.topic in cmd_topics and isinstance(m.msg, JointState):
@@ -290,12 +292,24 @@ class _Run:
         self._resolve(final=True)
         self._process(self.ready, final=True)
         self.ready = []
+        self._check_tf_frames()
         if self.lookahead:
             self.report.drop(S.NO_ACTION, len(self.lookahead))
             self.lookahead.clear()
         self.report.frames_kept = self.frames
         self.timings["total"] = time.perf_counter() - self._t_start
         return ConvertResult(self.report, self._meta(), self.frames, dict(self.timings))
+
+    def _check_tf_frames(self) -> None:
+        """Frames dropped for want of a camera transform whose frames the TF tree never had: say
+        which frames it has."""
+        if not self.report.dropped.get(S.NO_TF) or self.emb.camera.extrinsics_tf is None:
+            return
+        have = self.tf.frames()
+        absent = [f for f in self.emb.camera.extrinsics_tf if f.lstrip("/") not in have]
+        if absent:
+            raise BadInput(self.p.path, f"camera.extrinsics.tf: frame {absent[0]!r} is not in the recording's TF tree "
+                                        f"(it has: {', '.join(have) or 'no frames'})")
 
     def _add_joint(self, buf: S.SampleBuffer, col: dict[str, int], topic: str, msg: JointState, log_ns: int) -> None:
         cached = self._name_maps.get(topic)

@@ -512,6 +512,10 @@ class _Builder:
             sync=SyncConfig(m.sync.max_gap_periods, m.sync.clock, m.sync.clock_tolerance_s),
             raw=raw,
         )
+        tf = emb.camera.extrinsics_tf
+        if tf is not None and tf[0].lstrip("/") != emb.base_frame.lstrip("/"):
+            raise self.fail("camera.extrinsics.tf.parent", f"{tf[0]!r} is not base_frame {emb.base_frame!r} "
+                                                           "(T_base_camera is looked up from the base frame)")
         from .kinematics import validate_embodiment_urdfs  # URDF-dependent checks
 
         validate_embodiment_urdfs(emb, self.fail)

@@ -221,6 +221,10 @@ class TfBuffer:
         T[:3, 3] = (1 - w) * A[:3, 3] + w * B[:3, 3]
         return T
 
+    def frames(self) -> list[str]:
+        """Every frame name the tree has seen (sorted)."""
+        return sorted(set(self._parent_of) | set(self._parent_of.values()))
+
     def _chain_to_root(self, frame: str) -> list[str]:
         chain = [frame]
         while chain[-1] in self._parent_of and len(chain) < 256:
@@ -264,11 +268,23 @@ class SyncReport:
 
     frames_seen: int = 0
     frames_kept: int = 0
+    #: images missing from the camera's own sequence (stamp gaps of more than 1.5 nominal periods,
+    #: counted in periods), before any were dropped here
+    camera_frames_missing: int = 0
     dropped: Counter = field(default_factory=Counter)
     largest_gap_s: float = 0.0
     clocks: dict[str, str] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
     _abs_dt_ns: list[int] = field(default_factory=list, repr=False)
+    _last_camera_ns: int | None = field(default=None, repr=False)
+
+    def note_camera_stamp(self, stamp_ns: int, period_ns: int) -> None:
+        """Count the images a gap in the camera's stamps says are missing (period: nominal, ns)."""
+        last = self._last_camera_ns
+        if last is not None and period_ns > 0 and stamp_ns - last > 1.5 * period_ns:
+            self.camera_frames_missing += int(round((stamp_ns - last) / period_ns)) - 1
+        if last is None or stamp_ns > last:
+            self._last_camera_ns = stamp_ns
 
     def drop(self, reason: str, n: int = 1) -> None:
         self.dropped[reason] += n
@@ -286,13 +302,15 @@ class SyncReport:
 
     def to_json(self) -> dict:
         return {"frames_seen": self.frames_seen, "frames_kept": self.frames_kept,
+                "camera_frames_missing": self.camera_frames_missing,
                 "frames_dropped": int(sum(self.dropped.values())), "dropped_by_reason": dict(self.dropped),
                 "largest_joint_gap_s": self.largest_gap_s, "p95_abs_dt_s": self.p95_abs_dt_s,
                 "clocks": dict(self.clocks), "warnings": list(self.warnings)}
 
     def summary(self) -> str:
         drops = ", ".join(f"{k} {v}" for k, v in sorted(self.dropped.items())) or "none"
-        return (f"{self.frames_kept}/{self.frames_seen} frames kept (dropped: {drops}); "
+        missing = f"; {self.camera_frames_missing} missing from the camera's sequence" if self.camera_frames_missing else ""
+        return (f"{self.frames_kept}/{self.frames_seen} frames kept (dropped: {drops}{missing}); "
                 f"largest joint gap {self.largest_gap_s * 1e3:.1f} ms; p95 |dt| {self.p95_abs_dt_s * 1e3:.2f} ms")
 
 

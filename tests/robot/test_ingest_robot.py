@@ -111,6 +111,10 @@ def test_sync_report_counts_drops(two_bags):
     assert sync["dropped_by_reason"] == {"no_action": 1}
     assert 0 < sync["p95_abs_dt_s"] <= 0.005 and 0.0099 < sync["largest_joint_gap_s"] < 0.0101
     assert result.episodes[0]["frames"] == 45 - 2 - 1  # default drops (5, 17), last frame
+    # images missing from the camera's own sequence (never recorded), counted from the stamps' period
+    assert sync["camera_frames_missing"] == 3
+    assert reader.episode_meta(0)["sync"]["camera_frames_missing"] == 2
+    assert "3 missing from the camera's sequence" in result.episodes[1]["summary"]
 
 
 def test_rerun_skips_done_episodes(two_bags):
@@ -308,3 +312,16 @@ def test_two_workers_give_the_same_bytes_as_one(tmp_path):
                         for sub in ("meta", "data", "videos") for p in sorted((out / sub).rglob("*")) if p.is_file()})
     assert digests[0] == digests[1]
     assert DatasetReader(tmp_path / "w2").num_episodes == 2
+
+
+def test_tf_parent_must_be_the_base_frame(small_bag, tmp_path):
+    _assert_fails(BadConfig, [small_bag.path], tmp_path / "ds", r"camera\.extrinsics\.tf\.parent: 'world' is not base_frame 'base'",
+                  overrides=("camera.extrinsics.tf.parent=world", ))
+
+
+def test_tf_frame_not_in_tree_names_the_frames_it_has(small_bag, tmp_path):
+    """Every frame would be dropped (no_camera_transform): say which frames the TF tree has."""
+    e = _assert_fails(BadInput, [small_bag.path], tmp_path / "ds",
+                      r"frame 'camera_optical' is not in the recording's TF tree \(it has: base, camera_color_optical_frame, camera_link\)",
+                      overrides=("camera.extrinsics.tf.child=camera_optical", ))
+    assert str(small_bag.path) in e.one_line()
