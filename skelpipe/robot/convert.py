@@ -293,9 +293,7 @@ class _Run:
         self._process(self.ready, final=True)
         self.ready = []
         self._check_tf_frames()
-        if self.lookahead:
-            self.report.drop(S.NO_ACTION, len(self.lookahead))
-            self.lookahead.clear()
+        self._finish_lookahead()
         self.report.frames_kept = self.frames
         self.timings["total"] = time.perf_counter() - self._t_start
         return ConvertResult(self.report, self._meta(), self.frames, dict(self.timings))
@@ -462,6 +460,25 @@ class _Run:
                                    {s: q[None] for s, q in target.hand_all.items()})[0]
             self._emit(current, action)
 
+    def _finish_lookahead(self) -> None:
+        """The last ``horizon`` frames have no later state: drop them or hold the last state."""
+        a = self.emb.actions
+        if a.source != "observed":
+            return
+        self.report.last_frames = a.last_frames
+        if not self.lookahead:
+            return
+        if a.last_frames == "hold":
+            last = self.lookahead[-1]
+            action = build_actions(self.emb, last.state[None], {s: T[None] for s, T in last.ee.items()},
+                                   {s: q[None] for s, q in last.hand_all.items()})[0]
+            while self.lookahead:
+                self._emit(self.lookahead.popleft(), action)
+                self.report.actions_held += 1
+        else:
+            self.report.drop(S.NO_ACTION, len(self.lookahead))
+            self.lookahead.clear()
+
     def _command_action(self, frame: _Ready) -> np.ndarray | None:
         max_age = int(self.emb.actions.max_age_s * NS)
         q = np.full(len(self.c.state_names), np.nan)
@@ -506,6 +523,7 @@ class _Run:
             "state_recorded_names": list(self.c.state_names),  # the same joints as the recording names them
             "action": {"layout": emb.actions.layout, "source": emb.actions.source,
                        "horizon": emb.actions.horizon, "ee_frame": emb.actions.ee_frame,
+                       "last_frames": emb.actions.last_frames if emb.actions.source == "observed" else None,
                        "rotation": "6d: first two columns of R (r11 r21 r31 r12 r22 r32)",
                        "names": list(self.c.action_names)},
             "sync": self.report.to_json(),

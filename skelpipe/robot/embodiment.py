@@ -129,7 +129,8 @@ class ActionConfig:
     hand joints (actuated, radians)]. layout "joints": per side [arm joints, all hand joints
     including coupled ones]. source "observed": the synchronised state ``horizon`` frames later;
     "command": the latest command <= the frame time on ``command_topics`` (within ``max_age_s``).
-    ee_frame: "hand_root", "flange" or a hand link name.
+    ee_frame: "hand_root", "flange" or a hand link name. last_frames (source "observed"): the last
+    ``horizon`` frames have no later state: "drop" them, or "hold" (their action is the last state's).
     """
 
     layout: str = "ee_pose"
@@ -138,6 +139,7 @@ class ActionConfig:
     ee_frame: str = "hand_root"
     command_topics: tuple[str, ...] = ()
     max_age_s: float = 0.05
+    last_frames: str = "drop"
 
 
 @dataclass(frozen=True)
@@ -404,6 +406,7 @@ class ActionsModel(_Model):
     ee_frame: Name = "hand_root"
     command_topics: Optional[Names] = None
     max_age_s: Annotated[Number, Field(ge=0.0)] = 0.05
+    last_frames: Literal["drop", "hold"] = "drop"
 
     @model_validator(mode="after")
     def _commands(self) -> "ActionsModel":
@@ -508,7 +511,7 @@ class _Builder:
             joint_state_topics=tuple(m.joint_state_topics), tf_topics=tuple(m.tf_topics),
             tf_static_topics=tuple(m.tf_static_topics),
             actions=ActionConfig(a.layout, a.source, a.horizon, a.ee_frame, tuple(a.command_topics or ()),
-                                 a.max_age_s),
+                                 a.max_age_s, a.last_frames),
             sync=SyncConfig(m.sync.max_gap_periods, m.sync.clock, m.sync.clock_tolerance_s),
             raw=raw,
         )

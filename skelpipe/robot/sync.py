@@ -271,6 +271,10 @@ class SyncReport:
     #: images missing from the camera's own sequence (stamp gaps of more than 1.5 nominal periods,
     #: counted in periods), before any were dropped here
     camera_frames_missing: int = 0
+    #: observed actions: what happened to the last ``horizon`` frames ("drop" or "hold"), and how
+    #: many frames got the held action of the last state
+    last_frames: str = ""
+    actions_held: int = 0
     dropped: Counter = field(default_factory=Counter)
     largest_gap_s: float = 0.0
     clocks: dict[str, str] = field(default_factory=dict)
@@ -303,6 +307,7 @@ class SyncReport:
     def to_json(self) -> dict:
         return {"frames_seen": self.frames_seen, "frames_kept": self.frames_kept,
                 "camera_frames_missing": self.camera_frames_missing,
+                "last_frames": self.last_frames, "actions_held": self.actions_held,
                 "frames_dropped": int(sum(self.dropped.values())), "dropped_by_reason": dict(self.dropped),
                 "largest_joint_gap_s": self.largest_gap_s, "p95_abs_dt_s": self.p95_abs_dt_s,
                 "clocks": dict(self.clocks), "warnings": list(self.warnings)}
@@ -310,6 +315,7 @@ class SyncReport:
     def summary(self) -> str:
         drops = ", ".join(f"{k} {v}" for k, v in sorted(self.dropped.items())) or "none"
         missing = f"; {self.camera_frames_missing} missing from the camera's sequence" if self.camera_frames_missing else ""
+        missing += f"; {self.actions_held} last frames hold the last state's action" if self.actions_held else ""
         return (f"{self.frames_kept}/{self.frames_seen} frames kept (dropped: {drops}{missing}); "
                 f"largest joint gap {self.largest_gap_s * 1e3:.1f} ms; p95 |dt| {self.p95_abs_dt_s * 1e3:.2f} ms")
 

@@ -325,3 +325,21 @@ def test_tf_frame_not_in_tree_names_the_frames_it_has(small_bag, tmp_path):
                       r"frame 'camera_optical' is not in the recording's TF tree \(it has: base, camera_color_optical_frame, camera_link\)",
                       overrides=("camera.extrinsics.tf.child=camera_optical", ))
     assert str(small_bag.path) in e.one_line()
+
+
+def test_observed_actions_hold_the_last_state_when_asked(small_bag, tmp_path):
+    """actions.last_frames=hold keeps every frame; the last one's action is its own state's (= the
+    action the frame before it got); the sync report says so. The default drops it, and says that."""
+    held, dropped = tmp_path / "held", tmp_path / "dropped"
+    _ingest([small_bag.path], held, overrides=("actions.last_frames=hold",))
+    _ingest([small_bag.path], dropped)
+    rh, rd = DatasetReader(held), DatasetReader(dropped)
+    written = small_bag.camera_stamps_ns
+    ah, ad = rh.column(0, "action"), rd.column(0, "action")
+    assert len(ah) == len(written) and len(ad) == len(written) - 1
+    assert np.array_equal(ah[:-1], ad)  # the same actions where both have one
+    assert np.array_equal(ah[-1], ah[-2])  # the last frame holds the last state
+    sh, sd = rh.episode_meta(0)["sync"], rd.episode_meta(0)["sync"]
+    assert (sh["last_frames"], sh["actions_held"], sh["dropped_by_reason"].get("no_action", 0)) == ("hold", 1, 0)
+    assert (sd["last_frames"], sd["actions_held"], sd["dropped_by_reason"]["no_action"]) == ("drop", 0, 1)
+    assert rh.episode_meta(0)["action"]["last_frames"] == "hold"
