@@ -61,7 +61,7 @@ def test_replay_file_errors(tmp_path, detections):
     obj = json.loads(save_detections(tmp_path / "ok.json", detections).read_text())
     obj["frames"][0]["hands"][0]["keypoints_px"] = [[1, 2]] * 20  # 20 keypoints
     broken.write_text(json.dumps(obj))
-    with pytest.raises(BadInput, match="not a usable detections file"):
+    with pytest.raises(BadInput, match=r"frames\[0\] \(index 0\) hands\[0\]: cannot reshape"):
         load_detections(broken)
 
 

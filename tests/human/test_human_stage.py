@@ -184,3 +184,72 @@ def test_shards_then_pack_equal_one_run(tmp_path, clip_and_truth):
         np.testing.assert_array_equal(a.keypoints(ep), b.keypoints(ep))
     with pytest.raises(BadConfig, match="shard"):
         config(clip, out, shard=(2, 2))
+
+
+# ---- replay detections that do not fit the clip (issue 12) ---------------------------------------
+
+def _replay_cli(clip, out, *extra):
+    from typer.testing import CliRunner
+
+    from skelpipe.cli import app
+
+    return CliRunner().invoke(app, ["lift-human", str(clip), "-o", str(out), "--hand-size", "0.18",
+                                    "--estimator", "replay", "-q", *extra])
+
+
+def _rewrite_frames(tmp_path, edit):
+    import json
+
+    path = tmp_path / "pour.detections.json"
+    obj = json.loads(path.read_text())
+    for f in obj["frames"]:
+        edit(f)
+    path.write_text(json.dumps(obj))
+    return obj
+
+
+def test_one_based_indices_are_an_error_not_a_silent_drop(tmp_path, clip_and_truth):
+    clip, _ = clip_and_truth
+    _rewrite_frames(tmp_path, lambda f: f.update(index=f["index"] + 1))  # a 1-based exporter
+    r = _replay_cli(clip, tmp_path / "ds")
+    lines = [l for l in r.output.splitlines() if l.startswith("skelpipe: error")]
+    assert r.exit_code == 2 and len(lines) == 1 and "Traceback" not in r.output, r.output
+    assert f"2 of {2 * FRAMES - 1} detections match no frame of the clip ({FRAMES} frames, indices 0..{FRAMES - 1}" in lines[0]
+    assert "--allow-unmatched" in lines[0] and not (tmp_path / "ds").exists()
+    # allowed: kept with a counted warning, recorded in the episode's estimator facts
+    r = _replay_cli(clip, tmp_path / "ds", "--allow-unmatched")
+    assert r.exit_code == 0, r.output
+    assert "dropped 2 of" in " ".join(r.output.split())
+    assert DatasetReader(tmp_path / "ds").episode_meta(0)["estimator"]["unmatched_detections"] == 2
+
+
+def test_nothing_matching_says_so_not_no_hands(tmp_path, clip_and_truth):
+    clip, _ = clip_and_truth
+    _rewrite_frames(tmp_path, lambda f: f.update(index=f["index"] + 1000))
+    r = _replay_cli(clip, tmp_path / "ds", "--allow-unmatched")
+    assert r.exit_code == 2
+    assert "no detection matches a frame of the clip" in r.output and "no hands found" not in r.output
+
+
+def test_detections_by_timestamp_match_by_time(tmp_path, clip_and_truth):
+    clip, _ = clip_and_truth
+    assert _replay_cli(clip, tmp_path / "by_index").exit_code == 0
+    # times with a little jitter (< half a frame) instead of indices
+    _rewrite_frames(tmp_path, lambda f: f.update(timestamp_s=f.pop("index") / FPS + 0.004))
+    r = _replay_cli(clip, tmp_path / "by_time")
+    assert r.exit_code == 0, r.output
+    a, b = DatasetReader(tmp_path / "by_index"), DatasetReader(tmp_path / "by_time")
+    assert np.array_equal(a.keypoints(0), b.keypoints(0))
+    assert b.episode_meta(0)["estimator"]["keyed_by"] == "timestamp_s"
+
+
+def test_every_missing_key_of_a_detection_is_named_with_its_frame(tmp_path, clip_and_truth):
+    clip, _ = clip_and_truth
+
+    def edit(f):
+        if f["index"] == 7:
+            del f["hands"][0]["keypoints_px"], f["hands"][0]["joints_rel"]
+    _rewrite_frames(tmp_path, edit)
+    r = _replay_cli(clip, tmp_path / "ds")
+    assert r.exit_code == 2
+    assert "frames[7] (index 7) hands[0]: missing keypoints_px, joints_rel" in r.output
