@@ -17,8 +17,9 @@ in the structured representation. Here that means:
 - A joint whose centre lies outside the image is not drawn; a bone with an end outside the image
   is clipped at the border; invalid points (and their bones) are not drawn at all.
 
-:class:`FrameTransform` maps stored frames (and their keypoints and intrinsics) to the rendered
-size, by a plain resize of the whole frame (default) or a centred crop followed by a resize.
+:class:`~skelpipe.frame_transform.FrameTransform` maps stored frames (and their keypoints and
+intrinsics) to the rendered size, by a plain resize of the whole frame (default) or a centred crop
+followed by a resize: the same geometry ingest-robot uses for ``camera.resize``.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ import cv2
 import numpy as np
 
 from .camera import Intrinsics
+from .frame_transform import FRAME_TRANSFORM_MODES, FrameTransform  # noqa: F401  (re-exported)
 from .skeleton import BONES, NUM_HANDS, NUM_KEYPOINTS, colour_table
 
 #: Fixed-point bits handed to OpenCV so centres and radii keep sub-pixel precision.
@@ -100,111 +102,6 @@ STYLES: dict[str, OverlayStyle] = {
                          max_joint_radius_px=16.0, min_bone_width_px=2.0, max_bone_width_px=12.0),
     "joints": OverlayStyle(draw_bones=False),
 }
-
-
-# ---- frame transform -----------------------------------------------------------------------
-
-FRAME_TRANSFORM_MODES = ("resize", "centre_crop")
-
-
-@dataclass(frozen=True)
-class FrameTransform:
-    """Stored frame (src_width x src_height px) -> rendered frame (width x height px).
-
-    The crop window ``(crop_x0, crop_y0, crop_width, crop_height)`` (pixels of the stored frame)
-    is resized to the output with the half-pixel-centre convention of ``cv2.resize`` and
-    :meth:`Intrinsics.resized`: ``x_out = (x - crop_x0 + 0.5) * width / crop_width - 0.5``.
-    ``mode="resize"`` uses the whole frame; ``mode="centre_crop"`` the largest centred window
-    with the output's aspect ratio.
-    """
-
-    mode: str
-    src_width: int
-    src_height: int
-    width: int
-    height: int
-    crop_x0: int
-    crop_y0: int
-    crop_width: int
-    crop_height: int
-
-    @staticmethod
-    def create(mode: str, src_width: int, src_height: int, width: int, height: int) -> "FrameTransform":
-        """Build the transform for ``mode`` in FRAME_TRANSFORM_MODES; sizes in pixels."""
-        if mode not in FRAME_TRANSFORM_MODES:
-            raise ValueError(f"frame transform mode must be one of {FRAME_TRANSFORM_MODES}, got {mode!r}")
-        if min(src_width, src_height, width, height) <= 0:
-            raise ValueError("frame sizes must be positive")
-        if mode == "resize":
-            return FrameTransform(mode, src_width, src_height, width, height, 0, 0, src_width, src_height)
-        if src_width * height > src_height * width:  # source is wider than the output
-            crop_w, crop_h = min(src_width, round(src_height * width / height)), src_height
-        else:
-            crop_w, crop_h = src_width, min(src_height, round(src_width * height / width))
-        return FrameTransform(mode, src_width, src_height, width, height,
-                              (src_width - crop_w) // 2, (src_height - crop_h) // 2, crop_w, crop_h)
-
-    @property
-    def is_identity(self) -> bool:
-        return (self.crop_x0, self.crop_y0, self.crop_width, self.crop_height, self.width,
-                self.height) == (0, 0, self.src_width, self.src_height, self.src_width, self.src_height)
-
-    def pixels(self, xy: np.ndarray) -> np.ndarray:
-        """(..., 2) stored-frame pixels -> (..., 2) float64 output pixels."""
-        xy = np.asarray(xy, dtype=np.float64)
-        sx, sy = self.width / self.crop_width, self.height / self.crop_height
-        out = np.empty_like(xy)
-        out[..., 0] = (xy[..., 0] - self.crop_x0 + 0.5) * sx - 0.5
-        out[..., 1] = (xy[..., 1] - self.crop_y0 + 0.5) * sy - 0.5
-        return out
-
-    def keypoints(self, kp: np.ndarray) -> np.ndarray:
-        """(..., 4) ``(u, v, d, valid)`` of the stored frame -> (..., 4) float32 of the output frame.
-
-        Depth and validity are unchanged; points falling outside the crop stay valid (out of
-        frame); invalid points stay canonical zeros.
-        """
-        kp = np.asarray(kp, dtype=np.float64)
-        xy = np.stack([kp[..., 0] * self.src_width, kp[..., 1] * self.src_height], axis=-1)
-        xy = self.pixels(xy)
-        out = kp.copy()
-        valid = kp[..., 3] > 0.5
-        out[..., 0] = np.where(valid, xy[..., 0] / self.width, 0.0)
-        out[..., 1] = np.where(valid, xy[..., 1] / self.height, 0.0)
-        return out.astype(np.float32)
-
-    def intrinsics(self, intr: Intrinsics) -> Intrinsics:
-        """Intrinsics of the stored frame -> intrinsics of the output frame."""
-        if (intr.width, intr.height) != (self.src_width, self.src_height):
-            raise ValueError(f"intrinsics are for {intr.width}x{intr.height}, frames are "
-                             f"{self.src_width}x{self.src_height}")
-        return intr.cropped(self.crop_x0, self.crop_y0, self.crop_width,
-                            self.crop_height).resized(self.width, self.height)
-
-    def image(self, rgb: np.ndarray) -> np.ndarray:
-        """(src_height, src_width, 3) uint8 -> (height, width, 3) uint8, contiguous.
-
-        Area averaging when shrinking, bilinear when enlarging.
-        """
-        if rgb.shape[:2] != (self.src_height, self.src_width):
-            raise ValueError(f"expected a {self.src_width}x{self.src_height} frame, got "
-                             f"{rgb.shape[1]}x{rgb.shape[0]}")
-        if self.is_identity:
-            return np.ascontiguousarray(rgb)
-        window = rgb[self.crop_y0:self.crop_y0 + self.crop_height,
-                     self.crop_x0:self.crop_x0 + self.crop_width]
-        shrinking = self.width * self.height < self.crop_width * self.crop_height
-        interp = cv2.INTER_AREA if shrinking else cv2.INTER_LINEAR
-        return np.ascontiguousarray(cv2.resize(window, (self.width, self.height), interpolation=interp))
-
-    def to_json(self) -> dict[str, Any]:
-        return asdict(self)
-
-    @staticmethod
-    def from_json(obj: Mapping[str, Any]) -> "FrameTransform":
-        return FrameTransform(str(obj["mode"]), *(int(obj[k]) for k in (
-            "src_width", "src_height", "width", "height", "crop_x0", "crop_y0", "crop_width",
-            "crop_height")))
 
 
 # ---- drawing -------------------------------------------------------------------------------

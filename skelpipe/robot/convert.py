@@ -24,7 +24,8 @@ from . import sync as S
 from .actions import action_names, build_actions
 from .bags import Bag, CameraInfo, ImageMessage, JointState, TfMessage, open_bag
 from .embodiment import SIDES, Embodiment
-from .images import FramePlan, decode_image
+from ..frame_transform import FrameTransform
+from .images import decode_image, stored_frame_transform
 from .rig import RigModel
 
 PROBE_MESSAGES = 20
@@ -50,7 +51,7 @@ class RecordingProbe:
     period_ns: dict[str, int]
     clocks: dict[str, S.ClockChoice]
     intrinsics: Intrinsics
-    plan: FramePlan
+    plan: FrameTransform
     command_names: dict[str, list[str]] = field(default_factory=dict)
 
     @property
@@ -160,7 +161,7 @@ def _probe(path: Path, emb: Embodiment, bag: Bag) -> RecordingProbe:
     if first_image is not None and (first_image.shape[1], first_image.shape[0]) != (intr.width, intr.height):
         raise BadInput(path, f"images are {first_image.shape[1]}x{first_image.shape[0]} but the intrinsics "
                              f"are for {intr.width}x{intr.height}")
-    plan = FramePlan.make(intr.width, intr.height, cam.resize)
+    plan = stored_frame_transform(intr.width, intr.height, cam.resize)
     if plan.size[0] % 2 or plan.size[1] % 2:
         raise BadInput(path, f"stored frames would be {plan.size[0]}x{plan.size[1]}; the video needs even "
                              f"sizes: set camera.resize")
@@ -364,7 +365,7 @@ class _Run:
         # decode first: an undecodable frame is counted as such whatever else is wrong with it
         rgbs: list[np.ndarray | None] = [None] * n
         t0 = time.perf_counter()
-        reduction = self.p.plan.reduction
+        reduction = self.p.plan.jpeg_reduction
         for i in range(n):
             rgb = decode_image(frames[i].msg, reduction)
             if rgb is None or not self.p.plan.accepts(rgb):
@@ -407,7 +408,7 @@ class _Run:
         keep = np.flatnonzero(ok)
         t0 = time.perf_counter()
         for i in keep:
-            rgbs[i] = self.p.plan.apply(rgbs[i])
+            rgbs[i] = self.p.plan.image(rgbs[i])
         self.timings["resize"] += time.perf_counter() - t0
         if len(keep):
             t0 = time.perf_counter()
@@ -514,7 +515,7 @@ class _Run:
             "intrinsics": self.out_intr.to_json(),
             "source_intrinsics": self.p.intrinsics.to_json(),
             "original_image_size": list(self.p.plan.source_size),
-            "frame_transform": self.p.plan.to_json(),
+            "frame_transform": self.p.plan.episode_record(),
             "extrinsics": {"T_base_camera": None if T_base_camera is None else np.asarray(T_base_camera).tolist(),
                            "source": "tf" if cam.extrinsics_tf else "config",
                            "tf_frames": list(cam.extrinsics_tf) if cam.extrinsics_tf else None},

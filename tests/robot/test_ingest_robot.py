@@ -343,3 +343,22 @@ def test_observed_actions_hold_the_last_state_when_asked(small_bag, tmp_path):
     assert (sh["last_frames"], sh["actions_held"], sh["dropped_by_reason"].get("no_action", 0)) == ("hold", 1, 0)
     assert (sd["last_frames"], sd["actions_held"], sd["dropped_by_reason"]["no_action"]) == ("drop", 0, 1)
     assert rh.episode_meta(0)["action"]["last_frames"] == "hold"
+
+
+def test_camera_resize_is_the_overlay_frame_transform(small_bag, tmp_path):
+    """One geometry: a camera.resize crop dataset equals the uncropped dataset mapped by the
+    FrameTransform its episode record describes (keypoints, intrinsics, frames)."""
+    from skelpipe.frame_transform import FrameTransform
+
+    plain, crop = tmp_path / "plain", tmp_path / "crop"
+    _ingest([small_bag.path], plain)
+    _ingest([small_bag.path], crop, overrides=("camera.resize={width: 160, height: 120, mode: crop}",))
+    rp, rc = DatasetReader(plain), DatasetReader(crop)
+    rec = rc.episode_meta(0)["frame_transform"]
+    (w, h), (cw, ch) = rec["source_size"], rec["size"]
+    t = FrameTransform.create("centre_crop", w, h, cw, ch)
+    assert list(t.crop_xywh) == rec["crop_xywh"]
+    assert t.intrinsics(rp.intrinsics(0)) == rc.intrinsics(0)
+    assert np.allclose(t.keypoints(rp.keypoints(0)), rc.keypoints(0), atol=2e-6)
+    a, b = next(rp.iter_video(0, count=1)), next(rc.iter_video(0, count=1))
+    assert np.abs(t.image(a).astype(int) - b.astype(int)).mean() < 3.0  # video codec noise only

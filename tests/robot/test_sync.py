@@ -8,7 +8,7 @@ from scipy.spatial.transform import Rotation
 from skelpipe.camera import make_transform, rpy_to_matrix
 from skelpipe.robot import sync as S
 from skelpipe.robot.actions import rotation_6d, rotation_from_6d
-from skelpipe.robot.images import FramePlan
+from skelpipe.robot.images import stored_frame_transform
 
 MS = 1_000_000
 
@@ -83,11 +83,11 @@ def test_rotation_6d_round_trip():
 
 
 def test_frame_plan_crop_maps_pixels():
-    plan = FramePlan.make(640, 480, (320, 320, "crop"))
-    assert plan.crop == (80, 0, 480, 480) and plan.size == (320, 320)
+    plan = stored_frame_transform(640, 480, (320, 320, "crop"))
+    assert plan.crop_xywh == (80, 0, 480, 480) and plan.size == (320, 320)
     img = np.zeros((480, 640, 3), np.uint8)
     img[:, 80:560] = 200
-    out = plan.apply(img)
+    out = plan.image(img)
     assert out.shape == (320, 320, 3) and out.min() == 200
 
 
@@ -102,10 +102,10 @@ def test_reduced_jpeg_decode_matches_full_decode_and_resize():
     rgb = cv2.GaussianBlur(rgb, (0, 0), 3)
     ok, jpg = cv2.imencode(".jpg", rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 95])
     msg = ImageMessage(0, True, "jpeg", jpg.tobytes())
-    plan = FramePlan.make(640, 480, (320, 240, "stretch"))
-    assert plan.reduction == 2
-    small = decode_image(msg, plan.reduction)
+    plan = stored_frame_transform(640, 480, (320, 240, "stretch"))
+    assert plan.jpeg_reduction == 2
+    small = decode_image(msg, plan.jpeg_reduction)
     assert small.shape == (240, 320, 3) and plan.accepts(small)
     reference = cv2.resize(decode_image(msg), (320, 240), interpolation=cv2.INTER_AREA)
-    assert np.abs(plan.apply(small).astype(int) - reference).mean() < 2.0  # grey levels
+    assert np.abs(plan.image(small).astype(int) - reference).mean() < 2.0  # grey levels
     assert not plan.accepts(np.zeros((100, 100, 3), np.uint8))
