@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test bench clean
+.PHONY: install demo test bench clean lerobot-check
 
 install: $(STAMP)
 
@@ -27,5 +27,26 @@ test: install
 bench: install
 	for b in benchmarks/[a-z]*_*.py; do $(BIN)/python $$b || exit 1; done
 
+# Real LeRobot loads the demo's datasets (docs/format.md). lerobot 0.4.4 pins torch < 2.11, and any
+# torch but the local 2.13.0 CPU wheel pulls a multi-GB CUDA build, so it gets its own venv:
+# torch==2.13.0, then lerobot and torchvision 0.25 (the last with VideoReader, which the pyav backend
+# uses) WITHOUT their deps, then only the light deps the dataset loader imports, under a
+# constraint that keeps torch at 2.13.0 (pip fails rather than fetch another torch).
+LR_VENV ?= .venv-lerobot
+LR_STAMP := $(LR_VENV)/.installed
+
+$(LR_STAMP): Makefile
+	test -x $(LR_VENV)/bin/python || $(PY) -m venv $(LR_VENV)
+	$(LR_VENV)/bin/python -m pip install -q torch==2.13.0
+	$(LR_VENV)/bin/python -m pip install -q --no-deps lerobot==0.4.4 torchvision==0.25.0
+	echo torch==2.13.0 > $(LR_VENV)/constraints.txt
+	$(LR_VENV)/bin/python -m pip install -q -c $(LR_VENV)/constraints.txt "datasets>=4,<5" pillow "av>=15,<16" accelerate
+	touch $(LR_STAMP)
+
+lerobot-check: install $(LR_STAMP)
+	rm -rf $(LR_VENV)/demo
+	$(BIN)/skelpipe demo --out $(LR_VENV)/demo --quiet
+	$(LR_VENV)/bin/python -W ignore tools/lerobot_check.py $(LR_VENV)/demo/robot $(LR_VENV)/demo/human
+
 clean:
-	rm -rf $(VENV) demo_out
+	rm -rf $(VENV) $(LR_VENV) demo_out
