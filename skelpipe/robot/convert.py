@@ -18,13 +18,13 @@ import numpy as np
 
 from ..camera import Intrinsics, invert_transform, load_intrinsics, project_points
 from ..errors import BadInput
+from ..frame_transform import FrameTransform
 from ..keypoints import from_uvd, to_flat
 from ..skeleton import NUM_HANDS, NUM_KEYPOINTS
 from . import sync as S
 from .actions import action_names, build_actions
 from .bags import Bag, CameraInfo, ImageMessage, JointState, TfMessage, open_bag
 from .embodiment import SIDES, Embodiment
-from ..frame_transform import FrameTransform
 from .images import decode_image, stored_frame_transform
 from .rig import RigModel
 
