@@ -166,9 +166,9 @@ def _free_port() -> int:
 
 
 def view(root: str | Path, episode: int | None = None, out: str | Path | None = None,
-         web: bool = False, web_port: int = 9090, serve_seconds: float | None = None) -> list[Path]:
+         web: bool = False, web_port: int = 9090) -> list[Path]:
     """Log one episode (or all, one recording each) to ``out`` (.rrd), to Rerun's web viewer
-    (``web``: served on http://localhost:``web_port``, until Ctrl-C or ``serve_seconds``) or to a
+    (``web``: served on http://localhost:``web_port`` until Ctrl-C) or to a
     spawned native viewer (needs a display: BadConfig without one).
 
     With several episodes and ``out`` given, ``out`` is a folder or ``name.rrd`` becomes
@@ -216,8 +216,7 @@ def view(root: str | Path, episode: int | None = None, out: str | Path | None = 
         rr.serve_web_viewer(web_port=web_port, open_browser=False, connect_to=grpc_url)
         echo(f"Rerun web viewer: http://localhost:{web_port}/?url={grpc_url}  (Ctrl-C to stop)")
         try:
-            deadline = None if serve_seconds is None else time.monotonic() + serve_seconds
-            while deadline is None or time.monotonic() < deadline:
+            while True:
                 time.sleep(0.2)
         except KeyboardInterrupt:
             pass
