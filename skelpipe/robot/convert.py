@@ -18,13 +18,14 @@ import numpy as np
 
 from ..camera import Intrinsics, invert_transform, load_intrinsics, project_points
 from ..errors import BadInput
+from ..frame_transform import FrameTransform
 from ..keypoints import from_uvd, to_flat
 from ..skeleton import NUM_HANDS, NUM_KEYPOINTS
 from . import sync as S
 from .actions import action_names, build_actions
 from .bags import Bag, CameraInfo, ImageMessage, JointState, TfMessage, open_bag
 from .embodiment import SIDES, Embodiment
-from .images import FramePlan, decode_image
+from .images import decode_image, stored_frame_transform
 from .integrity import damage_error, scan_recording
 from .rig import RigModel
 
@@ -32,7 +33,8 @@ PROBE_MESSAGES = 20
 #: Camera stamps the probe reads (about 4 s at 30 Hz): enough spacings for a robust frame rate.
 CAMERA_PROBE_MESSAGES = 120
 NS = S.NS
-#: Per-frame feature: the camera stamp the frame was synchronised to (seconds, recording clock).
+#: Per-frame feature: the camera stamp the frame was synchronised to (int64 nanoseconds, recording clock;
+#: float seconds would lose it: epoch seconds in float32 have a resolution of about 2 minutes).
 SOURCE_TIME_FEATURE = "source_timestamp"
 
 
@@ -52,7 +54,7 @@ class RecordingProbe:
     period_ns: dict[str, int]
     clocks: dict[str, S.ClockChoice]
     intrinsics: Intrinsics
-    plan: FramePlan
+    plan: FrameTransform
     command_names: dict[str, list[str]] = field(default_factory=dict)
     camera_spacings_ns: tuple[int, ...] = ()  # positive spacings of the probed camera stamps
 
@@ -168,7 +170,7 @@ def _probe(path: Path, emb: Embodiment, bag: Bag) -> RecordingProbe:
     if first_image is not None and (first_image.shape[1], first_image.shape[0]) != (intr.width, intr.height):
         raise BadInput(path, f"images are {first_image.shape[1]}x{first_image.shape[0]} but the intrinsics "
                              f"are for {intr.width}x{intr.height}")
-    plan = FramePlan.make(intr.width, intr.height, cam.resize)
+    plan = stored_frame_transform(intr.width, intr.height, cam.resize)
     if plan.size[0] % 2 or plan.size[1] % 2:
         raise BadInput(path, f"stored frames would be {plan.size[0]}x{plan.size[1]}; the video needs even "
                              f"sizes: set camera.resize")
@@ -219,7 +221,7 @@ class RecordingConverter:
 
     ``emit(frame)`` receives dicts with ``observation.images.rgb`` (H, W, 3) uint8,
     ``observation.keypoints`` (168,) float32, ``observation.state`` (n,) float32,
-    ``action`` (D,) float32, ``source_timestamp`` (1,) float64 seconds (the camera stamp).
+    ``action`` (D,) float32, ``source_timestamp`` (1,) int64 nanoseconds (the camera stamp).
     """
 
     def __init__(self, emb: Embodiment, chunk_frames: int = 64, allow_damaged: bool = False):
@@ -315,7 +317,9 @@ class _Run:
                     self.report.drop(S.UNDECODABLE)
                     continue
                 self.report.frames_seen += 1
-                self.pending.append(_Pending(_stamp(cam_clock, m.msg.stamp_ns, m.log_ns), m.log_ns, m.msg))
+                stamp = _stamp(cam_clock, m.msg.stamp_ns, m.log_ns)
+                self.report.note_camera_stamp(stamp, self.p.period_ns.get("camera", 0))
+                self.pending.append(_Pending(stamp, m.log_ns, m.msg))
             elif m.topic in self.buffers and isinstance(m.msg, JointState):
                 self._add_joint(self.buffers[m.topic], self.col[m.topic], m.topic, m.msg, m.log_ns)
             elif m.topic in cmd_topics and isinstance(m.msg, JointState):
@@ -329,12 +333,22 @@ class _Run:
         self._resolve(final=True)
         self._process(self.ready, final=True)
         self.ready = []
-        if self.lookahead:
-            self.report.drop(S.NO_ACTION, len(self.lookahead))
-            self.lookahead.clear()
+        self._check_tf_frames()
+        self._finish_lookahead()
         self.report.frames_kept = self.frames
         self.timings["total"] = time.perf_counter() - self._t_start
         return ConvertResult(self.report, self._meta(), self.frames, dict(self.timings))
+
+    def _check_tf_frames(self) -> None:
+        """Frames dropped for want of a camera transform whose frames the TF tree never had: say
+        which frames it has."""
+        if not self.report.dropped.get(S.NO_TF) or self.emb.camera.extrinsics_tf is None:
+            return
+        have = self.tf.frames()
+        absent = [f for f in self.emb.camera.extrinsics_tf if f.lstrip("/") not in have]
+        if absent:
+            raise BadInput(self.p.path, f"camera.extrinsics.tf: frame {absent[0]!r} is not in the recording's TF tree "
+                                        f"(it has: {', '.join(have) or 'no frames'})")
 
     def _add_joint(self, buf: S.SampleBuffer, col: dict[str, int], topic: str, msg: JointState, log_ns: int) -> None:
         cached = self._name_maps.get(topic)
@@ -391,7 +405,7 @@ class _Run:
         # decode first: an undecodable frame is counted as such whatever else is wrong with it
         rgbs: list[np.ndarray | None] = [None] * n
         t0 = time.perf_counter()
-        reduction = self.p.plan.reduction
+        reduction = self.p.plan.jpeg_reduction
         for i in range(n):
             rgb = decode_image(frames[i].msg, reduction)
             if rgb is None or not self.p.plan.accepts(rgb):
@@ -434,7 +448,7 @@ class _Run:
         keep = np.flatnonzero(ok)
         t0 = time.perf_counter()
         for i in keep:
-            rgbs[i] = self.p.plan.apply(rgbs[i])
+            rgbs[i] = self.p.plan.image(rgbs[i])
         self.timings["resize"] += time.perf_counter() - t0
         if len(keep):
             t0 = time.perf_counter()
@@ -487,6 +501,25 @@ class _Run:
                                    {s: q[None] for s, q in target.hand_all.items()})[0]
             self._emit(current, action)
 
+    def _finish_lookahead(self) -> None:
+        """The last ``horizon`` frames have no later state: drop them or hold the last state."""
+        a = self.emb.actions
+        if a.source != "observed":
+            return
+        self.report.last_frames = a.last_frames
+        if not self.lookahead:
+            return
+        if a.last_frames == "hold":
+            last = self.lookahead[-1]
+            action = build_actions(self.emb, last.state[None], {s: T[None] for s, T in last.ee.items()},
+                                   {s: q[None] for s, q in last.hand_all.items()})[0]
+            while self.lookahead:
+                self._emit(self.lookahead.popleft(), action)
+                self.report.actions_held += 1
+        else:
+            self.report.drop(S.NO_ACTION, len(self.lookahead))
+            self.lookahead.clear()
+
     def _command_action(self, frame: _Ready) -> np.ndarray | None:
         max_age = int(self.emb.actions.max_age_s * NS)
         q = np.full(len(self.c.state_names), np.nan)
@@ -505,7 +538,7 @@ class _Run:
                    "observation.keypoints": to_flat(frame.keypoints[None])[0],
                    "observation.state": frame.state.astype(np.float32),
                    "action": action.astype(np.float32),
-                   SOURCE_TIME_FEATURE: np.array([frame.stamp_ns / NS], dtype=np.float64)})
+                   SOURCE_TIME_FEATURE: np.array([frame.stamp_ns], dtype=np.int64)})
         self.timings["write"] += time.perf_counter() - t0
         self.frames += 1
 
@@ -522,14 +555,16 @@ class _Run:
             "intrinsics": self.out_intr.to_json(),
             "source_intrinsics": self.p.intrinsics.to_json(),
             "original_image_size": list(self.p.plan.source_size),
-            "frame_transform": self.p.plan.to_json(),
+            "frame_transform": self.p.plan.episode_record(),
             "extrinsics": {"T_base_camera": None if T_base_camera is None else np.asarray(T_base_camera).tolist(),
                            "source": "tf" if cam.extrinsics_tf else "config",
                            "tf_frames": list(cam.extrinsics_tf) if cam.extrinsics_tf else None},
             "keypoint_quality": self.quality,
-            "state_names": list(self.c.state_names),
+            "state_names": emb.state_names(),  # as in info.json: <side>.<URDF joint>
+            "state_recorded_names": list(self.c.state_names),  # the same joints as the recording names them
             "action": {"layout": emb.actions.layout, "source": emb.actions.source,
                        "horizon": emb.actions.horizon, "ee_frame": emb.actions.ee_frame,
+                       "last_frames": emb.actions.last_frames if emb.actions.source == "observed" else None,
                        "rotation": "6d: first two columns of R (r11 r21 r31 r12 r22 r32)",
                        "names": list(self.c.action_names)},
             "sync": self.report.to_json(),

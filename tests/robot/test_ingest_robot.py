@@ -42,11 +42,11 @@ def two_bags(tmp_path_factory):
 def _check_episode(reader, ep, truth):
     emb = load_embodiment(EMB)
     kp = reader.keypoints(ep)  # (T, 2, 21, 4)
-    stamps = np.round(reader.column(ep, "source_timestamp").reshape(-1) * 1e9).astype(np.int64)
+    stamps = reader.column(ep, "source_timestamp").reshape(-1)
     # every written camera frame but the last (its action needs a later frame) is kept
     written = truth.camera_stamps_ns
     assert len(kp) == len(written) - 1
-    assert np.all(np.abs(stamps - written[:-1]) < 1000)  # float64 seconds round-trip, < 1 us
+    assert stamps.dtype == np.int64 and np.array_equal(stamps, written[:-1])  # int64 ns: exact
     intr = reader.intrinsics(ep)
     assert intr == truth.intrinsics  # no resize configured
     meta = reader.episode_meta(ep)
@@ -111,6 +111,10 @@ def test_sync_report_counts_drops(two_bags):
     assert sync["dropped_by_reason"] == {"no_action": 1}
     assert 0 < sync["p95_abs_dt_s"] <= 0.005 and 0.0099 < sync["largest_joint_gap_s"] < 0.0101
     assert result.episodes[0]["frames"] == 45 - 2 - 1  # default drops (5, 17), last frame
+    # images missing from the camera's own sequence (never recorded), counted from the stamps' period
+    assert sync["camera_frames_missing"] == 3
+    assert reader.episode_meta(0)["sync"]["camera_frames_missing"] == 2
+    assert "3 missing from the camera's sequence" in result.episodes[1]["summary"]
 
 
 def test_rerun_skips_done_episodes(two_bags):
@@ -138,8 +142,7 @@ def test_gap_nan_zero_clock_and_resize_crop(tmp_path):
     # keypoints of a kept frame, against the independent projection into the cropped frame
     emb = load_embodiment(EMB)
     kp = reader.keypoints(0)
-    t_s = reader.column(0, "source_timestamp").reshape(-1)
-    log = np.round(t_s[3] * 1e9).astype(np.int64)  # log-time clock: joint samples' log == stamp here
+    log = reader.column(0, "source_timestamp").reshape(-1)[3]  # log-time clock: joint samples' log == stamp here
     q = joints_at(truth, int(log))
     ref = reference_keypoints_base(emb, q).reshape(-1, 3)
     px, depth = cv_project(ref, truth.T_base_camera, expected.K, expected.dist_array[:5])
@@ -158,7 +161,7 @@ def test_command_actions_use_latest_command_not_future(tmp_path):
     reader = DatasetReader(out)
     emb = load_embodiment(EMB)
     a = reader.column(0, "action")
-    stamps = np.round(reader.column(0, "source_timestamp").reshape(-1) * 1e9).astype(np.int64)
+    stamps = reader.column(0, "source_timestamp").reshape(-1)
     # the command written at joint stamp s is the trajectory at s + lead; take the latest s <= t
     st, _ = truth.joint_samples["/arm/joint_states"]
     i = 5
@@ -309,3 +312,53 @@ def test_two_workers_give_the_same_bytes_as_one(tmp_path):
                         for sub in ("meta", "data", "videos") for p in sorted((out / sub).rglob("*")) if p.is_file()})
     assert digests[0] == digests[1]
     assert DatasetReader(tmp_path / "w2").num_episodes == 2
+
+
+def test_tf_parent_must_be_the_base_frame(small_bag, tmp_path):
+    _assert_fails(BadConfig, [small_bag.path], tmp_path / "ds", r"camera\.extrinsics\.tf\.parent: 'world' is not base_frame 'base'",
+                  overrides=("camera.extrinsics.tf.parent=world", ))
+
+
+def test_tf_frame_not_in_tree_names_the_frames_it_has(small_bag, tmp_path):
+    """Every frame would be dropped (no_camera_transform): say which frames the TF tree has."""
+    e = _assert_fails(BadInput, [small_bag.path], tmp_path / "ds",
+                      r"frame 'camera_optical' is not in the recording's TF tree \(it has: base, camera_color_optical_frame, camera_link\)",
+                      overrides=("camera.extrinsics.tf.child=camera_optical", ))
+    assert str(small_bag.path) in e.one_line()
+
+
+def test_observed_actions_hold_the_last_state_when_asked(small_bag, tmp_path):
+    """actions.last_frames=hold keeps every frame; the last one's action is its own state's (= the
+    action the frame before it got); the sync report says so. The default drops it, and says that."""
+    held, dropped = tmp_path / "held", tmp_path / "dropped"
+    _ingest([small_bag.path], held, overrides=("actions.last_frames=hold",))
+    _ingest([small_bag.path], dropped)
+    rh, rd = DatasetReader(held), DatasetReader(dropped)
+    written = small_bag.camera_stamps_ns
+    ah, ad = rh.column(0, "action"), rd.column(0, "action")
+    assert len(ah) == len(written) and len(ad) == len(written) - 1
+    assert np.array_equal(ah[:-1], ad)  # the same actions where both have one
+    assert np.array_equal(ah[-1], ah[-2])  # the last frame holds the last state
+    sh, sd = rh.episode_meta(0)["sync"], rd.episode_meta(0)["sync"]
+    assert (sh["last_frames"], sh["actions_held"], sh["dropped_by_reason"].get("no_action", 0)) == ("hold", 1, 0)
+    assert (sd["last_frames"], sd["actions_held"], sd["dropped_by_reason"]["no_action"]) == ("drop", 0, 1)
+    assert rh.episode_meta(0)["action"]["last_frames"] == "hold"
+
+
+def test_camera_resize_is_the_overlay_frame_transform(small_bag, tmp_path):
+    """One geometry: a camera.resize crop dataset equals the uncropped dataset mapped by the
+    FrameTransform its episode record describes (keypoints, intrinsics, frames)."""
+    from skelpipe.frame_transform import FrameTransform
+
+    plain, crop = tmp_path / "plain", tmp_path / "crop"
+    _ingest([small_bag.path], plain)
+    _ingest([small_bag.path], crop, overrides=("camera.resize={width: 160, height: 120, mode: crop}",))
+    rp, rc = DatasetReader(plain), DatasetReader(crop)
+    rec = rc.episode_meta(0)["frame_transform"]
+    (w, h), (cw, ch) = rec["source_size"], rec["size"]
+    t = FrameTransform.create("centre_crop", w, h, cw, ch)
+    assert list(t.crop_xywh) == rec["crop_xywh"]
+    assert t.intrinsics(rp.intrinsics(0)) == rc.intrinsics(0)
+    assert np.allclose(t.keypoints(rp.keypoints(0)), rc.keypoints(0), atol=2e-6)
+    a, b = next(rp.iter_video(0, count=1)), next(rc.iter_video(0, count=1))
+    assert np.abs(t.image(a).astype(int) - b.astype(int)).mean() < 3.0  # video codec noise only
