@@ -169,16 +169,16 @@ def run(cfg: IngestRobotConfig) -> IngestRobotResult:
     return IngestRobotResult(out, episodes)
 
 
-def make_demo_bag(path: str | Path, duration_s: float = 3.0) -> Path:
+def make_demo_bag(path: str | Path, duration_s: float = 3.0, seed: int = 0) -> Path:
     """Write a short bimanual FR3 + XHand (stand-in) ROS 2 MCAP for ``skelpipe demo``; returns the
-    ``.mcap`` path. Use with ``embodiment="fr3_xhand"``."""
+    ``.mcap`` path. Use with ``embodiment="fr3_xhand"``; ``seed`` picks the joint trajectories."""
     from ..robot.synth import SynthSpec, write_synthetic_bag
 
     path = Path(path)
     if path.exists():
         shutil.rmtree(path)
     truth = write_synthetic_bag(path, SynthSpec(embodiment="fr3_xhand", fmt="ros2_mcap", duration_s=duration_s,
-                                                width=480, height=360))
+                                                width=480, height=360, seed=seed))
     return truth.path
 
 
