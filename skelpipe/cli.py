@@ -106,13 +106,16 @@ def pack_cmd(dataset: Annotated[Path, typer.Argument(help="Dataset folder.")]) -
 @app.command("stats")
 @user_errors
 def stats_cmd(datasets: Annotated[list[Path], typer.Argument(help="One or more dataset folders (human and robot together).")],
-              out: Annotated[Path, typer.Option("--out", "-o", help="Output JSON file (mean/std of u, v [unitless] and d [metres]).")]) -> None:
-    """Compute the shared keypoint normalisation statistics over datasets."""
+              out: Annotated[Path, typer.Option("--out", "-o", help="Output JSON file (mean/std of u, v [unitless] and d [metres]).")],
+              action_out: Annotated[Optional[Path], typer.Option("--action-out", help="Also write the robot datasets' action mean/std (dataset units) here, for train --action-stats.")] = None) -> None:
+    """Compute the shared keypoint (and action) normalisation statistics over datasets."""
     from .stages.dataset_tools import StatsConfig, compute_stats
 
-    s = compute_stats(StatsConfig(tuple(datasets), out))
+    s = compute_stats(StatsConfig(tuple(datasets), out, action_out))
     typer.echo(f"{out}: mean u,v,d = {tuple(round(x, 4) for x in s.mean)}, std = "
                f"{tuple(round(x, 4) for x in s.std)} over {s.count} valid points", err=True)
+    if action_out is not None:
+        typer.echo(f"{action_out}: action statistics of the robot datasets", err=True)
 
 
 @app.command("view")

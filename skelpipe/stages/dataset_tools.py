@@ -39,8 +39,12 @@ def keypoint_stats_of(root: Path) -> KeypointStats:
 
 @dataclass(frozen=True)
 class StatsConfig:
+    """datasets: human and robot datasets together; out: the keypoint statistics JSON;
+    action_out: also write the robot datasets' action statistics there (``--action-stats``)."""
+
     datasets: tuple[Path, ...]
     out: Path
+    action_out: Path | None = None
 
 
 def compute_stats(cfg: StatsConfig) -> KeypointStats:
@@ -51,6 +55,23 @@ def compute_stats(cfg: StatsConfig) -> KeypointStats:
     stats = KeypointStats.combine(parts)
     obj = stats.to_json() | {"datasets": [{"path": str(d), "count": p.count}
                                           for d, p in zip(cfg.datasets, parts)]}
+    if cfg.action_out is not None:
+        write_action_stats(cfg)
     cfg.out.parent.mkdir(parents=True, exist_ok=True)
     write_json(cfg.out, obj)
     return stats
+
+
+def write_action_stats(cfg: StatsConfig) -> None:
+    """Pooled per-dimension action mean / std (dataset units) over the datasets that have actions,
+    in the ``action_stats.json`` form that ``train --action-stats`` reads."""
+    from skelwam_model.training.data import ActionNorm  # the model package's normalisation, lazily
+
+    if Path(cfg.action_out).is_dir():
+        raise BadConfig(cfg.action_out, "--action-out is a folder; give the path of the .json file to write")
+    robots = [Path(d) for d in cfg.datasets if "action" in DatasetReader(d).info["features"]]
+    if not robots:
+        raise BadConfig(cfg.action_out, "--action-out: none of the datasets has an 'action' feature")
+    cfg.action_out.parent.mkdir(parents=True, exist_ok=True)
+    write_json(cfg.action_out, ActionNorm.from_datasets(robots).to_json()
+               | {"datasets": [str(d) for d in robots]})

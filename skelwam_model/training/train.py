@@ -319,7 +319,7 @@ def run_action_norm(cfg: TrainConfig) -> tuple[ActionNorm, str]:
     """The run's action statistics: ``--action-stats``, else computed over the robot datasets."""
     if cfg.action_stats is None:
         echo(f"action statistics computed over {len(cfg.robot)} robot dataset(s); pass --action-stats FILE "
-             "(a run's action_stats.json) to share them between runs", cfg.quiet)
+             "(skelpipe stats --action-out, or a run's action_stats.json) to share them between runs", cfg.quiet)
         return ActionNorm.from_datasets(list(cfg.robot)), "computed"
     try:
         norm = ActionNorm.from_json(json.loads(cfg.action_stats.read_text()))

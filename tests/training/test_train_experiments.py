@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
+
 import pytest
 import torch
 from safetensors.torch import load_file, save_file
@@ -59,9 +61,15 @@ def test_cache_key_follows_the_condition_video(datasets):
 
 def test_stats_file_fixes_the_normalisation_and_the_run_records_hashes(datasets, joint_run, tmp_path):
     from skelpipe.stages.dataset_tools import StatsConfig, compute_stats
-    stats_file = tmp_path / "stats.json"
-    shared = compute_stats(StatsConfig((datasets["robot"], datasets["human"]), stats_file))
-    action_file = joint_run.run / "action_stats.json"
+    stats_file, action_file = tmp_path / "stats.json", tmp_path / "action_stats.json"
+    shared = compute_stats(StatsConfig((datasets["robot"], datasets["human"]), stats_file, action_file))
+    # `skelpipe stats --action-out` pools the robot datasets' actions exactly as a run computes them
+    run_actions = json.loads((joint_run.run / "action_stats.json").read_text())
+    written = json.loads(action_file.read_text())
+    assert written["datasets"] == [str(datasets["robot"])]
+    assert written["names"] == run_actions["names"]
+    np.testing.assert_allclose(written["mean"], run_actions["mean"], rtol=1e-12)
+    np.testing.assert_allclose(written["std"], run_actions["std"], rtol=1e-12)
     out = tmp_path / "fixed"
     train(joint_config(datasets["robot"], out, stats=stats_file, action_stats=action_file, **FEW))
     info = json.loads((out / "run.json").read_text())
