@@ -104,15 +104,19 @@ def latest_checkpoint(run: Path) -> Path | None:
     return path if (path / "state.json").is_file() else None
 
 
+def _read_json(path: Path, what: str) -> object:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise BadInput(path, f"unreadable {what} ({exc.__class__.__name__})") from None
+
+
 def read_run_info(run: Path) -> dict:
     """A run's ``run.json``; BadInput when it is missing, not JSON or not a run description."""
     info_path = Path(run) / "run.json"
     if not info_path.is_file():
         raise BadInput(run, "is not a training run (no run.json)")
-    try:
-        info = json.loads(info_path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise BadInput(info_path, f"unreadable run description ({exc.__class__.__name__})") from None
+    info = _read_json(info_path, "run description")
     if not isinstance(info, dict) or not isinstance(info.get("model"), dict):
         raise BadInput(info_path, "not a skelwam run description (no 'model' section)")
     return info
@@ -121,10 +125,7 @@ def read_run_info(run: Path) -> dict:
 def read_checkpoint_state(ckpt: Path) -> dict:
     """A checkpoint's ``state.json`` (step, stage, RNG); BadInput when unreadable or without a step."""
     path = Path(ckpt) / "state.json"
-    try:
-        state = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise BadInput(path, f"unreadable checkpoint state ({exc.__class__.__name__})") from None
+    state = _read_json(path, "checkpoint state")
     if not isinstance(state, dict) or not isinstance(state.get("step"), int):
         raise BadInput(path, "not a checkpoint state (no integer 'step')")
     return state
