@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..cluster import ExecutorOptions, run_episode_jobs
 from ..dataset import DatasetSpec, EpisodeWriter, Feature, stage_dataset
 from ..errors import BadConfig, BadInput
 from ..hashing import file_sha256, identity_key
@@ -39,7 +40,8 @@ class IngestRobotConfig:
     (None: one per CPU core). chunk_frames: frames per batched FK call. shard: (I, N) to
     process recordings I, I+N, ... of a shared dataset without packing (docs/scaling.md).
     allow_damaged: convert the readable part of a damaged recording (warning + count in the sync
-    report) instead of failing."""
+    report) instead of failing. executor: where the episodes run (None or ``local``: this
+    machine's process pool; datatrove, slurm, ray: docs/scaling.md)."""
 
     bags: tuple[Path, ...]
     embodiment: str
@@ -53,6 +55,7 @@ class IngestRobotConfig:
     quiet: bool = False
     shard: tuple[int, int] | None = None
     allow_damaged: bool = False
+    executor: ExecutorOptions | None = None
 
 
 @dataclass
@@ -152,6 +155,13 @@ def run(cfg: IngestRobotConfig) -> IngestRobotResult:
         jobs.append(EpisodeJob(key, identity, _Job(str(Path(bag).resolve()), str(emb.path), overrides,
                                                     cfg.task, cfg.chunk_frames, digest, cfg.allow_damaged)))
     out = Path(cfg.out)
+    if cfg.executor is not None and cfg.executor.executor != "local":
+        if cfg.shard is not None:
+            raise BadConfig(None, "--shard and --executor: the executor makes the shards; give one of them")
+        with stage_dataset(out, spec, shared=True) as ds:  # create (or check) the dataset
+            pass
+        results = run_episode_jobs("ingest-robot", ds, jobs, ingest_worker, cfg.executor, cfg.quiet)
+        return IngestRobotResult(out, [{"key": r.key, "skipped": r.skipped} for r in results])
     with stage_dataset(out, spec, shared=cfg.shard is not None) as ds:  # no partial dataset on error
         results = run_jobs(ds, jobs, ingest_worker, workers=cfg.workers, quiet=cfg.quiet,
                            label="ingest-robot", shard=cfg.shard)

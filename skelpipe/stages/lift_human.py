@@ -23,10 +23,11 @@ from typing import Any
 import numpy as np
 
 from ..camera import Intrinsics, load_intrinsics
+from ..cluster import ExecutorOptions, run_episode_jobs
 from ..dataset import RGB_FEATURE, DatasetSpec, Feature, stage_dataset
 from ..errors import BadConfig, BadInput
 from ..hashing import file_sha256, identity_key
-from ..human.estimators import EstimatorOptions, available_estimators, create_estimator
+from ..human.estimators import EstimatorOptions, available_estimators, create_estimator, estimator_resources
 from ..human.estimators.base import HandDetection
 from ..human.lift import HandObservations, LiftResult, LiftSettings, lift_hands
 from ..human.tracks import HandAssignment, assign_hands
@@ -95,6 +96,8 @@ class LiftHumanConfig:
     replay detections, number of hands. allow_empty: keep a clip without hands as an all-invalid
     episode instead of failing. workers: parallel clips (None = all cores). shard: (i, n) to run
     only clips i, i+n, ... of n machines sharing ``out`` (no pack; run ``skelpipe pack`` after).
+    executor: where the clips run (None or ``local``: this machine's process pool; datatrove,
+    slurm, ray: docs/scaling.md; a GPU estimator gets a GPU per task on slurm and ray).
     """
 
     clips: tuple[Path, ...]
@@ -111,6 +114,7 @@ class LiftHumanConfig:
     video: VideoSettings = field(default_factory=VideoSettings)
     quiet: bool = False
     shard: tuple[int, int] | None = None
+    executor: ExecutorOptions | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "clips", tuple(Path(c) for c in self.clips))
@@ -164,6 +168,8 @@ def dataset_spec(width: int, height: int, fps: int, video: VideoSettings) -> Dat
 
 def run(cfg: LiftHumanConfig) -> LiftHumanResult:
     """Lift every clip (or this shard's) into ``cfg.out``, resuming finished episodes, and pack."""
+    if cfg.executor is not None and cfg.executor.executor != "local":
+        return _run_on_executor(cfg)
     count = len(cfg.clips)
     mine = set(range(count) if cfg.shard is None else range(cfg.shard[0], count, cfg.shard[1]))
     planned = _plan(cfg, sorted(mine | {0}))  # clip 0 fixes the dataset's frame size and rate
@@ -183,6 +189,20 @@ def run(cfg: LiftHumanConfig) -> LiftHumanResult:
                  f"right {rep['detected_fraction']['right']:.0%}, fit RMSE median {rep['rmse_px_median']:.2f} px",
                  cfg.quiet)
     return LiftHumanResult(Path(cfg.out), tuple(results), bool(packed))
+
+
+def _run_on_executor(cfg: LiftHumanConfig) -> LiftHumanResult:
+    """Every clip through ``cfg.executor`` (docs/scaling.md); the pack runs as its last step."""
+    if cfg.shard is not None:
+        raise BadConfig(None, "--shard and --executor: the executor makes the shards; give one of them")
+    planned = _plan(cfg, list(range(len(cfg.clips))))
+    spec = dataset_spec(planned[0].size[0], planned[0].size[1], planned[0].fps, cfg.video)
+    jobs = [EpisodeJob(key, _identity(planned[i]), planned[i]) for i, key in enumerate(_episode_keys(cfg.clips))]
+    with stage_dataset(cfg.out, spec, shared=True) as ds:  # create (or check) the dataset
+        pass
+    gpus = estimator_resources(cfg.estimator, cfg.estimator_options).gpus
+    results = run_episode_jobs("lift-human", ds, jobs, lift_clip, cfg.executor, cfg.quiet, gpus=gpus)
+    return LiftHumanResult(Path(cfg.out), tuple(results), cfg.executor.executor != "slurm")
 
 
 def demo_clip() -> Path:

@@ -12,6 +12,7 @@ the frame transform, the overlay-frame intrinsics, the style and the identity.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from itertools import zip_longest
@@ -22,6 +23,7 @@ import av
 import numpy as np
 
 from ..camera import Intrinsics
+from ..cluster import ExecutorOptions, StageWork, run_stage
 from ..dataset.reader import DatasetReader
 from ..dataset.schema import OVERLAY_FEATURE, RGB_FEATURE
 from ..dataset.work import Dataset, iter_episode_batches
@@ -44,7 +46,8 @@ class RenderOverlayConfig:
     """dataset: a skelpipe dataset folder. width, height: overlay size in pixels (even).
     style: a name in :data:`skelpipe.overlay.STYLES`. frame_transform: "resize" (whole frame,
     default) or "centre_crop". workers: episodes rendered in parallel (processes; None: one per
-    CPU core). force: re-render up-to-date episodes too."""
+    CPU core). force: re-render up-to-date episodes too. executor: where the episodes run (None
+    or ``local``: this machine's process pool; datatrove, slurm, ray: docs/scaling.md)."""
 
     dataset: Path
     width: int = 384
@@ -54,6 +57,7 @@ class RenderOverlayConfig:
     workers: int | None = 1
     force: bool = False
     quiet: bool = False
+    executor: ExecutorOptions | None = None
 
     def checked_style(self) -> OverlayStyle:
         """The style preset, or BadConfig naming the option; also checks the other options."""
@@ -98,6 +102,8 @@ def run(cfg: RenderOverlayConfig) -> RenderOverlayResult:
     """Render overlays for every finished episode of ``cfg.dataset`` and repack."""
     style = cfg.checked_style()
     ds = Dataset.open(cfg.dataset)
+    if cfg.executor is not None and cfg.executor.executor != "local":
+        return _run_on_executor(ds, cfg, style)
     with ds.lock():
         keys = ds.done_keys()
         if not keys:
@@ -110,6 +116,34 @@ def run(cfg: RenderOverlayConfig) -> RenderOverlayResult:
     return RenderOverlayResult(ds.root, len(tasks), len(todo), len(tasks) - len(todo),
                                sum(r["frames"] for r in reports), cfg.width, cfg.height,
                                cfg.frame_transform, packed, tuple(reports))
+
+
+def _run_on_executor(ds: Dataset, cfg: RenderOverlayConfig, style: OverlayStyle) -> RenderOverlayResult:
+    """Every episode's overlay through ``cfg.executor`` (docs/scaling.md); the pack step declares
+    the overlay feature and repacks."""
+    with ds.lock():
+        keys = ds.done_keys()
+        if not keys:
+            raise BadDataset(ds.root, "has no finished episodes to draw overlays on")
+        tasks = [_plan_episode(ds, key, cfg, style) for key in keys]
+    done = [not cfg.force and _is_up_to_date(ds, t) for t in tasks]
+    work = StageWork("render-overlay", str(ds.root), tuple(tasks), render_episode,
+                     functools.partial(_overlay_done, force=cfg.force), _declare_overlay, initializer=_init_worker)
+    run_stage(work, cfg.executor, cfg.quiet)
+    todo = [t for t, d in zip(tasks, done) if not d]
+    return RenderOverlayResult(ds.root, len(tasks), len(todo), len(tasks) - len(todo),
+                               sum(ds.record(t.key)["length"] for t in todo), cfg.width, cfg.height,
+                               cfg.frame_transform, cfg.executor.executor != "slurm")
+
+
+def _overlay_done(ds: Dataset, task: "_EpisodeTask", force: bool = False) -> bool:
+    """Whether the overlay of ``task`` is finished under its identity; never with ``force`` (so a
+    resumed ``--force`` run renders every episode of its ranks again)."""
+    return not force and _is_up_to_date(ds, task)
+
+
+def _declare_overlay(ds: Dataset) -> None:
+    ds.add_video_feature(OVERLAY_FEATURE)
 
 
 # ---- planning ----------------------------------------------------------------------------

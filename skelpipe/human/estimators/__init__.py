@@ -12,7 +12,7 @@ from importlib.metadata import entry_points
 from pathlib import Path
 
 from ...errors import BadConfig
-from .base import EstimatorInfo, EstimatorOptions, HandDetection, HandEstimator
+from .base import EstimatorInfo, EstimatorOptions, EstimatorResources, HandDetection, HandEstimator
 
 ENTRY_POINT_GROUP = "skelpipe.estimators"
 
@@ -63,5 +63,12 @@ def create_estimator(name: str, options: EstimatorOptions, clip: Path | None) ->
     return _load_factory(name)(options, None if clip is None else Path(clip))
 
 
-__all__ = ["ENTRY_POINT_GROUP", "EstimatorInfo", "EstimatorOptions", "HandDetection", "HandEstimator",
-           "available_estimators", "create_estimator", "register_estimator"]
+def estimator_resources(name: str, options: EstimatorOptions) -> EstimatorResources:
+    """What the estimator ``name`` needs per process: its factory's ``resources(options)``, or
+    CPU only (see :class:`EstimatorResources`)."""
+    declare = getattr(_load_factory(name), "resources", None)
+    return declare(options) if callable(declare) else EstimatorResources()
+
+
+__all__ = ["ENTRY_POINT_GROUP", "EstimatorInfo", "EstimatorOptions", "EstimatorResources", "HandDetection",
+           "HandEstimator", "available_estimators", "create_estimator", "estimator_resources", "register_estimator"]

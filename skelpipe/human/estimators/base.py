@@ -74,6 +74,18 @@ class EstimatorOptions:
     extra: tuple[tuple[str, Any], ...] = ()
 
 
+@dataclass(frozen=True)
+class EstimatorResources:
+    """What one process running the estimator needs besides a CPU: GPUs (count).
+
+    A plug-in declares it by giving its factory a ``resources(options) -> EstimatorResources``
+    attribute; the Slurm and Ray executors then request ``gpus`` GPUs for every task of
+    ``lift-human`` (and only for that stage). Without it an estimator is CPU-only.
+    """
+
+    gpus: int = 0
+
+
 @runtime_checkable
 class HandEstimator(Protocol):
     """What a plug-in implements. One instance serves one clip, frames in order.

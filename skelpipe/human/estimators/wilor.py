@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from ...errors import BadInput, MissingDependency
-from .base import EstimatorOptions, HandDetection
+from .base import EstimatorOptions, EstimatorResources, HandDetection
 
 REQUIRED_FILES = ("wilor_final.ckpt", "detector.pt", "MANO_RIGHT.pkl", "mano_mean_params.npz")
 
@@ -80,3 +80,11 @@ def create(options: EstimatorOptions, clip: Path | None) -> WiLoREstimator:
     extra = dict(options.extra)
     return WiLoREstimator(options.model, extra.get("device", "cpu"),
                           float(extra.get("min_confidence", 0.3)), options.num_hands)
+
+
+def _resources(options: EstimatorOptions) -> EstimatorResources:
+    """One GPU when ``extra`` sets a CUDA ``device`` (the Slurm and Ray executors request it)."""
+    return EstimatorResources(gpus=1 if str(dict(options.extra).get("device", "cpu")).startswith("cuda") else 0)
+
+
+create.resources = _resources

@@ -1,0 +1,204 @@
+"""Build datatrove executors for a stage and run them: one ``PipelineStep`` over the episodes
+(``tasks`` ranks), then the pack as a final dependent step.
+
+Completions: datatrove marks a finished rank with ``LOGGING_DIR/completions/<rank>``; skelpipe
+knows an episode is finished from its identity key. Before every launch the markers are made to
+agree with the episodes: a marker whose rank has an unfinished episode is removed (the rank
+runs again and makes only that episode) and a rank whose episodes are all finished gets its
+marker (it is never launched). The logging folder is named after the work's digest (stage,
+task count, every episode's key and identity), so a changed input or config starts afresh.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import sys
+from contextlib import nullcontext
+from pathlib import Path
+from typing import Any
+
+from ..dataset.work import Dataset
+from ..errors import MissingDependency, SkelpipeError
+from ..hashing import canonical_json
+from ..parallel import default_workers
+from ..progress import echo
+from .options import ExecutorOptions
+from .work import StageWork, run_pack, run_rank
+
+INSTALL_HINT = "install the extra: pip install 'skelpipe[cluster]'"
+
+
+class StageFailed(SkelpipeError):
+    """A rank of the stage failed; the message is its first error (a rerun resumes)."""
+
+
+def _require(module: str, executor: str) -> None:
+    import importlib.util
+
+    if importlib.util.find_spec(module) is None:
+        raise MissingDependency(None, f"--executor {executor} needs {module}, which is not installed; {INSTALL_HINT}")
+
+
+def _quiet_datatrove(quiet: bool) -> None:
+    if quiet:
+        from loguru import logger
+
+        logger.disable("datatrove")
+
+
+def _record_error(errors_dir: str, rank: Any, line: str) -> None:
+    path = Path(errors_dir)
+    path.mkdir(parents=True, exist_ok=True)
+    (path / f"{rank}.txt").write_text(line + "\n")
+
+
+def work_digest(work: StageWork, tasks: int) -> str:
+    """sha256 (16 hex digits) of the stage, the task count and every episode's key and identity."""
+    items = [[getattr(it, "key", None), getattr(it, "identity", None)] for it in work.items]
+    return hashlib.sha256(canonical_json([work.stage, tasks, items]).encode()).hexdigest()[:16]
+
+
+def reconcile_completions(work: StageWork, tasks: int, logging_dir: Path) -> list[int]:
+    """Make datatrove's ``completions/`` agree with the finished episodes; returns the ranks
+    still to run."""
+    ds = Dataset.open(work.root)
+    folder = logging_dir / "completions"
+    folder.mkdir(parents=True, exist_ok=True)
+    todo = []
+    for rank in range(tasks):
+        marker = folder / f"{rank:05d}"
+        if all(work.is_done(ds, it) for it in work.rank_items(rank, tasks)):
+            marker.touch()
+        else:
+            marker.unlink(missing_ok=True)
+            todo.append(rank)
+    return todo
+
+
+def _first_error(errors_dir: Path) -> str | None:
+    files = sorted(errors_dir.glob("*.txt")) if errors_dir.is_dir() else []
+    return files[0].read_text().strip() if files else None
+
+
+def _executor(opts: ExecutorOptions, pipeline: list, tasks: int, logging_dir: Path, cpus: int, gpus: int,
+              job_name: str, depends: Any = None, quiet: bool = False):
+    """The datatrove executor of ``opts.executor`` for ``pipeline`` (``tasks`` ranks)."""
+    if opts.executor == "datatrove":
+        from .engines import QuietLocalExecutor
+
+        return QuietLocalExecutor(pipeline, tasks=tasks, workers=opts.workers if tasks > 1 else 1,
+                                  logging_dir=str(logging_dir), start_method="spawn", quiet=quiet)
+    if opts.executor == "slurm":
+        from datatrove.executor import SlurmPipelineExecutor
+
+        bin_dir = Path(sys.executable).parent  # launch_pickled_pipeline and merge_stats live beside python
+        env = f"export PATH={bin_dir}:$PATH"
+        if os.environ.get("PYTHONPATH"):
+            env += f" PYTHONPATH={os.environ['PYTHONPATH']}"
+        return SlurmPipelineExecutor(pipeline, tasks=tasks, time=opts.time, partition=opts.partition,
+                                     cpus_per_task=cpus, mem_per_cpu_gb=opts.mem_per_cpu_gb, gpus_per_task=gpus,
+                                     workers=opts.workers, job_name=job_name, qos=opts.qos or "",
+                                     env_command=env, logging_dir=str(logging_dir),
+                                     slurm_logs_folder=str(logging_dir / "slurm_logs"), depends=depends,
+                                     mail_user=None)
+    from datatrove.executor.ray import RayPipelineExecutor
+
+    return RayPipelineExecutor(pipeline, tasks=tasks, workers=opts.workers, logging_dir=str(logging_dir),
+                               cpus_per_task=cpus, mem_per_cpu_gb=opts.mem_per_cpu_gb, gpus_per_task=gpus,
+                               ray_remote_kwargs={"resources": dict(opts.ray_resources)} if opts.ray_resources else None)
+
+
+class _RayCluster:
+    """Connect to ``address``, or start a local Ray cluster on the loopback address for this run
+    (``num_cpus`` CPUs) and shut it down afterwards."""
+
+    def __init__(self, address: str | None, num_cpus: int):
+        self.address, self.num_cpus, self.started = address, num_cpus, False
+
+    def __enter__(self) -> "_RayCluster":
+        if not self.address:  # a local cluster listens on 127.0.0.1 only (Ray's own switch for that)
+            os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
+        import ray
+        import ray._private.ray_constants as ray_constants
+
+        if not self.address:
+            ray_constants.ENABLE_RAY_CLUSTER = False
+        if not ray.is_initialized():
+            if self.address:
+                ray.init(address=self.address, log_to_driver=False)
+            else:  # workers import the same skelpipe as this process
+                here = str(Path(__file__).resolve().parents[2])
+                path = os.pathsep.join(filter(None, (here, os.environ.get("PYTHONPATH"))))
+                ray.init(address="local", num_cpus=self.num_cpus, include_dashboard=False, log_to_driver=False,
+                         _node_ip_address="127.0.0.1", runtime_env={"env_vars": {"PYTHONPATH": path}})
+            self.started = True
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        if self.started:
+            import ray
+
+            ray.shutdown()
+
+
+def run_stage(work: StageWork, opts: ExecutorOptions, quiet: bool = False) -> dict[str, Any]:
+    """Run ``work`` on ``opts.executor`` (datatrove, slurm or ray) and pack.
+
+    datatrove and ray wait for the ranks, then run the pack step; a failed rank raises
+    :class:`StageFailed` with its first error (finished episodes stay; a rerun resumes). slurm
+    submits the ranks as a job array and the pack as a job that depends on it (``afterok``), and
+    returns at once. Returns {"logging_dir", "tasks", "ranks_to_run", "job_ids"}.
+    """
+    _require("datatrove", opts.executor)
+    if opts.executor == "ray":
+        _require("ray", "ray")
+    _quiet_datatrove(quiet)
+    from .engines import EpisodeStep, PackStep
+    n = len(work.items)
+    tasks = max(1, min(n, opts.tasks or (default_workers() if opts.executor == "datatrove" else n)))
+    digest = work_digest(work, tasks)
+    logging_dir = Path(opts.logging_dir or Path(work.root) / ".skelpipe" / "executors" / f"{work.stage}-{digest}").absolute()
+    errors_dir = logging_dir / "errors"
+    for old in errors_dir.glob("*.txt") if errors_dir.is_dir() else []:
+        old.unlink()
+    ranks = reconcile_completions(work, tasks, logging_dir / "episodes")
+    job = opts.job_name or f"skelpipe-{work.stage}"
+    episodes = _executor(opts, [EpisodeStep(work, opts.cpus_per_task, os.getpid(), str(errors_dir), quiet)], tasks,
+                         logging_dir / "episodes", opts.cpus_per_task, work.gpus, job, quiet=quiet)
+    if opts.executor == "slurm":
+        pack = _executor(opts, [PackStep(work, str(errors_dir), quiet)], 1, logging_dir / "pack", 1, 0, f"{job}-pack",
+                         depends=episodes)
+        pack.skip_completed = False
+        shutil.rmtree(logging_dir / "pack" / "completions", ignore_errors=True)
+        pack.run()  # submits the episodes array first (its dependency), then the pack job
+        ids = [episodes.job_id, pack.job_id]
+        echo(f"{work.root}: submitted {len(ranks)} of {tasks} tasks (job {ids[0]}) and the pack (job {ids[1]}, "
+             f"afterok); logs in {logging_dir}", quiet)
+        return {"logging_dir": logging_dir, "tasks": tasks, "ranks_to_run": ranks, "job_ids": ids}
+    num_cpus = max(1, (opts.workers if opts.workers > 0 else default_workers()) * opts.cpus_per_task)
+    shutil.rmtree(logging_dir / "pack" / "completions", ignore_errors=True)  # the pack always runs (cheap if current)
+    with _RayCluster(opts.ray_address, num_cpus) if opts.executor == "ray" else nullcontext():
+        for executor in (episodes, _executor(opts, [PackStep(work, str(errors_dir), quiet)], 1, logging_dir / "pack",
+                                              1, 0, f"{job}-pack", quiet=quiet)):
+            executor.skip_completed = executor is episodes
+            _run_checked(executor, errors_dir, logging_dir)
+    return {"logging_dir": logging_dir, "tasks": tasks, "ranks_to_run": ranks, "job_ids": []}
+
+
+def _run_checked(executor: Any, errors_dir: Path, logging_dir: Path) -> None:
+    """Run a local or Ray executor; any rank left incomplete becomes one StageFailed line."""
+    try:
+        executor.run()
+    except SkelpipeError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - a rank's error, re-raised by datatrove's pool
+        line = _first_error(errors_dir)
+        raise StageFailed(None, line or f"a task failed ({exc.__class__.__name__}: {exc}); "
+                                        f"logs in {logging_dir}; rerun to resume") from None
+    missing = executor.get_incomplete_ranks(skip_completed=True)
+    if missing:
+        line = _first_error(errors_dir)
+        raise StageFailed(None, f"{len(missing)} of {executor.world_size} tasks failed"
+                                f"{': ' + line if line else ''}; logs in {logging_dir}; rerun to resume")
