@@ -13,7 +13,8 @@ $(STAMP): pyproject.toml requirements/nodeps.txt Makefile
 	$(BIN)/python -m pip install -q --upgrade pip
 	# torch first and pinned: the CPU build on the local disk (any other pulls a CUDA build)
 	$(BIN)/python -m pip install -q torch==2.13.0
-	$(BIN)/python -m pip install -q -e '.[test]'
+	# the cluster extra too, so the datatrove and Ray executor tests run (tests/cluster)
+	$(BIN)/python -m pip install -q -e '.[test,cluster]'
 	# packages whose declared deps clash with headless OpenCV: installed without deps (docs/estimators.md)
 	$(BIN)/python -m pip install -q --no-deps -r requirements/nodeps.txt
 	touch $(STAMP)

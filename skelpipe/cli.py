@@ -55,6 +55,49 @@ Workers = Annotated[Optional[int], typer.Option("--workers", "-j", min=1,
                                                 help="Episodes processed in parallel (processes; default: number of CPU cores).")]
 
 
+_EXECUTOR_FLAGS = {
+    "executor": (Optional[str], typer.Option("--executor", help="Where episodes run: local (this machine's process pool; the default), datatrove (datatrove's local executor), slurm (sbatch job arrays) or ray (a Ray cluster); needs the 'cluster' extra except for local. See docs/scaling.md.")),
+    "executor_config": (Optional[Path], typer.Option("--executor-config", help="YAML of executor options (keys: executor, tasks, workers, cpus_per_task, mem_per_cpu_gb, partition, time, qos, job_name, ray_address, ray_resources, logging_dir); flags win.")),
+    "tasks": (Optional[int], typer.Option("--tasks", min=1, help="Executor tasks (ranks), each a list of episodes (default: datatrove one per CPU core; slurm/ray one per episode).")),
+    "cpus_per_task": (Optional[int], typer.Option("--cpus-per-task", min=1, help="CPUs per task (slurm, ray); also episodes a task makes at once.")),
+    "mem_per_cpu_gb": (Optional[float], typer.Option("--mem-per-cpu", help="Memory per CPU in GiB (slurm, ray; default 2).")),
+    "partition": (Optional[str], typer.Option("--partition", help="Slurm partition (required for --executor slurm).")),
+    "time": (Optional[str], typer.Option("--time", help="Slurm wall-clock limit per task, HH:MM:SS or D-HH:MM:SS (default 04:00:00).")),
+    "ray_address": (Optional[str], typer.Option("--ray-address", help="Ray cluster to join, e.g. ray://head:10001 (default: start a local one on 127.0.0.1 for this run).")),
+    "ray_resources": (Optional[str], typer.Option("--ray-resources", help="Ray custom resources per task, NAME=AMOUNT[,NAME=AMOUNT].")),
+    "logging_dir": (Optional[Path], typer.Option("--logging-dir", help="datatrove's logs, stats and completions/ (default DATASET/.skelpipe/executors/<stage>-<digest>).")),
+}
+
+
+def executor_options(fn: Callable) -> Callable:
+    """Give a per-episode stage command the shared executor flags (docs/scaling.md); the command
+    receives them as ``executor=ExecutorOptions`` (``--workers`` is the executor's concurrent tasks)."""
+    import inspect
+
+    sig = inspect.signature(fn)
+    params = [p for p in sig.parameters.values() if p.name != "executor"]
+    extra = [inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=None, annotation=Annotated[kind, opt])
+             for name, (kind, opt) in _EXECUTOR_FLAGS.items()]
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        from .cluster.options import load_executor_options, parse_ray_resources
+
+        flags = {name: kwargs.pop(name, None) for name in _EXECUTOR_FLAGS}
+        config = flags.pop("executor_config")
+        flags["ray_resources"] = parse_ray_resources(flags["ray_resources"])
+        workers = kwargs.get("workers")
+        opts = load_executor_options(config, **flags, workers=workers)
+        if opts.executor != "local" and workers is not None:
+            kwargs["workers"] = None  # for an executor, --workers counts its concurrent tasks
+        return fn(*args, executor=opts, **kwargs)
+
+    wrapper.__signature__ = sig.replace(parameters=params + extra)
+    wrapper.__annotations__ = {k: v for k, v in fn.__annotations__.items() if k != "executor"} | {
+        name: Annotated[kind, opt] for name, (kind, opt) in _EXECUTOR_FLAGS.items()}
+    return wrapper
+
+
 def user_errors(fn: Callable) -> Callable:
     """Turn SkelpipeError into ``skelpipe: <file>: <problem>`` and exit code 2 (no traceback);
     so is an OSError (read-only folder, name too long, disk full, a folder where a file goes)."""
@@ -131,6 +174,7 @@ def view_cmd(dataset: Annotated[Path, typer.Argument(help="Dataset folder.")],
 
 @app.command("ingest-robot")
 @user_errors
+@executor_options
 def ingest_robot_cmd(
         bags: Annotated[list[Path], typer.Argument(help="Recordings, one episode each: rosbag2 folders (mcap or sqlite3 storage), .mcap files (ROS 2 CDR or JSON), ROS 1 .bag files.")],
         embodiment: Annotated[str, typer.Option("--embodiment", "-e", help="Bundled config (fr3_xhand, fr3_inspire, fr3_allegro, fr3_shadow) or a YAML path (docs/embodiment.md).")],
@@ -141,7 +185,7 @@ def ingest_robot_cmd(
         codec: Annotated[str, typer.Option("--codec", help="Video codec of the dataset: h264 (default; plays in Rerun) or av1.")] = "h264",
         shard: Annotated[Optional[str], typer.Option("--shard", help="I/N: process recordings I, I+N, ... of a shared dataset, without packing (see docs/scaling.md).")] = None,
         allow_damaged: Annotated[bool, typer.Option("--allow-damaged", help="Convert the readable part of a damaged recording (a warning and a count in the sync report) instead of failing.")] = False,
-        workers: Workers = None, quiet: Quiet = False) -> None:
+        workers: Workers = None, quiet: Quiet = False, executor=None) -> None:
     """Robot recordings -> 2.5-D hand keypoints (FK + camera projection), actions, state and RGB video, one episode per recording."""
     from .parallel import parse_shard
     from .stages.ingest_robot import IngestRobotConfig, run
@@ -154,11 +198,13 @@ def ingest_robot_cmd(
         raise BadConfig(None, f"--codec must be h264 or av1, got {codec!r}")
     run(IngestRobotConfig(bags=tuple(bags), embodiment=embodiment, out=out, task=task,
                           overrides=tuple(set_ or ()), fps=fps, workers=workers, quiet=quiet,
-                          video=video, shard=parse_shard(shard), allow_damaged=allow_damaged))
+                          video=video, shard=parse_shard(shard), allow_damaged=allow_damaged,
+                          executor=executor))
 
 
 @app.command("lift-human")
 @user_errors
+@executor_options
 def lift_human_cmd(
         clips: Annotated[list[Path], typer.Argument(help="Human videos; each becomes one episode.")],
         out: Annotated[Path, typer.Option("--out", "-o", help="Dataset folder (created, or resumed if it exists).")],
@@ -173,7 +219,7 @@ def lift_human_cmd(
         allow_empty: Annotated[bool, typer.Option("--allow-empty", help="Keep a clip without any hand as an all-invalid episode instead of failing.")] = False,
         smoothness: Annotated[float, typer.Option("--smoothness", min=0.0, help="Std of the wrist acceleration prior in metres/frame^2 (0 = off).")] = 0.01,
         shard: Annotated[Optional[str], typer.Option("--shard", help="I/N: process clips I, I+N, ... of a shared dataset, without packing (see docs/scaling.md).")] = None,
-        workers: Workers = None, quiet: Quiet = False) -> None:
+        workers: Workers = None, quiet: Quiet = False, executor=None) -> None:
     """Human video -> metric 2.5-D hand keypoints (estimator + two-stage metric fit), one episode per clip."""
     from .human.estimators import EstimatorOptions
     from .human.lift import LiftSettings
@@ -185,7 +231,7 @@ def lift_human_cmd(
                             estimator_options=EstimatorOptions(model=model, detections=detections, num_hands=num_hands),
                             task=task, allow_empty=allow_empty, workers=workers,
                             lift=LiftSettings(smoothness_m=smoothness or None), quiet=quiet,
-                            shard=parse_shard(shard)))
+                            shard=parse_shard(shard), executor=executor))
     if not quiet:
         done = sum(not e.skipped for e in r.episodes)
         typer.echo(f"{out}: {done} clips lifted, {len(r.episodes) - done} up to date", err=True)
@@ -193,17 +239,18 @@ def lift_human_cmd(
 
 @app.command("render-overlay")
 @user_errors
+@executor_options
 def render_overlay_cmd(
         dataset: Annotated[Path, typer.Argument(help="Dataset folder (robot or human).")],
         size: Annotated[int, typer.Option("--size", min=2, help="Overlay width and height in pixels (even; the model's input is 384).")] = 384,
         style: Annotated[str, typer.Option("--style", help="Drawing style: default, thin, bold or joints (markers only).")] = "default",
         frame_transform: Annotated[str, typer.Option("--frame-transform", help="How stored frames reach the overlay size: resize (whole frame) or centre_crop.")] = "resize",
         force: Annotated[bool, typer.Option("--force", help="Re-render episodes whose overlay is already up to date.")] = False,
-        workers: Workers = None, quiet: Quiet = False) -> None:
+        workers: Workers = None, quiet: Quiet = False, executor=None) -> None:
     """Draw each frame's 2.5-D keypoints onto its RGB frame and add the video observation.images.overlay (repacked atomically)."""
     from .stages.render_overlay import RenderOverlayConfig, run
 
-    r = run(RenderOverlayConfig(dataset, size, size, style, frame_transform, workers, force, quiet))
+    r = run(RenderOverlayConfig(dataset, size, size, style, frame_transform, workers, force, quiet, executor))
     if not quiet:
         typer.echo(f"{dataset}: overlays {r.width}x{r.height} ({r.frame_transform}): {r.rendered} rendered, "
                    f"{r.skipped} up to date", err=True)

@@ -41,6 +41,27 @@ def _require(module: str, executor: str) -> None:
         raise MissingDependency(None, f"--executor {executor} needs {module}, which is not installed; {INSTALL_HINT}")
 
 
+_forks_die_with_parent = False
+
+
+def _forked_children_die_with_parent() -> None:
+    """Every process this one forks from now on (datatrove's multiprocess Manager) gets SIGKILL
+    when this one dies (``PR_SET_PDEATHSIG``), as skelpipe's pool workers do: a killed run leaves
+    nothing behind. Spawned rank processes do it themselves (:func:`run_rank`)."""
+    global _forks_die_with_parent
+    if _forks_die_with_parent or not sys.platform.startswith("linux"):
+        return
+
+    def child() -> None:
+        import ctypes
+        import signal
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL, 0, 0, 0)  # 1 = PR_SET_PDEATHSIG
+
+    os.register_at_fork(after_in_child=child)
+    _forks_die_with_parent = True
+
+
 def _quiet_datatrove(quiet: bool) -> None:
     if quiet:
         from loguru import logger
@@ -155,6 +176,7 @@ def run_stage(work: StageWork, opts: ExecutorOptions, quiet: bool = False) -> di
     if opts.executor == "ray":
         _require("ray", "ray")
     _quiet_datatrove(quiet)
+    _forked_children_die_with_parent()
     from .engines import EpisodeStep, PackStep
     n = len(work.items)
     tasks = max(1, min(n, opts.tasks or (default_workers() if opts.executor == "datatrove" else n)))

@@ -1,0 +1,165 @@
+"""datatrove's LocalPipelineExecutor and a local Ray cluster, started by the tests: the same bytes
+as skelpipe's local pool for any executor, task and worker count; reruns do no work; a killed
+rank, rerun, finishes the dataset; a GPU estimator gets a GPU on Slurm and Ray for its stage only."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import psutil
+import pytest
+
+from skelpipe.cluster import ExecutorOptions, run_stage
+from skelpipe.cluster.options import load_executor_options
+from skelpipe.dataset.synthetic import SyntheticEpisode
+from skelpipe.errors import BadConfig, MissingDependency
+
+from .helpers import episode_mtimes, local_pool_dataset, synthetic_work, tree_digest
+
+pytest.importorskip("datatrove", reason="the 'cluster' extra is not installed")
+
+EPISODES = [SyntheticEpisode(6 + i, i) for i in range(5)]
+HERE = Path(__file__).resolve().parent
+
+
+def _ray_processes(since: float) -> list[psutil.Process]:
+    out = []
+    for p in psutil.process_iter(["name", "create_time"]):
+        if p.info["name"] in ("raylet", "gcs_server") and p.info["create_time"] >= since - 1:
+            out.append(p)
+    return out
+
+
+@pytest.mark.parametrize("kind,tasks,workers", [("datatrove", 3, 2), ("datatrove", 2, 1), ("ray", 2, 2)])
+def test_executor_gives_the_local_pool_bytes_and_a_rerun_does_no_work(tmp_path, kind, tasks, workers):
+    if kind == "ray":
+        pytest.importorskip("ray", reason="the 'cluster' extra is not installed")
+    started = time.time()
+    ref = local_pool_dataset(tmp_path / "ref", EPISODES)
+    opts = ExecutorOptions(kind, tasks=tasks, workers=workers)
+    first = run_stage(synthetic_work(tmp_path / kind, EPISODES), opts, quiet=True)
+    assert first["ranks_to_run"] == list(range(tasks))
+    assert tree_digest(tmp_path / kind) == tree_digest(ref.root) and len(tree_digest(ref.root)) >= 7
+    completions = sorted(p.name for p in (first["logging_dir"] / "episodes" / "completions").iterdir())
+    assert completions == [f"{r:05d}" for r in range(tasks)]          # datatrove agrees with our keys
+    before = episode_mtimes(tmp_path / kind)
+    again = run_stage(synthetic_work(tmp_path / kind, EPISODES), opts, quiet=True)
+    assert again["ranks_to_run"] == [] and episode_mtimes(tmp_path / kind) == before
+    assert tree_digest(tmp_path / kind) == tree_digest(ref.root)
+    if kind == "ray":
+        assert _ray_processes(started) == []                          # the local cluster was shut down
+
+
+def test_a_deleted_episode_reopens_its_rank_only(tmp_path):
+    """Completions follow the identity keys: a rank whose episode went missing runs again."""
+    import shutil
+
+    opts = ExecutorOptions("datatrove", tasks=2, workers=1)
+    run_stage(synthetic_work(tmp_path / "d", EPISODES), opts, quiet=True)
+    shutil.rmtree(tmp_path / "d" / ".skelpipe" / "episodes" / "ep-03")   # rank 1 (episodes 1, 3)
+    before = episode_mtimes(tmp_path / "d")
+    again = run_stage(synthetic_work(tmp_path / "d", EPISODES), opts, quiet=True)
+    after = episode_mtimes(tmp_path / "d")
+    assert again["ranks_to_run"] == [1]
+    assert {k for k in after if after[k] != before.get(k)} == {"ep-03"}
+    assert tree_digest(tmp_path / "d") == tree_digest(local_pool_dataset(tmp_path / "ref", EPISODES).root)
+
+
+KILL_SCRIPT = """
+import sys
+sys.path.insert(0, {here!r})
+from pathlib import Path
+from helpers import synthetic_work
+from skelpipe.cluster import ExecutorOptions, run_stage
+from skelpipe.dataset.synthetic import SyntheticEpisode
+if __name__ == "__main__":
+    eps = [SyntheticEpisode(300, i) for i in range(4)]
+    run_stage(synthetic_work(Path(sys.argv[1]), eps), ExecutorOptions("datatrove", tasks=2, workers=2), quiet=True)
+"""
+
+
+def test_a_killed_run_leaves_no_rank_behind_and_its_rerun_finishes_the_dataset(tmp_path):
+    script = tmp_path / "run.py"
+    script.write_text(KILL_SCRIPT.format(here=str(HERE)))
+    root = tmp_path / "d"
+    env = os.environ | {"OMP_NUM_THREADS": "1"}
+    proc = subprocess.Popen([sys.executable, str(script), str(root)], env=env)
+    episodes = root / ".skelpipe" / "episodes"
+    deadline = time.monotonic() + 180
+    ranks: list[psutil.Process] = []
+    while time.monotonic() < deadline and proc.poll() is None:
+        if episodes.is_dir() and len(list(episodes.iterdir())) >= 1:      # a rank committed an episode
+            ranks = psutil.Process(proc.pid).children(recursive=True)
+            break
+        time.sleep(0.02)
+    assert proc.poll() is None, "the run ended before it could be killed"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    gone, alive = psutil.wait_procs(ranks, timeout=15)
+    for p in alive:                                                      # never leave them running
+        p.kill()
+    assert alive == [], [p.cmdline()[:3] for p in alive]
+    assert len(list(episodes.iterdir())) < 4                            # the run really was cut short
+    subprocess.run([sys.executable, str(script), str(root)], env=env, check=True, timeout=300)
+    ref = local_pool_dataset(tmp_path / "ref", [SyntheticEpisode(300, i) for i in range(4)])
+    assert tree_digest(root) == tree_digest(ref.root)
+
+
+def test_options_come_from_yaml_then_flags(tmp_path):
+    cfg = tmp_path / "cluster.yaml"
+    cfg.write_text("executor: slurm\npartition: cpu\ntasks: 64\ntime: '02:00:00'\nmem_per_cpu_gb: 4\n"
+                   "ray_resources: {ssd: 1}\n")
+    opts = load_executor_options(cfg, tasks=8)
+    assert (opts.executor, opts.partition, opts.tasks, opts.time, opts.mem_per_cpu_gb) == ("slurm", "cpu", 8, "02:00:00", 4)
+    cfg.write_text("executor: slurm\npartitoin: cpu\n")
+    with pytest.raises(BadConfig, match="unknown executor option.*partitoin") as err:
+        load_executor_options(cfg)
+    assert err.value.path == str(cfg)
+    with pytest.raises(BadConfig, match="needs a partition"):
+        load_executor_options(None, executor="slurm")
+    with pytest.raises(BadConfig, match="HH:MM:SS"):
+        load_executor_options(None, executor="ray", time="two hours")
+
+
+def test_a_missing_extra_is_one_line_naming_it():
+    from skelpipe.cluster.launch import _require
+
+    with pytest.raises(MissingDependency) as err:
+        _require("no_such_engine_module", "ray")
+    assert "skelpipe[cluster]" in err.value.one_line() and "\n" not in err.value.one_line()
+
+
+def test_cli_executor_errors_are_one_line(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "skelpipe.cli", "render-overlay", str(tmp_path), "--executor", "slurm"],
+                         capture_output=True, text=True)
+    assert out.returncode == 2 and out.stderr.strip().count("\n") == 0 and "partition" in out.stderr
+
+
+def test_a_gpu_estimator_gets_a_gpu_on_slurm_and_ray_for_its_stage_only(tmp_path):
+    from skelpipe.cluster.engines import EpisodeStep
+    from skelpipe.cluster.launch import _executor
+    from skelpipe.human.estimators import EstimatorOptions, EstimatorResources, estimator_resources, register_estimator
+
+    def factory(options, clip):  # a plug-in that declares a GPU
+        raise AssertionError("not created here")
+
+    factory.resources = lambda options: EstimatorResources(gpus=1)
+    register_estimator("gpu_plugin", factory)
+    assert estimator_resources("gpu_plugin", EstimatorOptions()).gpus == 1
+    assert estimator_resources("replay", EstimatorOptions()).gpus == 0
+    assert estimator_resources("wilor", EstimatorOptions(extra=(("device", "cuda:0"),))).gpus == 1
+    work = synthetic_work(tmp_path / "d", EPISODES[:1])
+    step = [EpisodeStep(work, 1, os.getpid(), str(tmp_path / "errors"), True)]
+    slurm = ExecutorOptions("slurm", partition="gpu")
+    gpu_args = _executor(slurm, step, 2, tmp_path / "a", 4, 1, "lift").get_sbatch_args()
+    cpu_args = _executor(slurm, step, 2, tmp_path / "b", 4, 0, "ingest").get_sbatch_args()
+    assert gpu_args["gpus"] == 1 and gpu_args["cpus-per-task"] == 4 and "gpus" not in cpu_args
+    ray_gpu = _executor(ExecutorOptions("ray"), step, 2, tmp_path / "c", 2, 1, "lift")
+    ray_cpu = _executor(ExecutorOptions("ray", ray_resources={"ssd": 1.0}), step, 2, tmp_path / "e", 2, 0, "ingest")
+    assert (ray_gpu.gpus_per_task, ray_cpu.gpus_per_task, ray_cpu.cpus_per_task) == (1, 0, 2)
+    assert ray_cpu.ray_remote_kwargs == {"resources": {"ssd": 1.0}}
