@@ -134,7 +134,8 @@ class Dataset:
     def register(self, keys: Iterable[str]) -> None:
         """Append unseen episode keys to the episode order (main process only)."""
         order = self.order()
-        new = [k for k in keys if k not in order]
+        seen = set(order)  # sets: linear in the episode count (10^5 episodes, docs/scaling.md)
+        new = [k for k in dict.fromkeys(keys) if k not in seen]
         if new:
             write_json(self.work / "order.json", order + new)
 
@@ -181,7 +182,8 @@ class Dataset:
             live_keys = [e[0] for e in json.loads((live / "pack.json").read_text())["episodes"]] if live else []
         except (OSError, ValueError, KeyError, TypeError, IndexError):
             live_keys = []
-        lost = [k for k in live_keys if k not in keys]
+        finished = set(keys)
+        lost = [k for k in live_keys if k not in finished]
         if lost:
             raise BadDataset(self.work / "episodes", f"episodes {lost} of the live dataset are no longer "
                              "finished; refusing to pack a dataset without them")
