@@ -74,7 +74,7 @@ def executor_options(fn: Callable) -> Callable:
     receives them as ``executor=ExecutorOptions`` (``--workers`` is the executor's concurrent tasks)."""
     import inspect
 
-    sig = inspect.signature(fn)
+    sig = inspect.signature(fn, eval_str=True)  # typer reads the resolved annotations
     params = [p for p in sig.parameters.values() if p.name != "executor"]
     extra = [inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=None, annotation=Annotated[kind, opt])
              for name, (kind, opt) in _EXECUTOR_FLAGS.items()]
