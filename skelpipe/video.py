@@ -21,6 +21,10 @@ from .errors import BadInput
 CODECS = {"h264": "libx264", "av1": "libsvtav1"}
 #: Decoder threads: fixed, so decoding never depends on the machine's core count.
 DECODE_THREADS = 2
+#: swscale threads of every pixel-format conversion (RGB <-> YUV). PyAV's default (0: one slice
+#: thread per core) made the encoded bytes of a small frame differ now and then from run to
+#: run and by core count; one thread is exact and, at these sizes, not slower.
+SCALE_THREADS = 1
 
 
 @dataclass(frozen=True)
@@ -99,6 +103,7 @@ class VideoWriter:
         if rgb.shape != (self.height, self.width, 3) or rgb.dtype != np.uint8:
             raise ValueError(f"expected ({self.height}, {self.width}, 3) uint8, got {rgb.shape} {rgb.dtype}")
         frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(rgb), format="rgb24")
+        frame = frame.reformat(format=self._stream.codec_context.pix_fmt, threads=SCALE_THREADS)
         frame.pts = self.count
         frame.time_base = Fraction(1, self.fps)
         for packet in self._stream.encode(frame):
@@ -180,7 +185,7 @@ def iter_frames(path: str | Path, start: int = 0, count: int | None = None) -> I
                 continue
             if count is not None and emitted >= count:
                 break
-            yield np.ascontiguousarray(frame.to_ndarray(format="rgb24"))
+            yield np.ascontiguousarray(frame.reformat(format="rgb24", threads=SCALE_THREADS).to_ndarray())
             emitted += 1
 
 
