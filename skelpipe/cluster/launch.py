@@ -25,7 +25,7 @@ from ..hashing import canonical_json
 from ..parallel import default_workers
 from ..progress import echo
 from .options import ExecutorOptions
-from .work import StageWork, run_pack, run_rank
+from .work import StageWork
 
 INSTALL_HINT = "install the extra: pip install 'skelpipe[cluster]'"
 
@@ -122,8 +122,7 @@ def _executor(opts: ExecutorOptions, pipeline: list, tasks: int, logging_dir: Pa
                                      cpus_per_task=cpus, mem_per_cpu_gb=opts.mem_per_cpu_gb, gpus_per_task=gpus,
                                      workers=opts.workers, job_name=job_name, qos=opts.qos or "",
                                      env_command=env, logging_dir=str(logging_dir),
-                                     slurm_logs_folder=str(logging_dir / "slurm_logs"), depends=depends,
-                                     mail_user=None)
+                                     slurm_logs_folder=str(logging_dir / "slurm_logs"), depends=depends)
     from datatrove.executor.ray import RayPipelineExecutor
 
     return RayPipelineExecutor(pipeline, tasks=tasks, workers=opts.workers, logging_dir=str(logging_dir),

@@ -70,6 +70,19 @@ def test_a_deleted_episode_reopens_its_rank_only(tmp_path):
     assert tree_digest(tmp_path / "d") == tree_digest(local_pool_dataset(tmp_path / "ref", EPISODES).root)
 
 
+def test_a_failing_episode_is_one_error_line_and_keeps_what_finished(tmp_path):
+    from skelpipe.dataset import Dataset
+    from skelpipe.errors import SkelpipeError
+
+    bad = EPISODES[:3] + [SyntheticEpisode(0, 7)]                # 0 frames: "no usable frames"
+    with pytest.raises(SkelpipeError, match="synthetic:7: no usable frames") as err:
+        run_stage(synthetic_work(tmp_path / "d", bad), ExecutorOptions("datatrove", tasks=2, workers=2), quiet=True)
+    assert "\n" not in err.value.one_line()
+    ds = Dataset.open(tmp_path / "d")
+    assert ds.order() == [] and not (tmp_path / "d" / "meta").exists()   # no pack, no order from a failed run
+    assert {p.name for p in ds.work.joinpath("episodes").iterdir()} <= {"ep-00", "ep-01", "ep-02"}
+
+
 KILL_SCRIPT = """
 import sys
 sys.path.insert(0, {here!r})

@@ -4,8 +4,6 @@ the reason, where the packages are missing (apt-get install slurmctld slurmd slu
 
 from __future__ import annotations
 
-import os
-
 import pytest
 
 from skelpipe.cluster import ExecutorOptions, run_stage
