@@ -21,9 +21,9 @@ from .errors import BadInput
 CODECS = {"h264": "libx264", "av1": "libsvtav1"}
 #: Decoder threads: fixed, so decoding never depends on the machine's core count.
 DECODE_THREADS = 2
-#: swscale threads of every pixel-format conversion (RGB <-> YUV). PyAV's default (0: one slice
-#: thread per core) made the encoded bytes of a small frame differ now and then from run to
-#: run and by core count; one thread is exact and, at these sizes, not slower.
+#: swscale threads of every pixel-format conversion (RGB <-> YUV). PyAV 18's default (0: one
+#: slice thread per core) ties the conversion to the machine's core count and to a known slice
+#: race (PyAV #2431); one thread is independent of both.
 SCALE_THREADS = 1
 
 
