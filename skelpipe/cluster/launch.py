@@ -177,6 +177,7 @@ def run_stage(work: StageWork, opts: ExecutorOptions, quiet: bool = False) -> di
     _quiet_datatrove(quiet)
     _forked_children_die_with_parent()
     from .engines import EpisodeStep, PackStep
+
     n = len(work.items)
     tasks = max(1, min(n, opts.tasks or (default_workers() if opts.executor == "datatrove" else n)))
     digest = work_digest(work, tasks)
