@@ -184,3 +184,28 @@ def test_shards_then_pack_equal_one_run(tmp_path, clip_and_truth):
         np.testing.assert_array_equal(a.keypoints(ep), b.keypoints(ep))
     with pytest.raises(BadConfig, match="shard"):
         config(clip, out, shard=(2, 2))
+
+
+@pytest.mark.parametrize("executor", ["datatrove", "ray"])
+def test_executors_give_the_local_dataset(tmp_path, clip_and_truth, executor):
+    """lift-human on datatrove's local executor and a local Ray cluster: the local pool's bytes."""
+    pytest.importorskip("datatrove", reason="the 'cluster' extra is not installed")
+    pytest.importorskip(executor, reason="the 'cluster' extra is not installed")
+    import hashlib
+
+    from skelpipe.cluster import ExecutorOptions
+
+    clip, _ = clip_and_truth
+    second = write_clip(tmp_path / "second.mp4", 12)
+    save_detections(tmp_path / "second.detections.npz",
+                    detections_from_truth(two_hand_motion(12, seed=3), INTR), image_size=(WIDTH, HEIGHT))
+
+    def digest(root: Path) -> dict[str, str]:
+        return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+                for sub in ("meta", "data", "videos") for p in sorted((root / sub).rglob("*")) if p.is_file()}
+
+    run(config(clip, tmp_path / "local", clips=(clip, second)))
+    result = run(config(clip, tmp_path / executor, clips=(clip, second),
+                        executor=ExecutorOptions(executor, tasks=2, workers=2)))
+    assert result.packed and [e.key for e in result.episodes] == ["pour", "second"]
+    assert digest(tmp_path / executor) == digest(tmp_path / "local") and len(digest(tmp_path / "local")) >= 7
