@@ -253,3 +253,28 @@ def test_every_missing_key_of_a_detection_is_named_with_its_frame(tmp_path, clip
     r = _replay_cli(clip, tmp_path / "ds")
     assert r.exit_code == 2
     assert "frames[7] (index 7) hands[0]: missing keypoints_px, joints_rel" in r.output
+
+
+@pytest.mark.parametrize("executor", ["datatrove", "ray"])
+def test_executors_give_the_local_dataset(tmp_path, clip_and_truth, executor):
+    """lift-human on datatrove's local executor and a local Ray cluster: the local pool's bytes."""
+    pytest.importorskip("datatrove", reason="the 'cluster' extra is not installed")
+    pytest.importorskip(executor, reason="the 'cluster' extra is not installed")
+    import hashlib
+
+    from skelpipe.cluster import ExecutorOptions
+
+    clip, _ = clip_and_truth
+    second = write_clip(tmp_path / "second.mp4", 12)
+    save_detections(tmp_path / "second.detections.npz",
+                    detections_from_truth(two_hand_motion(12, seed=3), INTR), image_size=(WIDTH, HEIGHT))
+
+    def digest(root: Path) -> dict[str, str]:
+        return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+                for sub in ("meta", "data", "videos") for p in sorted((root / sub).rglob("*")) if p.is_file()}
+
+    run(config(clip, tmp_path / "local", clips=(clip, second)))
+    result = run(config(clip, tmp_path / executor, clips=(clip, second),
+                        executor=ExecutorOptions(executor, tasks=2, workers=2)))
+    assert result.packed and [e.key for e in result.episodes] == ["pour", "second"]
+    assert digest(tmp_path / executor) == digest(tmp_path / "local") and len(digest(tmp_path / "local")) >= 7
