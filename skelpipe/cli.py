@@ -327,6 +327,47 @@ def evaluate_cmd(run_dir: Annotated[Path, typer.Argument(help="Training run fold
                        rrd, worst, None, None, threads or 1, quiet))
 
 
+bench_app = typer.Typer(help="Benchmarks that run the whole pipeline (docs/benchmark-transfer.md).", no_args_is_help=True)
+app.add_typer(bench_app, name="bench")
+
+
+@bench_app.command("transfer")
+@user_errors
+def bench_transfer_cmd(
+        out: Annotated[Path, typer.Option("--out", "-o", help="Output folder: world/, heldout/, stats.json, vae/, runs/, eval/, rollouts/, results.json, table.md, transfer.png.")],
+        seeds: Annotated[int, typer.Option("--seeds", min=1, help="Training and sampling seeds per variant (count).")] = 3,
+        rig: Annotated[Optional[Path], typer.Option("--rig", help="Rig file (as synth-world); default: the bundled front camera.")] = None,
+        embodiment: Annotated[str, typer.Option("--embodiment", "-e", help="Bundled config or YAML path; its right arm acts.")] = "fr3_xhand",
+        world_seed: Annotated[int, typer.Option("--world-seed", help="Seed of the world (held-out demos and rollout starts derive from it).")] = 0,
+        task: Annotated[str, typer.Option("--task", help="reach_grasp or pick_place.")] = "reach_grasp",
+        seen: Annotated[str, typer.Option("--seen", help="Comma-separated variations the robot demos cover.")] = "centre",
+        missing: Annotated[str, typer.Option("--missing", help="Comma-separated robot-missing variations (human demos and evaluation only).")] = "left,right",
+        steps: Annotated[Optional[int], typer.Option("--steps", min=1, help="Training steps of every run (count; default 1500, smoke 20).")] = None,
+        rollouts: Annotated[Optional[int], typer.Option("--rollouts", min=1, help="Closed-loop rollouts per variation, policy and seed (default 8, smoke 2).")] = None,
+        variants: Annotated[Optional[str], typer.Option("--variants", help="Comma-separated subset of joint,cotrain,cotrain_keypoints,cotrain_overlay,cotrain_rgb.")] = None,
+        smoke: Annotated[bool, typer.Option("--smoke", help="One task, one seen + one missing variation, tiny steps, 1 seed, joint and cotrain.")] = False,
+        workers: Annotated[int, typer.Option("--workers", "-j", min=1, help="Parallel processes, one torch thread each.")] = 2,
+        quiet: Quiet = False) -> None:
+    """The human-to-robot transfer benchmark: world, one stats file and VAE, every variant x seed trained, open-loop evaluate, closed-loop SR / PSR with the sanity rows."""
+    from .bench.protocol import TransferConfig, run
+
+    def names(text: str) -> tuple[str, ...]:
+        return tuple(n.strip() for n in text.split(",") if n.strip())
+
+    kw = dict(out=out, rig=rig, embodiment=embodiment, world_seed=world_seed, task=task, workers=workers, quiet=quiet)
+    if steps is not None:
+        kw["steps"] = steps
+    if rollouts is not None:
+        kw["rollouts"] = rollouts
+    if variants is not None:
+        kw["variants"] = names(variants)
+    if smoke:
+        cfg = TransferConfig.smoke_config(**kw)
+    else:
+        cfg = TransferConfig(seeds=seeds, seen=names(seen), missing=names(missing), **kw)
+    run(cfg)
+
+
 @app.command("demo")
 @user_errors
 def demo_cmd(out: Annotated[Path, typer.Option("--out", "-o", help="Folder for the demo datasets and .rrd files.")] = Path("demo_out"),

@@ -1,0 +1,139 @@
+"""A trained Skel-WAM run as a closed-loop policy in the world (the :class:`rollout.Policy` protocol).
+
+Each call to :meth:`RunPolicy.act` builds the run's inputs from the world's observation exactly
+as the datasets and training cut them, and samples with the run's sampler:
+
+- video frame: the camera frame as the bags carry it (JPEG, quality 92), then the run condition's
+  video: the skeleton overlay of ``render-overlay`` (``Observation.overlay``, drawn by
+  ``skelpipe.overlay.draw_overlay`` at the datasets' overlay size) or the raw RGB resized like
+  ``ingest-robot`` stores it; then ``resize_frame`` to the preset's image size and the run's VAE
+  (the anchor latent);
+- keypoints k_t: the ingest FK (``Observation.keypoints``), normalised with the run's statistics;
+  the history ``t - s (H-1) .. t`` (in seconds: ``s / control_hz``) from the keypoints seen so far,
+  earlier frames filled with the invalid-keypoint value as training fills them;
+- text: the task instruction through the run's text encoder.
+
+The sampled chunk (L_a, D) is at the preset's control rate (e.g. 30 Hz); the world steps at its
+own rate (e.g. 10 Hz), so the rows at the world's step times are taken (the same linear time base
+training resampled the datasets with) and the first ``execute_s`` seconds are executed before the
+next observation (receding horizon). Noise: one generator per call, seeded by (seed, episode seed,
+call index), so a rollout is deterministic under its seed.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ..keypoints import KeypointStats, normalise
+from .rollout import EpisodeInfo, Observation, fk_keypoints
+
+
+def camera_frame(rgb: np.ndarray, quality: int = 92) -> np.ndarray:
+    """(H, W, 3) uint8 -> the same frame after the bags' JPEG round trip (what ingest decodes)."""
+    ok, buf = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, quality])
+    if not ok:
+        raise RuntimeError("JPEG encoding failed")
+    return cv2.cvtColor(cv2.imdecode(buf, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+
+
+def chunk_rows(action_len: int, control_hz: float, world_fps: float, execute_s: float) -> np.ndarray:
+    """Row indices of a (action_len, D) chunk at ``control_hz`` that fall on the world's steps,
+    for the first ``execute_s`` seconds (at least one row)."""
+    n = max(1, int(round(execute_s * world_fps)))
+    rows = np.round(np.arange(n) * control_hz / world_fps).astype(np.int64)
+    return rows[rows < action_len]
+
+
+class RunPolicy:
+    """A training run folder as a policy. env: the :class:`rollout.RobotWorldEnv` (its overlay
+    size must be the datasets' overlay size); seed: sampler noise; execute_s: seconds executed per
+    chunk; steps: (V, K, A) Euler steps (default: the preset's)."""
+
+    def __init__(self, run_dir: str | Path, env, seed: int = 0, execute_s: float = 0.8,
+                 steps: tuple[int, int, int] | None = None):
+        import torch
+
+        from skelwam_model.inference.predict import load_vae
+        from skelwam_model.inference.sampler import Steps
+        from skelwam_model.training.cache import EncoderSpec, build_text_encoder
+        from skelwam_model.training.checkpoints import load_model
+        from skelwam_model.training.data import ActionNorm, invalid_keypoints
+
+        self.torch = torch
+        self.model, self.info = load_model(Path(run_dir))
+        mcfg = self.model.cfg
+        self.clip, self.condition = mcfg.clip, mcfg.condition
+        self.kp_stats = KeypointStats.from_json(self.info["keypoint_stats"])
+        self.action_norm = ActionNorm.from_json(self.info["action"])
+        if len(self.action_norm.names) != env.codec.dim:
+            raise ValueError(f"{run_dir}: the run's actions have {len(self.action_norm.names)} dimensions, "
+                             f"the world's embodiment {env.codec.dim}")
+        self.invalid_kp = invalid_keypoints(self.kp_stats)
+        self.vae = load_vae(Path(run_dir), self.info)
+        self.text_encoder, _ = build_text_encoder(EncoderSpec.from_json(self.info["config"]["encoders"]),
+                                                  mcfg.video.text_dim, mcfg.video.text_len)
+        self.steps = Steps(*steps) if steps else None
+        self.env, self.seed, self.execute_s = env, seed, execute_s
+        self.rows = chunk_rows(self.clip.action_len, self.clip.control_hz, env.fps, execute_s)
+        # history offsets in world steps, oldest first, ending at 0 (the current frame)
+        stride_steps = self.clip.stride * env.fps / self.clip.control_hz
+        self.history_offsets = np.round(stride_steps * np.arange(self.clip.history - 1, -1, -1)).astype(np.int64)
+        self.last_prediction = None
+
+    def reset(self, info: EpisodeInfo) -> None:
+        self.text = self.text_encoder.encode([info.instruction])                 # (1, L, text_dim)
+        self.episode_seed, self.calls = info.seed, 0
+        self.start_state = info.state.copy()
+
+    def frame(self, obs: Observation) -> np.ndarray:
+        """The run condition's video frame at the preset size, (h, w, 3) uint8."""
+        from skelwam_model.training.cache import resize_frame
+
+        from ..overlay import FrameTransform, draw_overlay
+
+        rgb = camera_frame(obs.rgb)
+        env = self.env
+        intr = env.rig.intrinsics
+        tf = FrameTransform.create("resize", intr.width, intr.height, env.overlay_size, env.overlay_size)
+        if self.condition.video_feature.endswith("overlay"):
+            image = draw_overlay(tf.image(rgb), tf.keypoints(obs.keypoints), tf.intrinsics(intr), env.style)
+        else:
+            image = rgb
+        return resize_frame(image, self.clip.image_size)
+
+    def history(self, obs: Observation) -> np.ndarray:
+        """(H, 2, 21, 4) normalised keypoints at world steps t - offsets (the ingest FK of the states
+        the rollout went through); steps before the start are the invalid-keypoint value."""
+        states = [self.start_state] + list(self.env.executed_rows)            # state at step j = states[j]
+        steps = obs.t - self.history_offsets
+        out = np.repeat(self.invalid_kp[None], len(steps), axis=0)
+        ok = steps >= 0
+        if ok.any():
+            rows = np.stack([states[j] for j in steps[ok]])
+            out[ok] = normalise(fk_keypoints(self.env.rig_model, self.env.rig, rows), self.kp_stats)
+        return out.astype(np.float32)
+
+    def act(self, obs: Observation) -> np.ndarray:
+        torch = self.torch
+        from skelwam_model.inference.sampler import Observation as ModelObservation, sample
+        from skelwam_model.vae import frames_to_tensor
+
+        with torch.no_grad():
+            anchor = self.vae.encode(frames_to_tensor(self.frame(obs)[None]))   # (1, C, 1, h, w)
+            keypoints = history = None
+            if self.condition.has_keypoints:
+                k = normalise(obs.keypoints[None], self.kp_stats)[0]
+                keypoints = torch.from_numpy(k[None])
+                history = torch.from_numpy(self.history(obs)[None])
+            gen = torch.Generator().manual_seed(int(np.random.SeedSequence(
+                [self.seed, self.episode_seed, self.calls]).generate_state(1)[0]))
+            pred = sample(self.model, ModelObservation(anchor, keypoints, history, self.text), self.steps,
+                          generator=gen)
+        self.calls += 1
+        self.last_prediction = pred
+        actions = self.action_norm.denormalise(pred.actions[0].numpy())          # (L_a, D) dataset units
+        return actions[self.rows]
+

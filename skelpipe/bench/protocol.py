@@ -1,0 +1,403 @@
+"""``skelpipe bench transfer``: the human-to-robot transfer protocol on the synthetic world.
+
+Steps (each writes its outputs under ``OUT`` and is skipped when they exist, so an interrupted run
+resumes):
+
+1. ``world/``: one ``synth-world`` generation: robot demos of the *seen* variations only, human
+   demos of every variation (seen and robot-missing).
+2. ``heldout/``: robot demos of every variation from a fresh world seed (never trained on).
+3. ``stats.json`` (``skelpipe stats`` over both datasets) and ``vae/`` (``skelpipe train-vae``):
+   one of each for every run.
+4. ``runs/<variant>-s<seed>``: ``skelpipe train`` for every variant and seed with the same steps,
+   stats, VAE and seeds, in ``workers`` parallel processes with one torch thread each.
+5. ``eval/<run>/<variation>``: open-loop ``skelpipe evaluate`` on the held-out demos of each
+   variation.
+6. ``rollouts/<policy>-s<seed>-<variation>.json``: closed-loop rollouts of every policy (the
+   learned runs and the sanity rows: scripted oracle, trajectory replay, random actions) from the
+   same randomised initial states.
+7. ``results.json``, ``table.md``, ``transfer.png``: :mod:`.report`.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import BadConfig
+from ..progress import echo, progress_bar
+from .world import TASKS, VARIATIONS, check_names
+
+#: variant -> (train mode, condition); the paper's rows: robot only, cotrain, and the ablations
+VARIANTS: dict[str, tuple[str, str]] = {
+    "joint": ("joint", "skeleton"),
+    "cotrain": ("cotrain", "skeleton"),
+    "cotrain_keypoints": ("cotrain", "keypoints"),   # w/o overlay
+    "cotrain_overlay": ("cotrain", "overlay"),       # w/o keypoints
+    "cotrain_rgb": ("cotrain", "rgb"),               # w/o both
+}
+#: non-learned sanity policies (rows of the same table)
+SANITY = ("oracle", "replay", "random")
+
+
+@dataclass(frozen=True)
+class TransferConfig:
+    """out: output folder. seeds: training / sampling seeds 0..seeds-1. rig / embodiment /
+    world_seed: as ``synth-world``. task: the task. seen: variations the robot demos cover;
+    missing: robot-missing variations (human demos and evaluation only). robot_episodes: robot
+    demos per seen variation; human_episodes: human demos per variation; heldout_episodes: held-out
+    robot demos per variation. vae_steps / steps / action_steps / batch_size / lr / preset: training
+    (``train-vae`` / ``train``). rollouts: closed-loop rollouts per variation, policy and seed;
+    time_limit: rollout length as a multiple of the scripted demo length; execute_s: seconds
+    executed per sampled chunk. workers: parallel processes (one torch thread each)."""
+
+    out: Path
+    seeds: int = 3
+    rig: Path | None = None
+    embodiment: str = "fr3_xhand"
+    world_seed: int = 0
+    task: str = "reach_grasp"
+    seen: tuple[str, ...] = ("centre",)
+    missing: tuple[str, ...] = ("left", "right")
+    robot_episodes: int = 8
+    human_episodes: int = 4
+    heldout_episodes: int = 2
+    preset: str = "tiny"
+    vae_steps: int = 400
+    steps: int = 1500
+    action_steps: int | None = None
+    batch_size: int = 8
+    lr: float = 3e-4
+    rollouts: int = 8
+    time_limit: float = 1.5
+    execute_s: float = 0.8
+    variants: tuple[str, ...] = tuple(VARIANTS)
+    workers: int = 2
+    smoke: bool = False
+    quiet: bool = False
+
+    def __post_init__(self) -> None:
+        if self.task not in TASKS:
+            raise BadConfig(None, f"task: {self.task!r} is not one of {', '.join(TASKS)}")
+        check_names((self.task,), tuple(self.seen) + tuple(self.missing))
+        if set(self.seen) & set(self.missing):
+            raise BadConfig(None, "seen and missing variations overlap")
+        unknown = [v for v in self.variants if v not in VARIANTS]
+        if unknown:
+            raise BadConfig(None, f"variants: unknown {', '.join(unknown)}; choose from {', '.join(VARIANTS)}")
+        if self.seeds < 1 or self.rollouts < 1:
+            raise BadConfig(None, "seeds and rollouts must be >= 1")
+
+    @staticmethod
+    def smoke_config(out: Path, **kw) -> "TransferConfig":
+        """One task, one seen and one missing variation, tiny steps, 1 seed, two variants."""
+        base = dict(out=out, seeds=1, task="reach_grasp", seen=("centre",), missing=("left",), robot_episodes=2,
+                    human_episodes=1, heldout_episodes=1, vae_steps=20, steps=20, action_steps=10, batch_size=4,
+                    rollouts=2, variants=("joint", "cotrain"), smoke=True)
+        base.update(kw)
+        return TransferConfig(**base)
+
+    @property
+    def variations(self) -> tuple[str, ...]:
+        return tuple(self.seen) + tuple(self.missing)
+
+    def to_json(self) -> dict:
+        d = asdict(self)
+        d["out"], d["rig"] = str(self.out), None if self.rig is None else str(self.rig)
+        d.pop("quiet")
+        return d
+
+
+# ---- steps -------------------------------------------------------------------------------------
+
+def skelpipe_cmd(*args: str) -> list[str]:
+    """A ``skelpipe`` subprocess command line with this interpreter (inherits PYTHONPATH)."""
+    return [sys.executable, "-m", "skelpipe.cli", *args]
+
+
+def _run_cmd(cmd: list[str], log: Path) -> None:
+    log.parent.mkdir(parents=True, exist_ok=True)
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    with open(log, "w") as fh:
+        proc = subprocess.run(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env)
+    if proc.returncode != 0:
+        tail = log.read_text().strip().splitlines()[-1:] or ["(no output)"]
+        raise RuntimeError(f"{' '.join(cmd[2:5])} failed (exit {proc.returncode}, log {log}): {tail[0]}")
+
+
+def _parallel_cmds(jobs: list[tuple[list[str], Path]], workers: int, label: str, quiet: bool) -> None:
+    """Run command lines, ``workers`` at a time, with a progress bar."""
+    if not jobs:
+        return
+    from concurrent.futures import ThreadPoolExecutor, as_completed
+
+    with progress_bar(quiet) as bar, ThreadPoolExecutor(max(1, workers)) as pool:
+        task = bar.add_task(label, total=len(jobs))
+        futures = [pool.submit(_run_cmd, cmd, log) for cmd, log in jobs]
+        for f in as_completed(futures):
+            f.result()
+            bar.advance(task)
+
+
+def generate_worlds(cfg: TransferConfig, timings: dict) -> tuple[Path, Path]:
+    """The training world (robot: seen; human: every variation) and the held-out robot demos."""
+    from .generate import SynthWorldConfig, run as synth
+
+    out = Path(cfg.out)
+    common = dict(rig=cfg.rig, embodiment=cfg.embodiment, tasks=(cfg.task,), workers=cfg.workers, quiet=True)
+    t0 = time.perf_counter()
+    world, heldout = out / "world", out / "heldout"
+    if not (world / "datasets" / "human" / "meta" / "info.json").is_file() or not _has_overlay(world / "datasets" / "robot"):
+        synth(SynthWorldConfig(out=world, world_seed=cfg.world_seed, robot_variations=cfg.seen,
+                               human_variations=cfg.variations, episodes=cfg.robot_episodes,
+                               human_episodes=cfg.human_episodes, **common))
+    if not _has_overlay(heldout / "datasets" / "robot"):
+        synth(SynthWorldConfig(out=heldout, world_seed=heldout_seed(cfg), robot_variations=cfg.variations,
+                               human_variations=cfg.seen, episodes=cfg.heldout_episodes, human_episodes=0, **common))
+    timings["world"] = time.perf_counter() - t0
+    return world, heldout
+
+
+def heldout_seed(cfg: TransferConfig) -> int:
+    """The held-out demos' world seed: fresh scenes, starts and IK restarts."""
+    return cfg.world_seed + 1_000_003
+
+
+def rollout_seed(cfg: TransferConfig) -> int:
+    """The seed of the rollouts' initial states (shared by every policy and training seed)."""
+    return cfg.world_seed + 2_000_003
+
+
+def _has_overlay(dataset: Path) -> bool:
+    info = dataset / "meta" / "info.json"
+    return info.is_file() and "observation.images.overlay" in json.loads(info.read_text())["features"]
+
+
+def shared_inputs(cfg: TransferConfig, world: Path, timings: dict) -> tuple[Path, Path]:
+    """One keypoint statistics file and one trained tiny VAE for every run; caches pre-encoded."""
+    out = Path(cfg.out)
+    robot, human = world / "datasets" / "robot", world / "datasets" / "human"
+    t0 = time.perf_counter()
+    stats = out / "stats.json"
+    if not stats.is_file():
+        _run_cmd(skelpipe_cmd("stats", str(robot), str(human), "-o", str(stats)), out / "logs" / "stats.log")
+    vae = out / "vae"
+    if not (vae / "vae.json").is_file():
+        _run_cmd(skelpipe_cmd("train-vae", str(robot), str(human), "-o", str(vae), "--preset", cfg.preset,
+                              "--steps", str(cfg.vae_steps), "--seed", str(cfg.world_seed), "--threads", "1", "-q"),
+                 out / "logs" / "train-vae.log")
+    timings["stats_vae"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    conditions = sorted({VARIANTS[v][1] for v in cfg.variants}, key=lambda c: c not in ("skeleton", "overlay"))
+    videos = {"overlay" if c in ("skeleton", "overlay") else "rgb": c for c in conditions}
+    jobs = [(skelpipe_cmd("encode", str(robot), str(human), str(out / "heldout" / "datasets" / "robot"),
+                          "--preset", cfg.preset, "--vae", str(vae), "--condition", c, "-q"),
+             out / "logs" / f"encode-{v}.log") for v, c in videos.items()]
+    _parallel_cmds(jobs, cfg.workers, "encode", cfg.quiet)
+    timings["encode"] = time.perf_counter() - t0
+    return stats, vae
+
+
+def run_dir(cfg: TransferConfig, variant: str, seed: int) -> Path:
+    return Path(cfg.out) / "runs" / f"{variant}-s{seed}"
+
+
+def train_runs(cfg: TransferConfig, world: Path, stats: Path, vae: Path, timings: dict) -> None:
+    """Every variant x seed, ``workers`` at a time (finished runs are skipped, partial ones resume)."""
+    jobs = []
+    for seed in range(cfg.seeds):
+        for variant in cfg.variants:
+            run = run_dir(cfg, variant, seed)
+            if (run / "model.safetensors").is_file():
+                continue
+            mode, condition = VARIANTS[variant]
+            args = ["train", "--robot", str(world / "datasets" / "robot"), "--out", str(run), "--preset", cfg.preset,
+                    "--mode", mode, "--condition", condition, "--steps", str(cfg.steps),
+                    "--batch-size", str(cfg.batch_size), "--lr", str(cfg.lr), "--seed", str(seed),
+                    "--stats", str(stats), "--vae", str(vae), "--threads", "1", "--checkpoint-every",
+                    str(max(cfg.steps, cfg.action_steps or 0)), "-q"]
+            if mode == "cotrain":
+                args += ["--human", str(world / "datasets" / "human"), "--ratio", "2:1"]
+                if cfg.action_steps:
+                    args += ["--action-steps", str(cfg.action_steps)]
+            if (run / "run.json").is_file():
+                args.append("--resume")
+            jobs.append((skelpipe_cmd(*args), Path(cfg.out) / "logs" / f"train-{variant}-s{seed}.log"))
+    t0 = time.perf_counter()
+    _parallel_cmds(jobs, cfg.workers, "train", cfg.quiet)
+    timings["train"] = time.perf_counter() - t0
+
+
+def heldout_episodes(heldout_dataset: Path) -> dict[str, list[int]]:
+    """variation -> episode indices of the held-out robot dataset (from the episode keys)."""
+    meta = json.loads((heldout_dataset / "meta" / "skelpipe.json").read_text())
+    out: dict[str, list[int]] = {}
+    for e in meta["episodes"]:
+        out.setdefault(e["key"].split("-")[1], []).append(int(e["episode_index"]))
+    return out
+
+
+def open_loop(cfg: TransferConfig, heldout: Path, timings: dict) -> None:
+    """``skelpipe evaluate`` of every run on the held-out demos of each variation."""
+    dataset = heldout / "datasets" / "robot"
+    per_var = heldout_episodes(dataset)
+    jobs = []
+    for seed in range(cfg.seeds):
+        for variant in cfg.variants:
+            run = run_dir(cfg, variant, seed)
+            for var in cfg.variations:
+                out = Path(cfg.out) / "eval" / run.name / var
+                if (out / "eval.json").is_file():
+                    continue
+                eps = ",".join(map(str, per_var[var]))
+                jobs.append((skelpipe_cmd("evaluate", str(run), "-d", str(dataset), "-e", eps, "-o", str(out),
+                                          "--seed", str(seed), "--threads", "1", "-q"),
+                             Path(cfg.out) / "logs" / f"eval-{run.name}-{var}.log"))
+    t0 = time.perf_counter()
+    _parallel_cmds(jobs, cfg.workers, "evaluate", cfg.quiet)
+    timings["evaluate"] = time.perf_counter() - t0
+
+
+# ---- closed loop -------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class RolloutJob:
+    """One policy x seed x variation: ``rollouts`` episodes from the shared initial states."""
+
+    policy: str            # a variant name or one of SANITY
+    seed: int
+    variation: str
+    out: Path
+
+    @property
+    def path(self) -> Path:
+        return self.out / "rollouts" / f"{self.policy}-s{self.seed}-{self.variation}.json"
+
+
+_WORKER: dict = {}
+
+
+def _world(cfg: TransferConfig):
+    """Per-process world objects (URDF parsing is slow): robot, rig, planner."""
+    if "robot" not in _WORKER:
+        import torch
+
+        from ..robot.embodiment import load_embodiment
+        from .robot import WorldRobot
+        from .script import Planner
+        from .world import WorldConfig, default_rig, load_rig
+
+        torch.set_num_threads(1)
+        robot = WorldRobot(load_embodiment(cfg.embodiment), ik_seed=cfg.world_seed)
+        _WORKER.update(robot=robot, rig=load_rig(cfg.rig) if cfg.rig else default_rig(),
+                       planner=Planner(robot.hand, WorldConfig().block_size, 10))
+    return _WORKER["robot"], _WORKER["rig"], _WORKER["planner"]
+
+
+def rollout_states(cfg: TransferConfig, variation: str, i: int, planner):
+    """The i-th initial state of a variation: (scene, start hand pose (4, 4)), the same for every
+    policy and seed."""
+    from .rollout import start_pose
+    from .world import WorldConfig, episode_rng, sample_scene
+
+    key = f"{cfg.task}-{variation}-{i:03d}"
+    scene = sample_scene(cfg.task, variation, episode_rng(rollout_seed(cfg), "rollout-scene", key), WorldConfig())
+    return scene, start_pose(planner, scene, episode_rng(rollout_seed(cfg), "rollout-start", key))
+
+
+def replay_trajectories(world_dataset: Path) -> list[np.ndarray]:
+    """The recorded action column of every robot training demo (T, D)."""
+    from ..dataset.reader import DatasetReader
+
+    reader = DatasetReader(world_dataset)
+    return [np.asarray(reader.column(e, "action"), np.float32) for e in range(reader.num_episodes)]
+
+
+def run_rollout_job(cfg: TransferConfig, job: RolloutJob) -> dict:
+    """All rollouts of one job; writes ``job.path`` atomically and returns its record."""
+    from .generate import INSTRUCTIONS
+    from .learned_policy import RunPolicy
+    from .rollout import OraclePolicy, RandomPolicy, ReplayPolicy, RobotWorldEnv, rollout
+
+    robot, rig, planner = _world(cfg)
+    overlay_size = json.loads((Path(cfg.out) / "world" / "world.json").read_text())["config"]["overlay_size"]
+    demos = replay_trajectories(Path(cfg.out) / "world" / "datasets" / "robot") if job.policy == "replay" else None
+    records = []
+    t0 = time.perf_counter()
+    for i in range(cfg.rollouts):
+        scene, start = rollout_states(cfg, job.variation, i, planner)
+        env = RobotWorldEnv(robot, rig, scene, INSTRUCTIONS[cfg.task], fps=10, overlay_size=overlay_size)
+        plan_len = len(planner.plan(scene, start).poses)
+        max_steps = int(np.ceil(cfg.time_limit * plan_len))
+        if job.policy == "oracle":
+            policy = OraclePolicy(env, planner)
+        elif job.policy == "replay":
+            policy = ReplayPolicy(demos[(i + job.seed) % len(demos)])
+        elif job.policy == "random":
+            policy = RandomPolicy(env, seed=job.seed)
+        else:
+            policy = RunPolicy(run_dir(cfg, job.policy, job.seed), env, seed=job.seed, execute_s=cfg.execute_s)
+        episode_seed = i
+        res = rollout(env, policy, start, max_steps=max_steps, seed=episode_seed)
+        records.append({"index": i, "episode_seed": episode_seed, "success": bool(res.success),
+                        "psr": res.psr(cfg.task), "stages": {k: bool(v) for k, v in res.stages.items()},
+                        "steps": int(res.steps), "max_steps": max_steps,
+                        "block_start_xyz": [float(x) for x in scene.block.centre],
+                        "block_final_xyz": [float(x) for x in env.sim_state.block.centre],
+                        "actions_sha": _digest(res.actions)})
+    record = {"policy": job.policy, "seed": job.seed, "variation": job.variation, "task": cfg.task,
+              "seconds": time.perf_counter() - t0, "rollouts": records}
+    job.path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = job.path.with_name(job.path.name + ".partial")
+    tmp.write_text(json.dumps(record, indent=1) + "\n")
+    tmp.rename(job.path)
+    return record
+
+
+def _digest(a: np.ndarray) -> str:
+    import hashlib
+
+    return hashlib.sha256(np.ascontiguousarray(a, np.float32).tobytes()).hexdigest()[:16]
+
+
+def closed_loop(cfg: TransferConfig, timings: dict) -> None:
+    """Every (policy, seed, variation) job, ``workers`` processes (finished jobs are skipped)."""
+    policies = list(SANITY) + list(cfg.variants)
+    jobs = [RolloutJob(p, s, v, Path(cfg.out)) for s in range(cfg.seeds) for p in policies for v in cfg.variations]
+    todo = [j for j in jobs if not j.path.is_file()]
+    t0 = time.perf_counter()
+    if todo:
+        with progress_bar(cfg.quiet) as bar, ProcessPoolExecutor(max(1, cfg.workers)) as pool:
+            task = bar.add_task("rollouts", total=len(todo))
+            for _ in pool.map(run_rollout_job, [cfg] * len(todo), todo):
+                bar.advance(task)
+    timings["rollouts"] = time.perf_counter() - t0
+
+
+def run(cfg: TransferConfig) -> dict:
+    """The whole protocol; returns the results record (also ``OUT/results.json``)."""
+    from .report import write_report
+
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    world, heldout = generate_worlds(cfg, timings)
+    stats, vae = shared_inputs(cfg, world, timings)
+    train_runs(cfg, world, stats, vae, timings)
+    open_loop(cfg, heldout, timings)
+    closed_loop(cfg, timings)
+    timings["total"] = time.perf_counter() - t0
+    results = write_report(cfg, timings)
+    echo(f"{out}: results.json, table.md, transfer.png ({timings['total']:.0f} s)", cfg.quiet)
+    return results
+
+
+__all__ = ["TransferConfig", "VARIANTS", "SANITY", "run", "run_rollout_job", "RolloutJob", "rollout_states"]
