@@ -1,0 +1,92 @@
+"""``skelpipe bench transfer --smoke``: the whole protocol runs (world, stats, trained VAE, joint and
+cotrain runs, open-loop evaluate, closed-loop rollouts, report), the sanity rows tell success from
+failure, learned rollouts are deterministic under a seed, and a rerun resumes to the same table.
+
+The world-level properties (oracle succeeds, random fails, identical frames for identical states)
+are asserted on the simulator in test_bench_rollout.py; here they are asserted on what the
+protocol reports."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from skelpipe.bench.learned_policy import chunk_rows
+from skelpipe.bench.protocol import SANITY, RolloutJob, TransferConfig, run_rollout_job
+from skelpipe.bench.report import two_level_ci
+
+
+def _transfer(out: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "skelpipe.cli", "bench", "transfer", "--out", str(out), "--smoke", "-q"],
+                          capture_output=True, text=True, timeout=900)
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    out = tmp_path_factory.mktemp("transfer") / "smoke"
+    proc = _transfer(out)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return out
+
+
+def test_smoke_sanity_rows_and_files(smoke):
+    cfg = TransferConfig.smoke_config(smoke)
+    res = json.loads((smoke / "results.json").read_text())
+    table = res["table"]
+    assert list(table) == list(SANITY) + list(cfg.variants)
+    for group in ("seen", "missing"):
+        assert table["oracle"]["groups"][group]["sr"]["mean"] == 100.0        # the task is solvable
+        assert table["random"]["groups"][group]["sr"]["mean"] == 0.0          # and not by chance
+    assert table["replay"]["groups"]["missing"]["sr"]["mean"] == 0.0          # blind replay misses a moved block
+    n_jobs = len(table) * cfg.seeds * len(cfg.variations)
+    assert len(res["rollouts"]) == n_jobs
+    assert all(len(r["rollouts"]) == cfg.rollouts for r in res["rollouts"])
+    assert not any(x["stages"]["grasped"] for r in res["rollouts"] if r["policy"] == "random" for x in r["rollouts"])
+    for variant in cfg.variants:                                               # open loop, every variation
+        for v in cfg.variations:
+            err = table[variant]["variations"][v]["action_error_mm"]["mean"]
+            assert np.isfinite(err) and err > 0
+    assert (smoke / "transfer.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    md = (smoke / "table.md").read_text()
+    assert "robot only (joint)" in md and "SR robot-missing (left)" in md
+    run = json.loads((smoke / "runs" / "cotrain-s0" / "run.json").read_text())
+    joint = json.loads((smoke / "runs" / "joint-s0" / "run.json").read_text())
+    assert run["config"]["condition"] == "skeleton" and run["config"]["encoders"] == joint["config"]["encoders"]
+
+
+def test_learned_rollouts_are_deterministic_and_a_rerun_resumes(smoke, tmp_path):
+    cfg = TransferConfig.smoke_config(smoke)
+    first = json.loads((smoke / "rollouts" / "cotrain-s0-centre.json").read_text())
+    again = run_rollout_job(cfg, RolloutJob("cotrain", 0, "centre", tmp_path))
+    assert [x["actions_sha"] for x in again["rollouts"]] == [x["actions_sha"] for x in first["rollouts"]]
+    assert [x["stages"] for x in again["rollouts"]] == [x["stages"] for x in first["rollouts"]]
+    table = (smoke / "table.md").read_bytes()
+    (smoke / "table.md").unlink()
+    assert _transfer(smoke).returncode == 0                                   # everything is skipped
+    assert (smoke / "table.md").read_bytes() == table
+
+
+def test_chunk_rows_follow_the_time_base():
+    assert chunk_rows(73, 30.0, 10, 0.8).tolist() == [0, 3, 6, 9, 12, 15, 18, 21]   # 30 Hz chunk, 10 Hz world
+    assert chunk_rows(37, 10.0, 10, 5.0).tolist() == list(range(37))                # never past the chunk
+    assert chunk_rows(73, 30.0, 10, 0.01).tolist() == [0]
+
+
+def test_two_level_interval():
+    same = [np.ones(5), np.ones(5)]
+    assert two_level_ci(same) == (1.0, 1.0)
+    lo, hi = two_level_ci([np.array([1, 1, 0, 0.]), np.array([1, 0, 0, 0.])])
+    assert 0.0 <= lo < 0.375 < hi <= 1.0
+
+
+def test_bad_variation_is_one_line(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "skelpipe.cli", "bench", "transfer", "--out", str(tmp_path / "x"),
+                           "--missing", "nowhere"], capture_output=True, text=True)
+    assert proc.returncode == 2 and proc.stderr.strip().count("\n") == 0 and "nowhere" in proc.stderr
+    assert not (tmp_path / "x").exists()
