@@ -342,7 +342,7 @@ def bench_transfer_cmd(
         task: Annotated[str, typer.Option("--task", help="reach_grasp or pick_place.")] = "reach_grasp",
         seen: Annotated[str, typer.Option("--seen", help="Comma-separated variations the robot demos cover.")] = "centre",
         missing: Annotated[str, typer.Option("--missing", help="Comma-separated robot-missing variations (human demos and evaluation only).")] = "left,right",
-        steps: Annotated[Optional[int], typer.Option("--steps", min=1, help="Training steps of every run (count; default 1500, smoke 20).")] = None,
+        steps: Annotated[Optional[int], typer.Option("--steps", min=1, help="Training steps of every run (count; default 3000, smoke 20).")] = None,
         rollouts: Annotated[Optional[int], typer.Option("--rollouts", min=1, help="Closed-loop rollouts per variation, policy and seed (default 8, smoke 2).")] = None,
         variants: Annotated[Optional[str], typer.Option("--variants", help="Comma-separated subset of joint,cotrain,cotrain_keypoints,cotrain_overlay,cotrain_rgb.")] = None,
         smoke: Annotated[bool, typer.Option("--smoke", help="One task, one seen + one missing variation, tiny steps, 1 seed, joint and cotrain.")] = False,

@@ -71,10 +71,10 @@ class TransferConfig:
     heldout_episodes: int = 2
     preset: str = "tiny"
     vae_steps: int = 400
-    steps: int = 1500
-    action_steps: int | None = None
+    steps: int = 3000
+    action_steps: int | None = 1500
     batch_size: int = 8
-    lr: float = 3e-4
+    lr: float = 1e-3
     rollouts: int = 8
     time_limit: float = 1.5
     execute_s: float = 0.8

@@ -50,14 +50,15 @@ def box_distance(points: np.ndarray, box: Box) -> np.ndarray:
 
 
 def is_grasping(keypoints: np.ndarray, closure: float, block: Box, tol_m: float = GRASP_TOL_M,
-                min_closure: float = 0.3) -> bool:
-    """The grasp predicate on (21, 3) keypoints (see the module docstring)."""
+                min_closure: float = 0.3, require_opposed: bool = True) -> bool:
+    """The grasp predicate on (21, 3) keypoints (see the module docstring). ``require_opposed=False``
+    is the hold test: a held block is not dropped by squeezing (tips inside it may cross its centre)."""
     thumb = keypoints[THUMB_TIP]
     fingers = 0.5 * (keypoints[INDEX_TIP] + keypoints[MIDDLE_TIP])
     d = box_distance(np.stack([thumb, fingers]), block)
     centre = np.asarray(block.centre)
     opposed = float(np.dot(thumb - centre, fingers - centre)) < 0.0
-    return bool(closure >= min_closure and (d <= tol_m).all() and opposed)
+    return bool(closure >= min_closure and (d <= tol_m).all() and (opposed or not require_opposed))
 
 
 def support_height(xy: np.ndarray, scene: Scene) -> float:
@@ -89,7 +90,7 @@ def step(state: SimState, scene: Scene, hand_pose: np.ndarray, q: np.ndarray, cl
     if held:
         T_b = hand_pose @ T_hb
         block = replace(block, centre=tuple(float(v) for v in T_b[:3, 3]), yaw=_yaw_of(T_b[:3, :3]))
-        if not is_grasping(keypoints, closure, block, RELEASE_TOL_M, min_closure=0.2):
+        if not is_grasping(keypoints, closure, block, RELEASE_TOL_M, min_closure=0.2, require_opposed=False):
             held, T_hb = False, None
             block = settle(block, scene)
     elif is_grasping(keypoints, closure, block):
