@@ -351,6 +351,7 @@ def run_rollout_job(cfg: TransferConfig, job: RolloutJob) -> dict:
                         "steps": int(res.steps), "max_steps": max_steps,
                         "block_start_xyz": [float(x) for x in scene.block.centre],
                         "block_final_xyz": [float(x) for x in env.sim_state.block.centre],
+                        **approach(robot, res.states, scene),
                         "actions_sha": _digest(res.actions)})
     record = {"policy": job.policy, "seed": job.seed, "variation": job.variation, "task": cfg.task,
               "seconds": time.perf_counter() - t0, "rollouts": records}
@@ -359,6 +360,19 @@ def run_rollout_job(cfg: TransferConfig, job: RolloutJob) -> dict:
     tmp.write_text(json.dumps(record, indent=1) + "\n")
     tmp.rename(job.path)
     return record
+
+
+def approach(robot, states: np.ndarray, scene) -> dict:
+    """Where the hand went: the closest the hand root came (in x, y, metres) to the block and to
+    where the block sits in the centre region (the robot demos' place). A policy that ignores the
+    block's position comes close to the second, not the first."""
+    from .world import BLOCK_X, REGION_Y
+
+    xy = robot.acting_pose(states)[:, :2, 3]
+    block = np.asarray(scene.block.centre[:2])
+    centre = np.array([BLOCK_X, REGION_Y["centre"]])
+    return {"closest_to_block_m": float(np.linalg.norm(xy - block, axis=1).min()),
+            "closest_to_centre_region_m": float(np.linalg.norm(xy - centre, axis=1).min())}
 
 
 def _digest(a: np.ndarray) -> str:

@@ -75,6 +75,10 @@ def aggregate(cfg, rollouts: list[dict], open_loop: dict) -> dict:
             psr = [np.array([x["psr"] for r in mine if r["seed"] == s and r["variation"] in variations
                              for x in r["rollouts"]], float) for s in seeds]
             cell = {"sr": summarise(succ), "psr": summarise(psr)}
+            for key in ("closest_to_block_m", "closest_to_centre_region_m"):
+                vals = [x[key] for r in mine if r["variation"] in variations for x in r["rollouts"] if key in x]
+                if vals:
+                    cell[key] = float(np.mean(vals))
             if policy not in SANITY:
                 for metric, key in (("action.ee_position", "action_error_mm"), ("keypoint.u", "keypoint_u_px"),
                                     ("keypoint.v", "keypoint_v_px")):
@@ -119,6 +123,14 @@ def markdown_table(cfg, table: dict) -> str:
         v = row["variations"]
         lines.append(f"| {LABELS.get(policy, policy)} | " + " | ".join(
             f"{_fmt(v[n]['sr'])} ({v[n]['psr']['mean']:.0f})" for n in cfg.variations) + " |")
+    if all("closest_to_block_m" in r["groups"]["missing"] for r in table.values()):
+        lines += ["", "Where the hand went on the robot-missing variations: mean closest approach (cm, x-y of the "
+                  "hand root) to the block, and to where the block sits in the robot demos (centre region):", "",
+                  "| policy | to the block | to the centre region |", "|---|---|---|"]
+        for p, r in table.items():
+            m = r["groups"]["missing"]
+            lines.append(f"| {LABELS.get(p, p)} | {100 * m['closest_to_block_m']:.1f} | "
+                         f"{100 * m['closest_to_centre_region_m']:.1f} |")
     kp = [(p, r) for p, r in table.items() if "keypoint_u_px" in r["groups"]["missing"]]
     if kp:
         lines += ["", "Open-loop keypoint error on the held-out demos (u / v, px of 640 x 480):", "",
