@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import BadConfig
+from ..errors import BadConfig, BadInput
 from ..progress import echo, progress_bar
 from .world import TASKS, VARIATIONS, check_names
 
@@ -129,7 +129,7 @@ def _run_cmd(cmd: list[str], log: Path) -> None:
         proc = subprocess.run(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env)
     if proc.returncode != 0:
         tail = log.read_text().strip().splitlines()[-1:] or ["(no output)"]
-        raise RuntimeError(f"{' '.join(cmd[2:5])} failed (exit {proc.returncode}, log {log}): {tail[0]}")
+        raise BadInput(log, f"`skelpipe {' '.join(cmd[3:5])}` failed (exit {proc.returncode}): {tail[0]}")
 
 
 def _parallel_cmds(jobs: list[tuple[list[str], Path]], workers: int, label: str, quiet: bool) -> None:
@@ -284,8 +284,8 @@ class RolloutJob:
 _WORKER: dict = {}
 
 
-def _world(cfg: TransferConfig):
-    """Per-process world objects (URDF parsing is slow): robot, rig, planner."""
+def _world(cfg: TransferConfig, fps: int = 10):
+    """Per-process world objects (URDF parsing is slow): robot, rig, planner at ``fps``."""
     if "robot" not in _WORKER:
         import torch
 
@@ -297,7 +297,7 @@ def _world(cfg: TransferConfig):
         torch.set_num_threads(1)
         robot = WorldRobot(load_embodiment(cfg.embodiment), ik_seed=cfg.world_seed)
         _WORKER.update(robot=robot, rig=load_rig(cfg.rig) if cfg.rig else default_rig(),
-                       planner=Planner(robot.hand, WorldConfig().block_size, 10))
+                       planner=Planner(robot.hand, WorldConfig().block_size, fps))
     return _WORKER["robot"], _WORKER["rig"], _WORKER["planner"]
 
 
@@ -326,14 +326,15 @@ def run_rollout_job(cfg: TransferConfig, job: RolloutJob) -> dict:
     from .learned_policy import RunPolicy
     from .rollout import OraclePolicy, RandomPolicy, ReplayPolicy, RobotWorldEnv, rollout
 
-    robot, rig, planner = _world(cfg)
-    overlay_size = json.loads((Path(cfg.out) / "world" / "world.json").read_text())["config"]["overlay_size"]
+    world = json.loads((Path(cfg.out) / "world" / "world.json").read_text())["config"]
+    fps, overlay_size = int(world["fps"]), int(world["overlay_size"])
+    robot, rig, planner = _world(cfg, fps)
     demos = replay_trajectories(Path(cfg.out) / "world" / "datasets" / "robot") if job.policy == "replay" else None
     records = []
     t0 = time.perf_counter()
     for i in range(cfg.rollouts):
         scene, start = rollout_states(cfg, job.variation, i, planner)
-        env = RobotWorldEnv(robot, rig, scene, INSTRUCTIONS[cfg.task], fps=10, overlay_size=overlay_size)
+        env = RobotWorldEnv(robot, rig, scene, INSTRUCTIONS[cfg.task], fps=fps, overlay_size=overlay_size)
         plan_len = len(planner.plan(scene, start).poses)
         max_steps = int(np.ceil(cfg.time_limit * plan_len))
         if job.policy == "oracle":
