@@ -27,7 +27,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..keypoints import KeypointStats, normalise
+from ..keypoints import KeypointStats, denormalise, normalise
 from .rollout import EpisodeInfo, Observation, fk_keypoints
 
 
@@ -81,12 +81,13 @@ class RunPolicy:
         # history offsets in world steps, oldest first, ending at 0 (the current frame)
         stride_steps = self.clip.stride * env.fps / self.clip.control_hz
         self.history_offsets = np.round(stride_steps * np.arange(self.clip.history - 1, -1, -1)).astype(np.int64)
-        self.last_prediction = None
+        self.predicted: list[tuple[int, np.ndarray]] = []   # (world step, (T, 2, 21, 4) keypoints in units)
 
     def reset(self, info: EpisodeInfo) -> None:
         self.text = self.text_encoder.encode([info.instruction])                 # (1, L, text_dim)
         self.episode_seed, self.calls = info.seed, 0
         self.start_state = info.state.copy()
+        self.predicted = []
 
     def frame(self, obs: Observation) -> np.ndarray:
         """The run condition's video frame at the preset size, (h, w, 3) uint8."""
@@ -133,7 +134,24 @@ class RunPolicy:
             pred = sample(self.model, ModelObservation(anchor, keypoints, history, self.text), self.steps,
                           generator=gen)
         self.calls += 1
-        self.last_prediction = pred
+        if pred.keypoints is not None:
+            self.predicted.append((obs.t, denormalise(pred.keypoints[0].numpy(), self.kp_stats)))
         actions = self.action_norm.denormalise(pred.actions[0].numpy())          # (L_a, D) dataset units
         return actions[self.rows]
 
+
+
+def predicted_reach(keypoints: np.ndarray, hand: int, rig, points_base: dict[str, np.ndarray]) -> dict[str, float]:
+    """Where the predicted keypoints send the hand: the closest the predicted grasp centre (mean of
+    the thumb, index and middle tips of ``hand``, unprojected with its predicted depth into the
+    base frame) comes to each named base-frame point, over the predicted frames, in metres.
+    keypoints: (T, 2, 21, 4) u, v fractions of the frame, d metres."""
+    from ..camera import transform_points
+    from .hands import INDEX_TIP, MIDDLE_TIP, THUMB_TIP
+
+    intr = rig.intrinsics
+    tips = keypoints[:, hand, [THUMB_TIP, INDEX_TIP, MIDDLE_TIP], :3].astype(np.float64)       # (T, 3, 3)
+    px = tips[..., :2] * [intr.width, intr.height]
+    cam = intr.unproject(px.reshape(-1, 2), tips[..., 2].reshape(-1))
+    centre = transform_points(rig.T_base_camera, cam).reshape(-1, 3, 3).mean(1)             # (T, 3) base frame
+    return {name: float(np.linalg.norm(centre - np.asarray(p, float), axis=1).min()) for name, p in points_base.items()}

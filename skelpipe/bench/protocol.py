@@ -347,12 +347,15 @@ def run_rollout_job(cfg: TransferConfig, job: RolloutJob) -> dict:
             policy = RunPolicy(run_dir(cfg, job.policy, job.seed), env, seed=job.seed, execute_s=cfg.execute_s)
         episode_seed = i
         res = rollout(env, policy, start, max_steps=max_steps, seed=episode_seed)
+        extra = {}
+        if isinstance(policy, RunPolicy) and policy.predicted:
+            extra = prediction_reach(policy, robot, rig, scene)
         records.append({"index": i, "episode_seed": episode_seed, "success": bool(res.success),
                         "psr": res.psr(cfg.task), "stages": {k: bool(v) for k, v in res.stages.items()},
                         "steps": int(res.steps), "max_steps": max_steps,
                         "block_start_xyz": [float(x) for x in scene.block.centre],
                         "block_final_xyz": [float(x) for x in env.sim_state.block.centre],
-                        **approach(robot, res.states, scene),
+                        **approach(robot, res.states, scene), **extra,
                         "actions_sha": _digest(res.actions)})
     record = {"policy": job.policy, "seed": job.seed, "variation": job.variation, "task": cfg.task,
               "seconds": time.perf_counter() - t0, "rollouts": records}
@@ -374,6 +377,20 @@ def approach(robot, states: np.ndarray, scene) -> dict:
     centre = np.array([BLOCK_X, REGION_Y["centre"]])
     return {"closest_to_block_m": float(np.linalg.norm(xy - block, axis=1).min()),
             "closest_to_centre_region_m": float(np.linalg.norm(xy - centre, axis=1).min())}
+
+
+def prediction_reach(policy, robot, rig, scene) -> dict:
+    """Over every sampled chunk of a rollout: the closest the predicted grasp centre comes to the
+    block and to the centre-region block place (the robot demos' place), in metres (3-D, base frame)."""
+    from ..skeleton import HANDS
+    from .learned_policy import predicted_reach
+    from .world import BLOCK_X, REGION_Y
+
+    block = np.asarray(scene.block.centre, float)
+    points = {"block": block, "centre": np.array([BLOCK_X, REGION_Y["centre"], block[2]])}
+    reach = [predicted_reach(kp, HANDS.index(robot.acting), rig, points) for _, kp in policy.predicted]
+    return {"predicted_closest_to_block_m": min(r["block"] for r in reach),
+            "predicted_closest_to_centre_region_m": min(r["centre"] for r in reach)}
 
 
 def _digest(a: np.ndarray) -> str:

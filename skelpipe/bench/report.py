@@ -75,7 +75,8 @@ def aggregate(cfg, rollouts: list[dict], open_loop: dict) -> dict:
             psr = [np.array([x["psr"] for r in mine if r["seed"] == s and r["variation"] in variations
                              for x in r["rollouts"]], float) for s in seeds]
             cell = {"sr": summarise(succ), "psr": summarise(psr)}
-            for key in ("closest_to_block_m", "closest_to_centre_region_m"):
+            for key in ("closest_to_block_m", "closest_to_centre_region_m", "predicted_closest_to_block_m",
+                        "predicted_closest_to_centre_region_m"):
                 vals = [x[key] for r in mine if r["variation"] in variations for x in r["rollouts"] if key in x]
                 if vals:
                     cell[key] = float(np.mean(vals))
@@ -131,6 +132,18 @@ def markdown_table(cfg, table: dict) -> str:
             m = r["groups"]["missing"]
             lines.append(f"| {LABELS.get(p, p)} | {100 * m['closest_to_block_m']:.1f} | "
                          f"{100 * m['closest_to_centre_region_m']:.1f} |")
+    pred = [(p, r["groups"]) for p, r in table.items() if "predicted_closest_to_block_m" in r["groups"]["missing"]]
+    if pred:
+        lines += ["", "Where the predicted keypoints sent the hand (closed loop, every sampled chunk): mean closest "
+                  "approach (cm, 3-D from the predicted u, v, d) of the predicted grasp centre to the block and to the centre-region place:", "",
+                  "| policy | seen: to block | seen: to centre place | robot-missing: to block | "
+                  "robot-missing: to centre place |", "|---|---|---|---|---|"]
+        for p, g in pred:
+            s, m = g["seen"], g["missing"]
+            lines.append(f"| {LABELS.get(p, p)} | {100 * s['predicted_closest_to_block_m']:.1f} | "
+                         f"{100 * s['predicted_closest_to_centre_region_m']:.1f} | "
+                         f"{100 * m['predicted_closest_to_block_m']:.1f} | "
+                         f"{100 * m['predicted_closest_to_centre_region_m']:.1f} |")
     kp = [(p, r) for p, r in table.items() if "keypoint_u_px" in r["groups"]["missing"]]
     if kp:
         lines += ["", "Open-loop keypoint error on the held-out demos (u / v, px of 640 x 480):", "",
