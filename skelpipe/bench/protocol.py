@@ -320,31 +320,46 @@ def replay_trajectories(world_dataset: Path) -> list[np.ndarray]:
     return [np.asarray(reader.column(e, "action"), np.float32) for e in range(reader.num_episodes)]
 
 
+def make_policy(cfg: TransferConfig, name: str, seed: int, index: int, env, planner, demos):
+    """The policy ``name`` (a variant or one of SANITY) for rollout ``index`` of training seed ``seed``."""
+    from .learned_policy import RunPolicy
+    from .rollout import OraclePolicy, RandomPolicy, ReplayPolicy
+
+    if name == "oracle":
+        return OraclePolicy(env, planner)
+    if name == "replay":
+        return ReplayPolicy(demos[(index + seed) % len(demos)])
+    if name == "random":
+        return RandomPolicy(env, seed=seed)
+    return RunPolicy(run_dir(cfg, name, seed), env, seed=seed, execute_s=cfg.execute_s)
+
+
+def world_settings(cfg: TransferConfig) -> tuple[int, int]:
+    """(fps, overlay size px) of the generated world."""
+    world = json.loads((Path(cfg.out) / "world" / "world.json").read_text())["config"]
+    return int(world["fps"]), int(world["overlay_size"])
+
+
 def run_rollout_job(cfg: TransferConfig, job: RolloutJob) -> dict:
     """All rollouts of one job; writes ``job.path`` atomically and returns its record."""
     from .generate import INSTRUCTIONS
     from .learned_policy import RunPolicy
-    from .rollout import OraclePolicy, RandomPolicy, ReplayPolicy, RobotWorldEnv, rollout
+    from .rollout import RobotWorldEnv, rollout
 
-    world = json.loads((Path(cfg.out) / "world" / "world.json").read_text())["config"]
-    fps, overlay_size = int(world["fps"]), int(world["overlay_size"])
+    fps, overlay_size = world_settings(cfg)
     robot, rig, planner = _world(cfg, fps)
     demos = replay_trajectories(Path(cfg.out) / "world" / "datasets" / "robot") if job.policy == "replay" else None
-    records = []
+    records, learned = [], None
     t0 = time.perf_counter()
     for i in range(cfg.rollouts):
         scene, start = rollout_states(cfg, job.variation, i, planner)
         env = RobotWorldEnv(robot, rig, scene, INSTRUCTIONS[cfg.task], fps=fps, overlay_size=overlay_size)
         plan_len = len(planner.plan(scene, start).poses)
         max_steps = int(np.ceil(cfg.time_limit * plan_len))
-        if job.policy == "oracle":
-            policy = OraclePolicy(env, planner)
-        elif job.policy == "replay":
-            policy = ReplayPolicy(demos[(i + job.seed) % len(demos)])
-        elif job.policy == "random":
-            policy = RandomPolicy(env, seed=job.seed)
-        else:
-            policy = RunPolicy(run_dir(cfg, job.policy, job.seed), env, seed=job.seed, execute_s=cfg.execute_s)
+        if learned is not None:                        # a run is loaded once per job
+            learned.env = env
+        policy = learned or make_policy(cfg, job.policy, job.seed, i, env, planner, demos)
+        learned = policy if isinstance(policy, RunPolicy) else None
         episode_seed = i
         res = rollout(env, policy, start, max_steps=max_steps, seed=episode_seed)
         extra = {}
