@@ -368,6 +368,33 @@ def bench_transfer_cmd(
     run(cfg)
 
 
+@bench_app.command("view-rollout")
+@user_errors
+def bench_view_rollout_cmd(
+        out: Annotated[Path, typer.Argument(help="A `skelpipe bench transfer` output folder.")],
+        policy: Annotated[str, typer.Option("--policy", help="A variant (joint, cotrain, ...) or oracle / replay / random.")] = "cotrain",
+        seed: Annotated[int, typer.Option("--seed", help="Training seed of the run.")] = 0,
+        variation: Annotated[str, typer.Option("--variation", help="The variation (e.g. a robot-missing one).")] = "left",
+        index: Annotated[int, typer.Option("--index", min=0, help="Rollout index (initial state) within the variation.")] = 0,
+        rrd: Annotated[Optional[Path], typer.Option("-o", "--rrd", help="Output .rrd (default OUT/rrd/<policy>-s<seed>-<variation>-<index>.rrd).")] = None) -> None:
+    """Rerun one closed-loop rollout of the transfer benchmark into a Rerun recording: camera frames, observed and predicted keypoints, block height."""
+    import json as _json
+
+    from .bench.protocol import TransferConfig
+    from .bench.record import record_rollout
+    from .errors import BadInput
+
+    results = out / "results.json"
+    if not results.is_file():
+        raise BadInput(out, "is not a finished `skelpipe bench transfer` folder (no results.json)")
+    saved = _json.loads(results.read_text())["config"]
+    cfg = TransferConfig(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in saved.items()
+                            if k in TransferConfig.__dataclass_fields__} | {"out": out})
+    path = rrd or out / "rrd" / f"{policy}-s{seed}-{variation}-{index}.rrd"
+    info = record_rollout(cfg, policy, seed, variation, index, path)
+    typer.echo(f"{path}: success {info['success']}, {info['steps']} steps, stages {info['stages']}", err=True)
+
+
 @app.command("demo")
 @user_errors
 def demo_cmd(out: Annotated[Path, typer.Option("--out", "-o", help="Folder for the demo datasets and .rrd files.")] = Path("demo_out"),

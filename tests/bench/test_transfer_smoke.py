@@ -90,3 +90,21 @@ def test_bad_variation_is_one_line(tmp_path):
                            "--missing", "nowhere"], capture_output=True, text=True)
     assert proc.returncode == 2 and proc.stderr.strip().count("\n") == 0 and "nowhere" in proc.stderr
     assert not (tmp_path / "x").exists()
+
+
+def test_view_rollout_reruns_the_same_rollout_into_rerun(smoke, tmp_path):
+    from rerun.chunk import RrdReader
+
+    from skelpipe.bench.record import record_rollout
+
+    cfg = TransferConfig.smoke_config(smoke)
+    saved = json.loads((smoke / "rollouts" / "cotrain-s0-left.json").read_text())["rollouts"][0]
+    info = record_rollout(cfg, "cotrain", 0, "left", 0, tmp_path / "r.rrd")
+    assert info["actions_sha"] == saved["actions_sha"] and info["steps"] == saved["steps"]
+    chunks = [c for c in RrdReader(tmp_path / "r.rrd").stream().to_chunks() if not c.is_static]
+    entities = {c.entity_path for c in chunks}
+    assert "/world/camera/image" in entities and "/series/block_z" in entities
+    assert any(e.startswith("/world/camera/image/predicted_from_t0") for e in entities)   # the sampled future
+    observed = [c for c in chunks if c.entity_path == "/world/camera/image/observed/skeleton"]
+    frames = {f for c in observed for f in c.to_record_batch().column("frame_index").to_pylist()}
+    assert frames == set(range(saved["steps"] + 1))                                       # every executed state
