@@ -197,10 +197,15 @@ def shared_inputs(cfg: TransferConfig, world: Path, timings: dict) -> tuple[Path
     t0 = time.perf_counter()
     conditions = sorted({VARIANTS[v][1] for v in cfg.variants}, key=lambda c: c not in ("skeleton", "overlay"))
     videos = {"overlay" if c in ("skeleton", "overlay") else "rgb": c for c in conditions}
+    marker = out / "logs" / "encoded.json"                 # the caches are filled once
+    if marker.is_file() and json.loads(marker.read_text()) == sorted(videos):
+        timings["encode"] = 0.0
+        return stats, vae
     jobs = [(skelpipe_cmd("encode", str(robot), str(human), str(out / "heldout" / "datasets" / "robot"),
                           "--preset", cfg.preset, "--vae", str(vae), "--condition", c, "-q"),
              out / "logs" / f"encode-{v}.log") for v, c in videos.items()]
     _parallel_cmds(jobs, cfg.workers, "encode", cfg.quiet)
+    marker.write_text(json.dumps(sorted(videos)) + "\n")
     timings["encode"] = time.perf_counter() - t0
     return stats, vae
 
