@@ -54,7 +54,8 @@ class TransferConfig:
     missing: robot-missing variations (human demos and evaluation only). robot_episodes: robot
     demos per seen variation; human_episodes: human demos per variation; heldout_episodes: held-out
     robot demos per variation. vae_steps / steps / action_steps / batch_size / lr / preset: training
-    (``train-vae`` / ``train``). rollouts: closed-loop rollouts per variation, policy and seed;
+    (``train-vae`` / ``train``; action_steps: the cotrain Action-Expert stage, default ``steps``, so
+    the cotrained Action Expert trains as many steps as the joint one). rollouts: closed-loop rollouts per variation, policy and seed;
     time_limit: rollout length as a multiple of the scripted demo length; execute_s: seconds
     executed per sampled chunk. workers: parallel processes (one torch thread each)."""
 
@@ -72,7 +73,7 @@ class TransferConfig:
     preset: str = "tiny"
     vae_steps: int = 400
     steps: int = 3000
-    action_steps: int | None = 1500
+    action_steps: int | None = None
     batch_size: int = 8
     lr: float = 1e-3
     rollouts: int = 8
@@ -99,7 +100,7 @@ class TransferConfig:
     def smoke_config(out: Path, **kw) -> "TransferConfig":
         """One task, one seen and one missing variation, tiny steps, 1 seed, two variants."""
         base = dict(out=out, seeds=1, task="reach_grasp", seen=("centre",), missing=("left",), robot_episodes=2,
-                    human_episodes=1, heldout_episodes=1, vae_steps=20, steps=20, action_steps=10, batch_size=4,
+                    human_episodes=1, heldout_episodes=1, vae_steps=20, steps=20, batch_size=4,
                     rollouts=2, variants=("joint", "cotrain"), smoke=True)
         base.update(kw)
         return TransferConfig(**base)
