@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -233,8 +234,10 @@ def train_runs(cfg: TransferConfig, world: Path, stats: Path, vae: Path, timings
                 args += ["--human", str(world / "datasets" / "human"), "--ratio", "2:1"]
                 if cfg.action_steps:
                     args += ["--action-steps", str(cfg.action_steps)]
-            if (run / "run.json").is_file():
+            if (run / "checkpoints" / "latest").is_file():
                 args.append("--resume")
+            elif run.exists():                    # interrupted before its first checkpoint: start over
+                shutil.rmtree(run)
             jobs.append((skelpipe_cmd(*args), Path(cfg.out) / "logs" / f"train-{variant}-s{seed}.log"))
     t0 = time.perf_counter()
     _parallel_cmds(jobs, cfg.workers, "train", cfg.quiet)
