@@ -44,6 +44,8 @@ VARIANTS: dict[str, tuple[str, str]] = {
     "cotrain_overlay": ("cotrain", "overlay"),       # w/o keypoints
     "cotrain_rgb": ("cotrain", "rgb"),               # w/o both
 }
+#: steps between training checkpoints (an interrupted protocol resumes its runs from them)
+CHECKPOINT_EVERY = 1000
 #: non-learned sanity policies (rows of the same table)
 SANITY = ("oracle", "replay", "random")
 
@@ -229,7 +231,7 @@ def train_runs(cfg: TransferConfig, world: Path, stats: Path, vae: Path, timings
                     "--mode", mode, "--condition", condition, "--steps", str(cfg.steps),
                     "--batch-size", str(cfg.batch_size), "--lr", str(cfg.lr), "--seed", str(seed),
                     "--stats", str(stats), "--vae", str(vae), "--threads", "1", "--checkpoint-every",
-                    str(max(cfg.steps, cfg.action_steps or 0)), "-q"]
+                    str(CHECKPOINT_EVERY), "-q"]
             if mode == "cotrain":
                 args += ["--human", str(world / "datasets" / "human"), "--ratio", "2:1"]
                 if cfg.action_steps:
