@@ -443,6 +443,12 @@ def run(cfg: TransferConfig) -> dict:
     """The whole protocol; returns the results record (also ``OUT/results.json``)."""
     from .report import write_report
 
+    from ..robot.embodiment import load_embodiment
+    from .world import load_rig
+
+    if cfg.rig is not None:                   # bad inputs fail before anything is written
+        load_rig(cfg.rig)
+    load_embodiment(cfg.embodiment)
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     timings: dict[str, float] = {}

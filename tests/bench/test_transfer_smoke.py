@@ -85,11 +85,21 @@ def test_two_level_interval():
     assert 0.0 <= lo < 0.375 < hi <= 1.0
 
 
-def test_bad_variation_is_one_line(tmp_path):
+@pytest.mark.parametrize("args,needle", [(["--missing", "nowhere"], "nowhere"),
+                                         (["--rig", "{tmp}/no_rig.yaml"], "no_rig.yaml"),
+                                         (["--embodiment", "no_such_robot"], "no_such_robot")])
+def test_bad_input_is_one_line_and_writes_nothing(tmp_path, args, needle):
+    args = [a.replace("{tmp}", str(tmp_path)) for a in args]
     proc = subprocess.run([sys.executable, "-m", "skelpipe.cli", "bench", "transfer", "--out", str(tmp_path / "x"),
-                           "--missing", "nowhere"], capture_output=True, text=True)
-    assert proc.returncode == 2 and proc.stderr.strip().count("\n") == 0 and "nowhere" in proc.stderr
+                           *args], capture_output=True, text=True)
+    assert proc.returncode == 2 and proc.stderr.strip().count("\n") == 0 and needle in proc.stderr, proc.stderr
     assert not (tmp_path / "x").exists()
+
+
+def test_view_rollout_of_a_folder_without_results_is_one_line(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "skelpipe.cli", "bench", "view-rollout", str(tmp_path)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2 and proc.stderr.strip().count("\n") == 0 and "results.json" in proc.stderr
 
 
 def test_view_rollout_reruns_the_same_rollout_into_rerun(smoke, tmp_path):
