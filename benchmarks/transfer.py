@@ -102,8 +102,7 @@ def main() -> None:
     t0 = time.perf_counter()
     if args.existing:
         saved = json.loads((out / "results.json").read_text())
-        cfg = TransferConfig(**{**saved["config"], "out": out, "rig": saved["config"]["rig"] and Path(saved["config"]["rig"]),
-                                **{k: tuple(v) for k, v in saved["config"].items() if isinstance(v, list)}})
+        cfg = TransferConfig.from_json(saved["config"], out)
         results = saved
     else:
         results = run(cfg)

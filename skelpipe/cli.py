@@ -387,9 +387,7 @@ def bench_view_rollout_cmd(
     results = out / "results.json"
     if not results.is_file():
         raise BadInput(out, "is not a finished `skelpipe bench transfer` folder (no results.json)")
-    saved = _json.loads(results.read_text())["config"]
-    cfg = TransferConfig(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in saved.items()
-                            if k in TransferConfig.__dataclass_fields__} | {"out": out})
+    cfg = TransferConfig.from_json(_json.loads(results.read_text())["config"], out)
     path = rrd or out / "rrd" / f"{policy}-s{seed}-{variation}-{index}.rrd"
     info = record_rollout(cfg, policy, seed, variation, index, path)
     typer.echo(f"{path}: success {info['success']}, {info['steps']} steps, stages {info['stages']}", err=True)

@@ -27,14 +27,14 @@ import subprocess
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import BadConfig, BadInput
 from ..progress import echo, progress_bar
-from .world import TASKS, VARIATIONS, check_names
+from .world import TASKS, check_names
 
 #: variant -> (train mode, condition); the paper's rows: robot only, cotrain, and the ablations
 VARIANTS: dict[str, tuple[str, str]] = {
@@ -111,6 +111,14 @@ class TransferConfig:
     @property
     def variations(self) -> tuple[str, ...]:
         return tuple(self.seen) + tuple(self.missing)
+
+    @staticmethod
+    def from_json(saved: dict, out: Path) -> "TransferConfig":
+        """The config stored in ``results.json`` (``to_json``), for the folder ``out``."""
+        known = {k: (tuple(v) if isinstance(v, list) else v) for k, v in saved.items()
+                 if k in TransferConfig.__dataclass_fields__}
+        known["rig"] = None if known.get("rig") is None else Path(known["rig"])
+        return TransferConfig(**{**known, "out": Path(out)})
 
     def to_json(self) -> dict:
         d = asdict(self)
@@ -295,7 +303,7 @@ class RolloutJob:
 _WORKER: dict = {}
 
 
-def _world(cfg: TransferConfig, fps: int = 10):
+def world_objects(cfg: TransferConfig, fps: int = 10):
     """Per-process world objects (URDF parsing is slow): robot, rig, planner at ``fps``."""
     if "robot" not in _WORKER:
         import torch
@@ -358,7 +366,7 @@ def run_rollout_job(cfg: TransferConfig, job: RolloutJob) -> dict:
     from .rollout import RobotWorldEnv, rollout
 
     fps, overlay_size = world_settings(cfg)
-    robot, rig, planner = _world(cfg, fps)
+    robot, rig, planner = world_objects(cfg, fps)
     demos = replay_trajectories(Path(cfg.out) / "world" / "datasets" / "robot") if job.policy == "replay" else None
     records, learned = [], None
     t0 = time.perf_counter()
@@ -382,7 +390,7 @@ def run_rollout_job(cfg: TransferConfig, job: RolloutJob) -> dict:
                         "block_start_xyz": [float(x) for x in scene.block.centre],
                         "block_final_xyz": [float(x) for x in env.sim_state.block.centre],
                         **approach(robot, res.states, scene), **extra,
-                        "actions_sha": _digest(res.actions)})
+                        "actions_sha": actions_digest(res.actions)})
     record = {"policy": job.policy, "seed": job.seed, "variation": job.variation, "task": cfg.task,
               "seconds": time.perf_counter() - t0, "rollouts": records}
     job.path.parent.mkdir(parents=True, exist_ok=True)
@@ -419,7 +427,7 @@ def prediction_reach(policy, robot, rig, scene) -> dict:
             "predicted_closest_to_centre_region_m": min(r["centre"] for r in reach)}
 
 
-def _digest(a: np.ndarray) -> str:
+def actions_digest(a: np.ndarray) -> str:
     import hashlib
 
     return hashlib.sha256(np.ascontiguousarray(a, np.float32).tobytes()).hexdigest()[:16]

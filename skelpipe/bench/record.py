@@ -52,11 +52,12 @@ def record_rollout(cfg, policy_name: str, seed: int, variation: str, index: int,
     """Rerun rollout ``index`` of (policy, seed, variation) and write ``out`` (.rrd). Returns
     {"success", "stages", "steps", "actions_sha", "rrd"}."""
     from .generate import INSTRUCTIONS
-    from .protocol import _digest, _world, make_policy, replay_trajectories, rollout_states, world_settings
+    from .protocol import (actions_digest, make_policy, replay_trajectories, rollout_states, world_objects,
+                           world_settings)
     from .rollout import RobotWorldEnv, fk_keypoints, rollout
 
     fps, overlay_size = world_settings(cfg)
-    robot, rig, planner = _world(cfg, fps)
+    robot, rig, planner = world_objects(cfg, fps)
     scene, start = rollout_states(cfg, variation, index, planner)
     env = RobotWorldEnv(robot, rig, scene, INSTRUCTIONS[cfg.task], fps=fps, overlay_size=overlay_size)
     demos = replay_trajectories(Path(cfg.out) / "world" / "datasets" / "robot") if policy_name == "replay" else None
@@ -94,4 +95,4 @@ def record_rollout(cfg, policy_name: str, seed: int, variation: str, index: int,
     rec.disconnect()
     tmp.replace(out)
     return {"success": bool(res.success), "stages": res.stages, "steps": int(res.steps),
-            "actions_sha": _digest(res.actions), "rrd": str(out)}
+            "actions_sha": actions_digest(res.actions), "rrd": str(out)}
