@@ -58,6 +58,8 @@ def load_open_loop(out: Path) -> dict[tuple[str, str], dict]:
 
 def aggregate(cfg, rollouts: list[dict], open_loop: dict) -> dict:
     """Per policy: per variation and per group (seen / missing) SR, PSR, action error, keypoint error."""
+    from skelwam_model.inference.metrics import bootstrap_ci
+
     from .protocol import SANITY
 
     groups = {"seen": tuple(cfg.seen), "missing": tuple(cfg.missing)}
@@ -87,7 +89,6 @@ def aggregate(cfg, rollouts: list[dict], open_loop: dict) -> dict:
                             for s in seeds if all((f"{policy}-s{s}", v) in open_loop
                                                   and metric in open_loop[(f"{policy}-s{s}", v)] for v in variations)]
                     if vals:
-                        from skelwam_model.inference.metrics import bootstrap_ci
                         cell[key] = {"mean": float(np.mean(vals)), "ci95": list(bootstrap_ci(np.array(vals), 0)),
                                      "per_seed": [float(x) for x in vals]}
             (row["groups"] if name in groups else row["variations"])[name] = cell
