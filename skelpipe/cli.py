@@ -436,6 +436,72 @@ def evaluate_cmd(run_dir: Annotated[Path, typer.Argument(help="Training run fold
                        rrd, worst, None, None, threads or 1, quiet))
 
 
+bench_app = typer.Typer(help="Benchmarks that run the whole pipeline (docs/benchmark-transfer.md).", no_args_is_help=True)
+app.add_typer(bench_app, name="bench")
+
+
+@bench_app.command("transfer")
+@user_errors
+def bench_transfer_cmd(
+        out: Annotated[Path, typer.Option("--out", "-o", help="Output folder: world/, heldout/, stats.json, vae/, runs/, eval/, rollouts/, results.json, table.md, transfer.png.")],
+        seeds: Annotated[int, typer.Option("--seeds", min=1, help="Training and sampling seeds per variant (count).")] = 3,
+        rig: Annotated[Optional[Path], typer.Option("--rig", help="Rig file (as synth-world); default: the bundled front camera.")] = None,
+        embodiment: Annotated[str, typer.Option("--embodiment", "-e", help="Bundled config or YAML path; its right arm acts.")] = "fr3_xhand",
+        world_seed: Annotated[int, typer.Option("--world-seed", help="Seed of the world (held-out demos and rollout starts derive from it).")] = 0,
+        task: Annotated[str, typer.Option("--task", help="reach_grasp or pick_place.")] = "reach_grasp",
+        seen: Annotated[str, typer.Option("--seen", help="Comma-separated variations the robot demos cover.")] = "centre",
+        missing: Annotated[str, typer.Option("--missing", help="Comma-separated robot-missing variations (human demos and evaluation only).")] = "left,right",
+        steps: Annotated[Optional[int], typer.Option("--steps", min=1, help="Training steps of every run (count; default 3000, smoke 20).")] = None,
+        rollouts: Annotated[Optional[int], typer.Option("--rollouts", min=1, help="Closed-loop rollouts per variation, policy and seed (default 8, smoke 2).")] = None,
+        variants: Annotated[Optional[str], typer.Option("--variants", help="Comma-separated subset of joint,cotrain,cotrain_keypoints,cotrain_overlay,cotrain_rgb.")] = None,
+        smoke: Annotated[bool, typer.Option("--smoke", help="One task, one seen + one missing variation, tiny steps, 1 seed, joint and cotrain.")] = False,
+        workers: Annotated[int, typer.Option("--workers", "-j", min=1, help="Parallel processes, one torch thread each.")] = 2,
+        quiet: Quiet = False) -> None:
+    """The human-to-robot transfer benchmark: world, one stats file and VAE, every variant x seed trained, open-loop evaluate, closed-loop SR / PSR with the sanity rows."""
+    from .bench.protocol import TransferConfig, run
+
+    def names(text: str) -> tuple[str, ...]:
+        return tuple(n.strip() for n in text.split(",") if n.strip())
+
+    kw = dict(out=out, rig=rig, embodiment=embodiment, world_seed=world_seed, task=task, workers=workers, quiet=quiet)
+    if steps is not None:
+        kw["steps"] = steps
+    if rollouts is not None:
+        kw["rollouts"] = rollouts
+    if variants is not None:
+        kw["variants"] = names(variants)
+    if smoke:
+        cfg = TransferConfig.smoke_config(**kw)
+    else:
+        cfg = TransferConfig(seeds=seeds, seen=names(seen), missing=names(missing), **kw)
+    run(cfg)
+
+
+@bench_app.command("view-rollout")
+@user_errors
+def bench_view_rollout_cmd(
+        out: Annotated[Path, typer.Argument(help="A `skelpipe bench transfer` output folder.")],
+        policy: Annotated[str, typer.Option("--policy", help="A variant (joint, cotrain, ...) or oracle / replay / random.")] = "cotrain",
+        seed: Annotated[int, typer.Option("--seed", help="Training seed of the run.")] = 0,
+        variation: Annotated[str, typer.Option("--variation", help="The variation (e.g. a robot-missing one).")] = "left",
+        index: Annotated[int, typer.Option("--index", min=0, help="Rollout index (initial state) within the variation.")] = 0,
+        rrd: Annotated[Optional[Path], typer.Option("-o", "--rrd", help="Output .rrd (default OUT/rrd/<policy>-s<seed>-<variation>-<index>.rrd).")] = None) -> None:
+    """Rerun one closed-loop rollout of the transfer benchmark into a Rerun recording: camera frames, observed and predicted keypoints, block height."""
+    import json as _json
+
+    from .bench.protocol import TransferConfig
+    from .bench.record import record_rollout
+    from .errors import BadInput
+
+    results = out / "results.json"
+    if not results.is_file():
+        raise BadInput(out, "is not a finished `skelpipe bench transfer` folder (no results.json)")
+    cfg = TransferConfig.from_json(_json.loads(results.read_text())["config"], out)
+    path = rrd or out / "rrd" / f"{policy}-s{seed}-{variation}-{index}.rrd"
+    info = record_rollout(cfg, policy, seed, variation, index, path)
+    typer.echo(f"{path}: success {info['success']}, {info['steps']} steps, stages {info['stages']}", err=True)
+
+
 @app.command("demo")
 @user_errors
 def demo_cmd(out: Annotated[Path, typer.Option("--out", "-o", help="Folder for the demo datasets and .rrd files.")] = Path("demo_out"),
