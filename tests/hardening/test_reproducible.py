@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import os
 
+import numpy as np
 import pytest
 
 from skelpipe.robot.synth import SynthSpec, write_synthetic_bag
@@ -74,3 +75,21 @@ def test_dataset_fps_is_robust_to_a_first_recording_with_dropped_frames(tmp_path
     proc = skelpipe("ingest-robot", *bags, "-e", "fr3_xhand", "-o", out, "-q", "-j", "1")
     assert proc.returncode == 0, proc.stderr
     assert json.loads((out / "meta" / "info.json").read_text())["fps"] == 30
+
+
+def test_identical_frames_encode_to_identical_bytes_every_time(tmp_path):
+    """x264's AVX-512 paths gave one differing packet in about 1 of 100 encodes of this clip in one
+    process (heap-dependent); skelpipe.video leaves them out. 300 encodes, one hash."""
+    import hashlib
+
+    digests = set()
+    for k in range(300):
+        _heap_noise = [np.random.default_rng(k).bytes(1000 + 40_000 * (k % 7)) for _ in range(k % 5)]
+        path = tmp_path / "clip.mp4"
+        with VideoWriter(path, 64, 48, 30) as w:
+            for i in range(12):
+                rgb = np.empty((48, 64, 3), np.uint8)
+                rgb[:] = ((8 * i + 40) % 256, 128, 255 - (8 * i) % 256)
+                w.write(rgb)
+        digests.add(hashlib.sha256(path.read_bytes()).hexdigest())
+    assert len(digests) == 1
