@@ -585,7 +585,7 @@ def train(cfg: TrainConfig) -> TrainResult:
                             plot_losses(run)
         if d.main and stop == total:
             final = latest_checkpoint(run)
-            if final is not None and json.loads((final / "state.json").read_text())["step"] == total:
+            if final is not None and read_checkpoint_state(final)["step"] == total:
                 shutil.copyfile(final / "model.safetensors", run / "model.safetensors")
     finally:
         if metrics_fh is not None:
