@@ -34,7 +34,7 @@ def _overlap(a: dict, b: dict) -> bool:
 def reading(cfg: TransferConfig, table: dict) -> list[str]:
     """Plain statements derived from the table (no interpretation beyond the intervals)."""
     lines = []
-    g = lambda p, grp, m: table[p]["groups"][grp][m]  # noqa: E731
+    g = lambda p, grp, m: table[p][grp][m]  # noqa: E731
     if "oracle" in table:
         ok = all(g("oracle", grp, "sr")["mean"] >= 95 for grp in ("seen", "missing"))
         lines.append(f"- Scripted oracle: SR {g('oracle', 'seen', 'sr')['mean']:.0f} % seen / "
@@ -66,12 +66,13 @@ def reading(cfg: TransferConfig, table: dict) -> list[str]:
 
 def section(cfg: TransferConfig, results: dict, out: Path, wall_s: float, complete: bool) -> str:
     t = results["timings_s"]
-    settings = (f"task `{cfg.task}`; robot demos {cfg.robot_episodes} per seen variation ({', '.join(cfg.seen)}); "
-                f"human demos {cfg.human_episodes} per variation ({', '.join(cfg.variations)}); held-out robot demos "
-                f"{cfg.heldout_episodes} per variation (world seed {cfg.world_seed}, held-out and rollout seeds derived); "
+    settings = (f"tasks {', '.join(f'`{t}`' for t in cfg.tasks)} (one multi-task model per run); robot demos "
+                f"{cfg.robot_episodes} per task and seen variation ({', '.join(cfg.seen)}); human demos "
+                f"{cfg.human_episodes} per task and variation ({', '.join(cfg.variations)}); held-out robot demos "
+                f"{cfg.heldout_episodes} per task and variation (world seed {cfg.world_seed}, held-out and rollout seeds derived); "
                 f"preset `{cfg.preset}`, VAE {cfg.vae_steps} steps, train {cfg.steps} steps"
                 f"{'' if not cfg.action_steps else f' (+{cfg.action_steps} Action-Expert steps)'}, batch {cfg.batch_size}, "
-                f"lr {cfg.lr:g}; seeds 0-{cfg.seeds - 1}; {cfg.rollouts} rollouts per variation, policy and seed, time "
+                f"lr {cfg.lr:g}; seeds 0-{cfg.seeds - 1}; {cfg.rollouts} rollouts per task, variation, policy and seed, time "
                 f"limit {cfg.time_limit:g} x the scripted demo length, {cfg.execute_s:g} s executed per sampled chunk; "
                 f"{cfg.workers} parallel processes, 1 torch thread each")
     timing = ", ".join(f"{k} {v / 60:.1f} min" for k, v in t.items())
@@ -106,7 +107,7 @@ def main() -> None:
         results = saved
     else:
         results = run(cfg)
-    n_expected = (3 + len(cfg.variants)) * cfg.seeds * len(cfg.variations)
+    n_expected = (3 + len(cfg.variants)) * cfg.seeds * len(cfg.tasks) * len(cfg.variations)
     complete = len(results["rollouts"]) == n_expected
     text = section(cfg, results, out, time.perf_counter() - t0, complete)
     print(text)

@@ -448,11 +448,11 @@ def bench_transfer_cmd(
         rig: Annotated[Optional[Path], typer.Option("--rig", help="Rig file (as synth-world); default: the bundled front camera.")] = None,
         embodiment: Annotated[str, typer.Option("--embodiment", "-e", help="Bundled config or YAML path; its right arm acts.")] = "fr3_xhand",
         world_seed: Annotated[int, typer.Option("--world-seed", help="Seed of the world (held-out demos and rollout starts derive from it).")] = 0,
-        task: Annotated[str, typer.Option("--task", help="reach_grasp or pick_place.")] = "reach_grasp",
+        task: Annotated[Optional[list[str]], typer.Option("--task", help="reach_grasp or pick_place (repeatable; default both, one multi-task model per run).")] = None,
         seen: Annotated[str, typer.Option("--seen", help="Comma-separated variations the robot demos cover.")] = "centre",
-        missing: Annotated[str, typer.Option("--missing", help="Comma-separated robot-missing variations (human demos and evaluation only).")] = "left,right",
+        missing: Annotated[str, typer.Option("--missing", help="Comma-separated robot-missing variations (human demos and evaluation only).")] = "left,right,rotated,pad_moved,distractor",
         steps: Annotated[Optional[int], typer.Option("--steps", min=1, help="Training steps of every run (count; default 3000, smoke 20).")] = None,
-        rollouts: Annotated[Optional[int], typer.Option("--rollouts", min=1, help="Closed-loop rollouts per variation, policy and seed (default 8, smoke 2).")] = None,
+        rollouts: Annotated[Optional[int], typer.Option("--rollouts", min=1, help="Closed-loop rollouts per task, variation, policy and seed (default 4, smoke 2).")] = None,
         variants: Annotated[Optional[str], typer.Option("--variants", help="Comma-separated subset of joint,cotrain,cotrain_keypoints,cotrain_overlay,cotrain_rgb.")] = None,
         smoke: Annotated[bool, typer.Option("--smoke", help="One task, one seen + one missing variation, tiny steps, 1 seed, joint and cotrain.")] = False,
         workers: Annotated[int, typer.Option("--workers", "-j", min=1, help="Parallel processes, one torch thread each.")] = 2,
@@ -463,7 +463,9 @@ def bench_transfer_cmd(
     def names(text: str) -> tuple[str, ...]:
         return tuple(n.strip() for n in text.split(",") if n.strip())
 
-    kw = dict(out=out, rig=rig, embodiment=embodiment, world_seed=world_seed, task=task, workers=workers, quiet=quiet)
+    kw = dict(out=out, rig=rig, embodiment=embodiment, world_seed=world_seed, workers=workers, quiet=quiet)
+    if task:
+        kw["tasks"] = tuple(task)
     if steps is not None:
         kw["steps"] = steps
     if rollouts is not None:
@@ -483,9 +485,10 @@ def bench_view_rollout_cmd(
         out: Annotated[Path, typer.Argument(help="A `skelpipe bench transfer` output folder.")],
         policy: Annotated[str, typer.Option("--policy", help="A variant (joint, cotrain, ...) or oracle / replay / random.")] = "cotrain",
         seed: Annotated[int, typer.Option("--seed", help="Training seed of the run.")] = 0,
+        task: Annotated[Optional[str], typer.Option("--task", help="The task (default: the protocol's first).")] = None,
         variation: Annotated[str, typer.Option("--variation", help="The variation (e.g. a robot-missing one).")] = "left",
         index: Annotated[int, typer.Option("--index", min=0, help="Rollout index (initial state) within the variation.")] = 0,
-        rrd: Annotated[Optional[Path], typer.Option("-o", "--rrd", help="Output .rrd (default OUT/rrd/<policy>-s<seed>-<variation>-<index>.rrd).")] = None) -> None:
+        rrd: Annotated[Optional[Path], typer.Option("-o", "--rrd", help="Output .rrd (default OUT/rrd/<policy>-s<seed>-<task>-<variation>-<index>.rrd).")] = None) -> None:
     """Rerun one closed-loop rollout of the transfer benchmark into a Rerun recording: camera frames, observed and predicted keypoints, block height."""
     import json as _json
 
@@ -497,8 +500,12 @@ def bench_view_rollout_cmd(
     if not results.is_file():
         raise BadInput(out, "is not a finished `skelpipe bench transfer` folder (no results.json)")
     cfg = TransferConfig.from_json(_json.loads(results.read_text())["config"], out)
-    path = rrd or out / "rrd" / f"{policy}-s{seed}-{variation}-{index}.rrd"
-    info = record_rollout(cfg, policy, seed, variation, index, path)
+    task = task or cfg.tasks[0]
+    if task not in cfg.tasks or variation not in cfg.variations:
+        raise BadInput(out, f"has no rollouts of task {task!r}, variation {variation!r}; it has tasks "
+                            f"{', '.join(cfg.tasks)} and variations {', '.join(cfg.variations)}")
+    path = rrd or out / "rrd" / f"{policy}-s{seed}-{task}-{variation}-{index}.rrd"
+    info = record_rollout(cfg, policy, seed, task, variation, index, path)
     typer.echo(f"{path}: success {info['success']}, {info['steps']} steps, stages {info['stages']}", err=True)
 
 

@@ -10,9 +10,9 @@ resumes):
    one of each for every run.
 4. ``runs/<variant>-s<seed>``: ``skelpipe train`` for every variant and seed with the same steps,
    stats, VAE and seeds, in ``workers`` parallel processes with one torch thread each.
-5. ``eval/<run>/<variation>``: open-loop ``skelpipe evaluate`` on the held-out demos of each
-   variation.
-6. ``rollouts/<policy>-s<seed>-<variation>.json``: closed-loop rollouts of every policy (the
+5. ``eval/<run>/eval.json``: open-loop ``skelpipe evaluate`` on every held-out demo (the report
+   splits its per-episode rows by task and variation).
+6. ``rollouts/<policy>-s<seed>-<task>-<variation>.json``: closed-loop rollouts of every policy (the
    learned runs and the sanity rows: scripted oracle, trajectory replay, random actions) from the
    same randomised initial states.
 7. ``results.json``, ``table.md``, ``transfer.png``: :mod:`.report`.
@@ -53,12 +53,14 @@ SANITY = ("oracle", "replay", "random")
 @dataclass(frozen=True)
 class TransferConfig:
     """out: output folder. seeds: training / sampling seeds 0..seeds-1. rig / embodiment /
-    world_seed: as ``synth-world``. task: the task. seen: variations the robot demos cover;
-    missing: robot-missing variations (human demos and evaluation only). robot_episodes: robot
-    demos per seen variation; human_episodes: human demos per variation; heldout_episodes: held-out
-    robot demos per variation. vae_steps / steps / action_steps / batch_size / lr / preset: training
+    world_seed: as ``synth-world``. tasks: the tasks (one multi-task model per run, told apart by
+    the instruction). seen: variations the robot demos cover; missing: robot-missing variations
+    (human demos and evaluation only), the same for every task. robot_episodes: robot demos per
+    task and seen variation; human_episodes: human demos per task and variation;
+    heldout_episodes: held-out robot demos per task and variation. vae_steps / steps / action_steps / batch_size / lr / preset: training
     (``train-vae`` / ``train``; action_steps: the cotrain Action-Expert stage, default ``steps``, so
-    the cotrained Action Expert trains as many steps as the joint one). rollouts: closed-loop rollouts per variation, policy and seed;
+    the cotrained Action Expert trains as many steps as the joint one). rollouts: closed-loop
+    rollouts per task, variation, policy and seed;
     time_limit: rollout length as a multiple of the scripted demo length; execute_s: seconds
     executed per sampled chunk. workers: parallel processes (one torch thread each)."""
 
@@ -67,11 +69,11 @@ class TransferConfig:
     rig: Path | None = None
     embodiment: str = "fr3_xhand"
     world_seed: int = 0
-    task: str = "reach_grasp"
+    tasks: tuple[str, ...] = TASKS
     seen: tuple[str, ...] = ("centre",)
-    missing: tuple[str, ...] = ("left", "right")
+    missing: tuple[str, ...] = ("left", "right", "rotated", "pad_moved", "distractor")
     robot_episodes: int = 8
-    human_episodes: int = 4
+    human_episodes: int = 3
     heldout_episodes: int = 2
     preset: str = "tiny"
     vae_steps: int = 400
@@ -79,7 +81,7 @@ class TransferConfig:
     action_steps: int | None = None
     batch_size: int = 8
     lr: float = 1e-3
-    rollouts: int = 8
+    rollouts: int = 4
     time_limit: float = 1.5
     execute_s: float = 0.8
     variants: tuple[str, ...] = tuple(VARIANTS)
@@ -88,9 +90,9 @@ class TransferConfig:
     quiet: bool = False
 
     def __post_init__(self) -> None:
-        if self.task not in TASKS:
-            raise BadConfig(None, f"task: {self.task!r} is not one of {', '.join(TASKS)}")
-        check_names((self.task,), tuple(self.seen) + tuple(self.missing))
+        if not self.tasks:
+            raise BadConfig(None, f"tasks: choose at least one of {', '.join(TASKS)}")
+        check_names(tuple(self.tasks), tuple(self.seen) + tuple(self.missing))
         if set(self.seen) & set(self.missing):
             raise BadConfig(None, "seen and missing variations overlap")
         unknown = [v for v in self.variants if v not in VARIANTS]
@@ -102,7 +104,7 @@ class TransferConfig:
     @staticmethod
     def smoke_config(out: Path, **kw) -> "TransferConfig":
         """One task, one seen and one missing variation, tiny steps, 1 seed, two variants."""
-        base = dict(out=out, seeds=1, task="reach_grasp", seen=("centre",), missing=("left",), robot_episodes=2,
+        base = dict(out=out, seeds=1, tasks=("reach_grasp",), seen=("centre",), missing=("left",), robot_episodes=2,
                     human_episodes=1, heldout_episodes=1, vae_steps=20, steps=20, batch_size=4,
                     rollouts=2, variants=("joint", "cotrain"), smoke=True)
         base.update(kw)
@@ -117,6 +119,8 @@ class TransferConfig:
         """The config stored in ``results.json`` (``to_json``), for the folder ``out``."""
         known = {k: (tuple(v) if isinstance(v, list) else v) for k, v in saved.items()
                  if k in TransferConfig.__dataclass_fields__}
+        if "task" in saved and "tasks" not in saved:           # results.json of a one-task protocol
+            known["tasks"] = (saved["task"],)
         known["rig"] = None if known.get("rig") is None else Path(known["rig"])
         return TransferConfig(**{**known, "out": Path(out)})
 
@@ -163,7 +167,7 @@ def generate_worlds(cfg: TransferConfig, timings: dict) -> tuple[Path, Path]:
     from .generate import SynthWorldConfig, run as synth
 
     out = Path(cfg.out)
-    common = dict(rig=cfg.rig, embodiment=cfg.embodiment, tasks=(cfg.task,), workers=cfg.workers, quiet=True)
+    common = dict(rig=cfg.rig, embodiment=cfg.embodiment, tasks=tuple(cfg.tasks), workers=cfg.workers, quiet=True)
     t0 = time.perf_counter()
     world, heldout = out / "world", out / "heldout"
     if not (world / "datasets" / "human" / "meta" / "info.json").is_file() or not _has_overlay(world / "datasets" / "robot"):
@@ -254,31 +258,32 @@ def train_runs(cfg: TransferConfig, world: Path, stats: Path, vae: Path, timings
     timings["train"] = time.perf_counter() - t0
 
 
-def heldout_episodes(heldout_dataset: Path) -> dict[str, list[int]]:
-    """variation -> episode indices of the held-out robot dataset (from the episode keys)."""
+def heldout_episodes(heldout_dataset: Path) -> dict[tuple[str, str], list[int]]:
+    """(task, variation) -> episode indices of the held-out robot dataset (from the episode keys
+    ``<task>-<variation>-<index>``)."""
     meta = json.loads((heldout_dataset / "meta" / "skelpipe.json").read_text())
-    out: dict[str, list[int]] = {}
+    out: dict[tuple[str, str], list[int]] = {}
     for e in meta["episodes"]:
-        out.setdefault(e["key"].split("-")[1], []).append(int(e["episode_index"]))
+        task, variation, _ = e["key"].split("-")
+        out.setdefault((task, variation), []).append(int(e["episode_index"]))
     return out
 
 
 def open_loop(cfg: TransferConfig, heldout: Path, timings: dict) -> None:
-    """``skelpipe evaluate`` of every run on the held-out demos of each variation."""
+    """``skelpipe evaluate`` of every run on every held-out demo, one process per run (the report
+    splits the per-episode rows by task and variation; anchor noise is seeded per episode, so an
+    episode's numbers do not depend on which others are evaluated with it)."""
     dataset = heldout / "datasets" / "robot"
-    per_var = heldout_episodes(dataset)
     jobs = []
     for seed in range(cfg.seeds):
         for variant in cfg.variants:
             run = run_dir(cfg, variant, seed)
-            for var in cfg.variations:
-                out = Path(cfg.out) / "eval" / run.name / var
-                if (out / "eval.json").is_file():
-                    continue
-                eps = ",".join(map(str, per_var[var]))
-                jobs.append((skelpipe_cmd("evaluate", str(run), "-d", str(dataset), "-e", eps, "-o", str(out),
-                                          "--seed", str(seed), "--threads", "1", "-q"),
-                             Path(cfg.out) / "logs" / f"eval-{run.name}-{var}.log"))
+            out = Path(cfg.out) / "eval" / run.name
+            if (out / "eval.json").is_file():
+                continue
+            jobs.append((skelpipe_cmd("evaluate", str(run), "-d", str(dataset), "-o", str(out),
+                                      "--seed", str(seed), "--threads", "1", "-q"),
+                         Path(cfg.out) / "logs" / f"eval-{run.name}.log"))
     t0 = time.perf_counter()
     _parallel_cmds(jobs, cfg.workers, "evaluate", cfg.quiet)
     timings["evaluate"] = time.perf_counter() - t0
@@ -288,16 +293,17 @@ def open_loop(cfg: TransferConfig, heldout: Path, timings: dict) -> None:
 
 @dataclass(frozen=True)
 class RolloutJob:
-    """One policy x seed x variation: ``rollouts`` episodes from the shared initial states."""
+    """One policy x seed x task x variation: ``rollouts`` episodes from the shared initial states."""
 
     policy: str            # a variant name or one of SANITY
     seed: int
+    task: str
     variation: str
     out: Path
 
     @property
     def path(self) -> Path:
-        return self.out / "rollouts" / f"{self.policy}-s{self.seed}-{self.variation}.json"
+        return self.out / "rollouts" / f"{self.policy}-s{self.seed}-{self.task}-{self.variation}.json"
 
 
 _WORKER: dict = {}
@@ -320,14 +326,14 @@ def world_objects(cfg: TransferConfig, fps: int = 10):
     return _WORKER["robot"], _WORKER["rig"], _WORKER["planner"]
 
 
-def rollout_states(cfg: TransferConfig, variation: str, i: int, planner):
-    """The i-th initial state of a variation: (scene, start hand pose (4, 4)), the same for every
-    policy and seed."""
+def rollout_states(cfg: TransferConfig, task: str, variation: str, i: int, planner):
+    """The i-th initial state of (task, variation): (scene, start hand pose (4, 4)), the same for
+    every policy and seed."""
     from .rollout import start_pose
     from .world import WorldConfig, episode_rng, sample_scene
 
-    key = f"{cfg.task}-{variation}-{i:03d}"
-    scene = sample_scene(cfg.task, variation, episode_rng(rollout_seed(cfg), "rollout-scene", key), WorldConfig())
+    key = f"{task}-{variation}-{i:03d}"
+    scene = sample_scene(task, variation, episode_rng(rollout_seed(cfg), "rollout-scene", key), WorldConfig())
     return scene, start_pose(planner, scene, episode_rng(rollout_seed(cfg), "rollout-start", key))
 
 
@@ -371,8 +377,8 @@ def run_rollout_job(cfg: TransferConfig, job: RolloutJob) -> dict:
     records, learned = [], None
     t0 = time.perf_counter()
     for i in range(cfg.rollouts):
-        scene, start = rollout_states(cfg, job.variation, i, planner)
-        env = RobotWorldEnv(robot, rig, scene, INSTRUCTIONS[cfg.task], fps=fps, overlay_size=overlay_size)
+        scene, start = rollout_states(cfg, job.task, job.variation, i, planner)
+        env = RobotWorldEnv(robot, rig, scene, INSTRUCTIONS[job.task], fps=fps, overlay_size=overlay_size)
         plan_len = len(planner.plan(scene, start).poses)
         max_steps = int(np.ceil(cfg.time_limit * plan_len))
         if learned is not None:                        # a run is loaded once per job
@@ -385,13 +391,13 @@ def run_rollout_job(cfg: TransferConfig, job: RolloutJob) -> dict:
         if isinstance(policy, RunPolicy) and policy.predicted:
             extra = prediction_reach(policy, robot, rig, scene)
         records.append({"index": i, "episode_seed": episode_seed, "success": bool(res.success),
-                        "psr": res.psr(cfg.task), "stages": {k: bool(v) for k, v in res.stages.items()},
+                        "psr": res.psr(job.task), "stages": {k: bool(v) for k, v in res.stages.items()},
                         "steps": int(res.steps), "max_steps": max_steps,
                         "block_start_xyz": [float(x) for x in scene.block.centre],
                         "block_final_xyz": [float(x) for x in env.sim_state.block.centre],
                         **approach(robot, res.states, scene), **extra,
                         "actions_sha": actions_digest(res.actions)})
-    record = {"policy": job.policy, "seed": job.seed, "variation": job.variation, "task": cfg.task,
+    record = {"policy": job.policy, "seed": job.seed, "variation": job.variation, "task": job.task,
               "seconds": time.perf_counter() - t0, "rollouts": records}
     job.path.parent.mkdir(parents=True, exist_ok=True)
     tmp = job.path.with_name(job.path.name + ".partial")
@@ -434,9 +440,10 @@ def actions_digest(a: np.ndarray) -> str:
 
 
 def closed_loop(cfg: TransferConfig, timings: dict) -> None:
-    """Every (policy, seed, variation) job, ``workers`` processes (finished jobs are skipped)."""
+    """Every (policy, seed, task, variation) job, ``workers`` processes (finished jobs are skipped)."""
     policies = list(SANITY) + list(cfg.variants)
-    jobs = [RolloutJob(p, s, v, Path(cfg.out)) for s in range(cfg.seeds) for p in policies for v in cfg.variations]
+    jobs = [RolloutJob(p, s, t, v, Path(cfg.out)) for s in range(cfg.seeds) for p in policies for t in cfg.tasks
+            for v in cfg.variations]
     todo = [j for j in jobs if not j.path.is_file()]
     t0 = time.perf_counter()
     if todo:

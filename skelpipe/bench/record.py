@@ -48,8 +48,8 @@ class _Recorder:
         return chunk
 
 
-def record_rollout(cfg, policy_name: str, seed: int, variation: str, index: int, out: Path) -> dict:
-    """Rerun rollout ``index`` of (policy, seed, variation) and write ``out`` (.rrd). Returns
+def record_rollout(cfg, policy_name: str, seed: int, task: str, variation: str, index: int, out: Path) -> dict:
+    """Rerun rollout ``index`` of (policy, seed, task, variation) and write ``out`` (.rrd). Returns
     {"success", "stages", "steps", "actions_sha", "rrd"}."""
     from .generate import INSTRUCTIONS
     from .protocol import (actions_digest, make_policy, replay_trajectories, rollout_states, world_objects,
@@ -58,8 +58,8 @@ def record_rollout(cfg, policy_name: str, seed: int, variation: str, index: int,
 
     fps, overlay_size = world_settings(cfg)
     robot, rig, planner = world_objects(cfg, fps)
-    scene, start = rollout_states(cfg, variation, index, planner)
-    env = RobotWorldEnv(robot, rig, scene, INSTRUCTIONS[cfg.task], fps=fps, overlay_size=overlay_size)
+    scene, start = rollout_states(cfg, task, variation, index, planner)
+    env = RobotWorldEnv(robot, rig, scene, INSTRUCTIONS[task], fps=fps, overlay_size=overlay_size)
     demos = replay_trajectories(Path(cfg.out) / "world" / "datasets" / "robot") if policy_name == "replay" else None
     policy = make_policy(cfg, policy_name, seed, index, env, planner, demos)
     max_steps = int(np.ceil(cfg.time_limit * len(planner.plan(scene, start).poses)))
@@ -67,7 +67,7 @@ def record_rollout(cfg, policy_name: str, seed: int, variation: str, index: int,
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.tmp")
-    rec = rr.RecordingStream("skelpipe-bench-rollout", recording_id=f"{policy_name}-s{seed}-{variation}-{index}")
+    rec = rr.RecordingStream("skelpipe-bench-rollout", recording_id=f"{policy_name}-s{seed}-{task}-{variation}-{index}")
     rec.save(str(tmp))
     intr = rig.intrinsics
     rec.log("world", rr.ViewCoordinates.RDF, static=True)

@@ -1,5 +1,6 @@
 """The transfer protocol's results: ``results.json`` (every rollout), ``table.md`` (rows = policies,
-columns = seen / robot-missing variations x SR / PSR / action error) and ``transfer.png``.
+columns = seen / robot-missing variations x SR / PSR / action error, pooled over tasks, then per
+task and variation) and ``transfer.png``.
 
 SR and PSR are in percent, pooled over seeds and rollouts; the 95 % interval is a two-level
 percentile bootstrap (resample the seeds, then the rollouts of each drawn seed; 2000 draws,
@@ -48,50 +49,76 @@ def load_rollouts(out: Path) -> list[dict]:
     return [json.loads(p.read_text()) for p in sorted((Path(out) / "rollouts").glob("*.json"))]
 
 
-def load_open_loop(out: Path) -> dict[tuple[str, str], dict]:
-    """(run name, variation) -> eval.json metrics."""
-    found = {}
-    for p in sorted((Path(out) / "eval").glob("*/*/eval.json")):
-        found[(p.parent.parent.name, p.parent.name)] = json.loads(p.read_text())["metrics"]
-    return found
+def load_open_loop(out: Path) -> dict[str, dict]:
+    """run name -> eval.json (``skelpipe evaluate`` of the run on every held-out demo)."""
+    return {p.parent.name: json.loads(p.read_text()) for p in sorted((Path(out) / "eval").glob("*/eval.json"))}
 
 
-def aggregate(cfg, rollouts: list[dict], open_loop: dict) -> dict:
-    """Per policy: per variation and per group (seen / missing) SR, PSR, action error, keypoint error."""
+#: open-loop metric (evaluate's name) -> the table's key
+OPEN_LOOP_METRICS = (("action.ee_position", "action_error_mm"), ("keypoint.u", "keypoint_u_px"),
+                     ("keypoint.v", "keypoint_v_px"))
+#: closed-loop per-rollout distances averaged into each cell (metres)
+REACH_KEYS = ("closest_to_block_m", "closest_to_centre_region_m", "predicted_closest_to_block_m",
+              "predicted_closest_to_centre_region_m")
+#: variations that move the block out of the robot demos' region ("where the hand went")
+MOVED_BLOCK = ("left", "right")
+
+
+def cell_names(cfg) -> dict[str, tuple[tuple[str, str], ...]]:
+    """Table cell -> its (task, variation) pairs: ``task/variation`` for each pair, ``task/seen``
+    and ``task/missing`` per task, ``seen`` / ``missing`` pooled over tasks, and ``moved_block``
+    (the robot-missing variations that move the block out of the demos' region)."""
+    cells: dict[str, tuple[tuple[str, str], ...]] = {}
+    for t in cfg.tasks:
+        for v in cfg.variations:
+            cells[f"{t}/{v}"] = ((t, v),)
+        for group in ("seen", "missing"):
+            cells[f"{t}/{group}"] = tuple((t, v) for v in getattr(cfg, group))
+    for group in ("seen", "missing"):
+        cells[group] = tuple((t, v) for t in cfg.tasks for v in getattr(cfg, group))
+    cells["moved_block"] = tuple((t, v) for t in cfg.tasks for v in cfg.missing if v in MOVED_BLOCK)
+    return cells
+
+
+def aggregate(cfg, rollouts: list[dict], open_loop: dict, heldout: dict[tuple[str, str], list[int]]) -> dict:
+    """Per policy and cell (:func:`cell_names`): SR, PSR, mean reach distances, and for learned runs
+    the open-loop action and keypoint errors (mean over the cell's held-out episodes per seed, then
+    mean over seeds with a bootstrap interval over seeds). heldout: (task, variation) -> held-out
+    episode indices."""
     from skelwam_model.inference.metrics import bootstrap_ci
 
     from .protocol import SANITY
 
-    groups = {"seen": tuple(cfg.seen), "missing": tuple(cfg.missing)}
     table: dict[str, dict] = {}
     for policy in list(SANITY) + list(cfg.variants):
         mine = [r for r in rollouts if r["policy"] == policy]
         if not mine:
             continue
-        row: dict = {"variations": {}, "groups": {}}
-        cells = {**{v: (v,) for v in cfg.variations}, **groups}
-        for name, variations in cells.items():
-            seeds = sorted({r["seed"] for r in mine})
-            succ = [np.array([x["success"] for r in mine if r["seed"] == s and r["variation"] in variations
-                              for x in r["rollouts"]], float) for s in seeds]
-            psr = [np.array([x["psr"] for r in mine if r["seed"] == s and r["variation"] in variations
-                             for x in r["rollouts"]], float) for s in seeds]
-            cell = {"sr": summarise(succ), "psr": summarise(psr)}
-            for key in ("closest_to_block_m", "closest_to_centre_region_m", "predicted_closest_to_block_m",
-                        "predicted_closest_to_centre_region_m"):
-                vals = [x[key] for r in mine if r["variation"] in variations for x in r["rollouts"] if key in x]
+        seeds = sorted({r["seed"] for r in mine})
+        row: dict = {}
+        for name, pairs in cell_names(cfg).items():
+            if not pairs:
+                continue
+            picked = [(r["seed"], x) for r in mine if (r["task"], r["variation"]) in pairs for x in r["rollouts"]]
+            cell = {m: summarise([np.array([x[m] for s2, x in picked if s2 == s], float) for s in seeds])
+                    for m in ("success", "psr")}
+            cell["sr"] = cell.pop("success")
+            for key in REACH_KEYS:
+                vals = [x[key] for _, x in picked if key in x]
                 if vals:
                     cell[key] = float(np.mean(vals))
-            if policy not in SANITY:
-                for metric, key in (("action.ee_position", "action_error_mm"), ("keypoint.u", "keypoint_u_px"),
-                                    ("keypoint.v", "keypoint_v_px")):
-                    vals = [np.mean([open_loop[(f"{policy}-s{s}", v)][metric]["mean"] for v in variations])
-                            for s in seeds if all((f"{policy}-s{s}", v) in open_loop
-                                                  and metric in open_loop[(f"{policy}-s{s}", v)] for v in variations)]
-                    if vals:
-                        cell[key] = {"mean": float(np.mean(vals)), "ci95": list(bootstrap_ci(np.array(vals), 0)),
-                                     "per_seed": [float(x) for x in vals]}
-            (row["groups"] if name in groups else row["variations"])[name] = cell
+            episodes = {e for p in pairs for e in heldout.get(p, ())}
+            for metric, key in OPEN_LOOP_METRICS if policy not in SANITY else ():
+                per_seed = []
+                for s in seeds:
+                    rows = [e for e in open_loop.get(f"{policy}-s{s}", {}).get("per_episode", [])
+                            if e["episode"] in episodes and metric in e]
+                    if rows:
+                        per_seed.append(float(np.nanmean([e[metric] for e in rows])))
+                if per_seed:
+                    cell[key] = {"mean": float(np.mean(per_seed)), "ci95": list(bootstrap_ci(np.array(per_seed), 0)),
+                                 "per_seed": per_seed}
+            row[name] = cell
         table[policy] = row
     return table
 
@@ -110,49 +137,56 @@ LABELS = {"oracle": "scripted oracle (sanity)", "replay": "trajectory replay (sa
 
 
 def markdown_table(cfg, table: dict) -> str:
-    """The paper-shaped table, then the per-variation SR table."""
+    """The paper-shaped table (pooled over tasks), then per task: SR (PSR) per variation; then
+    where the executed hand and the predicted keypoints went, and the open-loop keypoint errors."""
     seen, missing = ", ".join(cfg.seen), ", ".join(cfg.missing)
+    label = lambda p: LABELS.get(p, p)  # noqa: E731
     lines = [f"| policy | SR seen ({seen}) | PSR seen | action err seen (mm) | SR robot-missing ({missing}) "
              "| PSR robot-missing | action err robot-missing (mm) |", "|---|---|---|---|---|---|---|"]
     for policy, row in table.items():
-        g = row["groups"]
-        lines.append(f"| {LABELS.get(policy, policy)} | {_fmt(g['seen']['sr'])} | {_fmt(g['seen']['psr'])} | "
-                     f"{_fmt(g['seen'].get('action_error_mm'), 1)} | {_fmt(g['missing']['sr'])} | "
-                     f"{_fmt(g['missing']['psr'])} | {_fmt(g['missing'].get('action_error_mm'), 1)} |")
-    lines += ["", "Per variation, SR % [95 % CI] (PSR %):", "",
-              "| policy | " + " | ".join(cfg.variations) + " |", "|---|" + "---|" * len(cfg.variations)]
-    for policy, row in table.items():
-        v = row["variations"]
-        lines.append(f"| {LABELS.get(policy, policy)} | " + " | ".join(
-            f"{_fmt(v[n]['sr'])} ({v[n]['psr']['mean']:.0f})" for n in cfg.variations) + " |")
-    if all("closest_to_block_m" in r["groups"]["missing"] for r in table.values()):
-        lines += ["", "Where the hand went on the robot-missing variations: mean closest approach (cm, x-y of the "
-                  "hand root) to the block, and to where the block sits in the robot demos (centre region):", "",
+        a, b = row["seen"], row["missing"]
+        lines.append(f"| {label(policy)} | {_fmt(a['sr'])} | {_fmt(a['psr'])} | {_fmt(a.get('action_error_mm'), 1)} | "
+                     f"{_fmt(b['sr'])} | {_fmt(b['psr'])} | {_fmt(b.get('action_error_mm'), 1)} |")
+    for task in cfg.tasks:
+        lines += ["", f"`{task}`, per variation, SR % [95 % CI] (PSR %); seen: {seen}:", "",
+                  "| policy | " + " | ".join(cfg.variations) + " | action err seen / missing (mm) |",
+                  "|---|" + "---|" * (len(cfg.variations) + 1)]
+        for policy, row in table.items():
+            err = " / ".join(_fmt(row[f"{task}/{g}"].get("action_error_mm"), 1) for g in ("seen", "missing"))
+            lines.append(f"| {label(policy)} | " + " | ".join(
+                f"{_fmt(row[f'{task}/{v}']['sr'])} ({row[f'{task}/{v}']['psr']['mean']:.0f})"
+                for v in cfg.variations) + f" | {err} |")
+    moved = [v for v in cfg.missing if v in MOVED_BLOCK]
+    if moved and all("closest_to_block_m" in r.get("moved_block", {}) for r in table.values()):
+        lines += ["", f"Where the hand went where the block moved out of the demos' region ({', '.join(moved)}, "
+                  "every task): mean closest approach (cm, x-y of the hand root) to the block, and to where the "
+                  "block sits in the robot demos (centre region):", "",
                   "| policy | to the block | to the centre region |", "|---|---|---|"]
         for p, r in table.items():
-            m = r["groups"]["missing"]
-            lines.append(f"| {LABELS.get(p, p)} | {100 * m['closest_to_block_m']:.1f} | "
+            m = r["moved_block"]
+            lines.append(f"| {label(p)} | {100 * m['closest_to_block_m']:.1f} | "
                          f"{100 * m['closest_to_centre_region_m']:.1f} |")
-    pred = [(p, r["groups"]) for p, r in table.items() if "predicted_closest_to_block_m" in r["groups"]["missing"]]
-    if pred:
-        lines += ["", "Where the predicted keypoints sent the hand (closed loop, every sampled chunk): mean closest "
-                  "approach (cm, 3-D from the predicted u, v, d) of the predicted grasp centre to the block and to the centre-region place:", "",
-                  "| policy | seen: to block | seen: to centre place | robot-missing: to block | "
-                  "robot-missing: to centre place |", "|---|---|---|---|---|"]
-        for p, g in pred:
-            s, m = g["seen"], g["missing"]
-            lines.append(f"| {LABELS.get(p, p)} | {100 * s['predicted_closest_to_block_m']:.1f} | "
-                         f"{100 * s['predicted_closest_to_centre_region_m']:.1f} | "
-                         f"{100 * m['predicted_closest_to_block_m']:.1f} | "
-                         f"{100 * m['predicted_closest_to_centre_region_m']:.1f} |")
-    kp = [(p, r) for p, r in table.items() if "keypoint_u_px" in r["groups"]["missing"]]
+        pred = [(p, r) for p, r in table.items() if "predicted_closest_to_block_m" in r["moved_block"]]
+        if pred:
+            lines += ["", "Where the predicted keypoints sent the hand (closed loop, every sampled chunk): mean "
+                      "closest approach (cm, 3-D from the predicted u, v, d) of the predicted grasp centre to the "
+                      f"block and to the centre-region place; seen vs block moved ({', '.join(moved)}):", "",
+                      "| policy | seen: to block | seen: to centre place | block moved: to block | "
+                      "block moved: to centre place |", "|---|---|---|---|---|"]
+            for p, r in pred:
+                a, b = r["seen"], r["moved_block"]
+                lines.append(f"| {label(p)} | {100 * a['predicted_closest_to_block_m']:.1f} | "
+                             f"{100 * a['predicted_closest_to_centre_region_m']:.1f} | "
+                             f"{100 * b['predicted_closest_to_block_m']:.1f} | "
+                             f"{100 * b['predicted_closest_to_centre_region_m']:.1f} |")
+    kp = [(p, r) for p, r in table.items() if "keypoint_u_px" in r["missing"]]
     if kp:
         lines += ["", "Open-loop keypoint error on the held-out demos (u / v, px of 640 x 480):", "",
                   "| policy | seen | robot-missing |", "|---|---|---|"]
         for p, r in kp:
-            s, m = r["groups"]["seen"], r["groups"]["missing"]
-            lines.append(f"| {LABELS.get(p, p)} | {s['keypoint_u_px']['mean']:.1f} / {s['keypoint_v_px']['mean']:.1f} | "
-                         f"{m['keypoint_u_px']['mean']:.1f} / {m['keypoint_v_px']['mean']:.1f} |")
+            a, b = r["seen"], r["missing"]
+            lines.append(f"| {label(p)} | {a['keypoint_u_px']['mean']:.1f} / {a['keypoint_v_px']['mean']:.1f} | "
+                         f"{b['keypoint_u_px']['mean']:.1f} / {b['keypoint_v_px']['mean']:.1f} |")
     return "\n".join(lines) + "\n"
 
 
@@ -167,7 +201,7 @@ def plot(cfg, table: dict, path: Path) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.8), dpi=100)
     for ax, metric in zip(axes, ("sr", "psr")):
         for k, (group, colour) in enumerate((("seen", "#4c72b0"), ("missing", "#dd8452"))):
-            cells = [table[p]["groups"][group][metric] for p in policies]
+            cells = [table[p][group][metric] for p in policies]
             mean = np.array([c["mean"] for c in cells], float)
             err = np.array([[c["mean"] - c["ci95"][0], c["ci95"][1] - c["mean"]] for c in cells], float).T
             ax.bar(x + (k - 0.5) * 0.38, mean, 0.38, yerr=err, capsize=3, color=colour,
@@ -177,7 +211,8 @@ def plot(cfg, table: dict, path: Path) -> None:
         ax.set_ylabel(f"{metric.upper()} (%)")
         ax.grid(axis="y", alpha=0.3)
         ax.legend(fontsize=8)
-    fig.suptitle(f"transfer benchmark: {cfg.task}, {cfg.seeds} seed(s) x {cfg.rollouts} rollouts per variation",
+    fig.suptitle(f"transfer benchmark: {', '.join(cfg.tasks)}; {cfg.seeds} seed(s) x {cfg.rollouts} rollouts per "
+                 "task and variation",
                  fontsize=10)
     fig.tight_layout()
     tmp = path.with_name(f".{path.name}.tmp")
@@ -188,12 +223,16 @@ def plot(cfg, table: dict, path: Path) -> None:
 
 def write_report(cfg, timings: dict) -> dict:
     """results.json (config, timings, table, every rollout), table.md and transfer.png in cfg.out."""
+    from .protocol import heldout_episodes
+
     out = Path(cfg.out)
     rollouts = load_rollouts(out)
     open_loop = load_open_loop(out)
-    table = aggregate(cfg, rollouts, open_loop)
-    results = {"format": "skelpipe-transfer", "version": 1, "config": cfg.to_json(), "timings_s": timings,
-               "table": table, "open_loop": {f"{r}/{v}": m for (r, v), m in open_loop.items()},
+    heldout = heldout_episodes(out / "heldout" / "datasets" / "robot")
+    table = aggregate(cfg, rollouts, open_loop, heldout)
+    results = {"format": "skelpipe-transfer", "version": 2, "config": cfg.to_json(), "timings_s": timings,
+               "table": table, "open_loop": {run: e["metrics"] for run, e in open_loop.items()},
+               "heldout_episodes": {f"{t}/{v}": eps for (t, v), eps in heldout.items()},
                "rollouts": rollouts}
     atomic_write_text(out / "results.json", json.dumps(results, indent=1) + "\n")
     atomic_write_text(out / "table.md", markdown_table(cfg, table))

@@ -40,17 +40,18 @@ def test_smoke_sanity_rows_and_files(smoke):
     table = res["table"]
     assert list(table) == list(SANITY) + list(cfg.variants)
     for group in ("seen", "missing"):
-        assert table["oracle"]["groups"][group]["sr"]["mean"] == 100.0        # the task is solvable
-        assert table["random"]["groups"][group]["sr"]["mean"] == 0.0          # and not by chance
-    assert table["replay"]["groups"]["missing"]["sr"]["mean"] == 0.0          # blind replay misses a moved block
-    n_jobs = len(table) * cfg.seeds * len(cfg.variations)
+        assert table["oracle"][group]["sr"]["mean"] == 100.0                  # the task is solvable
+        assert table["random"][group]["sr"]["mean"] == 0.0                    # and not by chance
+    assert table["replay"]["missing"]["sr"]["mean"] == 0.0                    # blind replay misses a moved block
+    n_jobs = len(table) * cfg.seeds * len(cfg.tasks) * len(cfg.variations)
     assert len(res["rollouts"]) == n_jobs
     assert all(len(r["rollouts"]) == cfg.rollouts for r in res["rollouts"])
     assert not any(x["stages"]["grasped"] for r in res["rollouts"] if r["policy"] == "random" for x in r["rollouts"])
     for variant in cfg.variants:                                               # open loop, every variation
         for v in cfg.variations:
-            err = table[variant]["variations"][v]["action_error_mm"]["mean"]
+            err = table[variant][f"reach_grasp/{v}"]["action_error_mm"]["mean"]
             assert np.isfinite(err) and err > 0
+        assert len(res["open_loop"]) == len(cfg.variants) * cfg.seeds          # one evaluate per run
     assert (smoke / "transfer.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     md = (smoke / "table.md").read_text()
     assert "robot only (joint)" in md and "SR robot-missing (left)" in md
@@ -61,8 +62,8 @@ def test_smoke_sanity_rows_and_files(smoke):
 
 def test_learned_rollouts_are_deterministic_and_a_rerun_resumes(smoke, tmp_path):
     cfg = TransferConfig.smoke_config(smoke)
-    first = json.loads((smoke / "rollouts" / "cotrain-s0-centre.json").read_text())
-    again = run_rollout_job(cfg, RolloutJob("cotrain", 0, "centre", tmp_path))
+    first = json.loads((smoke / "rollouts" / "cotrain-s0-reach_grasp-centre.json").read_text())
+    again = run_rollout_job(cfg, RolloutJob("cotrain", 0, "reach_grasp", "centre", tmp_path))
     assert [x["actions_sha"] for x in again["rollouts"]] == [x["actions_sha"] for x in first["rollouts"]]
     assert [x["stages"] for x in again["rollouts"]] == [x["stages"] for x in first["rollouts"]]
     table = (smoke / "table.md").read_bytes()
@@ -107,8 +108,8 @@ def test_view_rollout_reruns_the_same_rollout_into_rerun(smoke, tmp_path):
     from skelpipe.bench.record import record_rollout
 
     cfg = TransferConfig.smoke_config(smoke)
-    saved = json.loads((smoke / "rollouts" / "cotrain-s0-left.json").read_text())["rollouts"][0]
-    info = record_rollout(cfg, "cotrain", 0, "left", 0, tmp_path / "r.rrd")
+    saved = json.loads((smoke / "rollouts" / "cotrain-s0-reach_grasp-left.json").read_text())["rollouts"][0]
+    info = record_rollout(cfg, "cotrain", 0, "reach_grasp", "left", 0, tmp_path / "r.rrd")
     assert info["actions_sha"] == saved["actions_sha"] and info["steps"] == saved["steps"]
     chunks = [c for c in RrdReader(tmp_path / "r.rrd").stream().to_chunks() if not c.is_static]
     entities = {c.entity_path for c in chunks}
