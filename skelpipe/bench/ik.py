@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from ..robot.embodiment import ArmConfig, HandConfig
-from ..robot.kinematics import _quiet_parser, urdf_facts
+from ..robot.kinematics import quiet_parser, urdf_facts
 from ..robot.synth import FR3_HOME
 
 POS_TOL_M = 1e-3
@@ -50,7 +50,7 @@ class ArmIK:
                  max_iterations: int = 200):
         import pytorch_kinematics as pk
 
-        _quiet_parser()
+        quiet_parser()
         facts = urdf_facts(arm.urdf)
         with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
             self.chain = pk.build_serial_chain_from_urdf(facts.xml, arm.flange_link).to(dtype=torch.float64)

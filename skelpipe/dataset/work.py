@@ -346,6 +346,7 @@ class EpisodeWriter:
         self.task = ""
         self.meta: dict[str, Any] = {}
         self.length = 0
+        self.images = 0
         self._features = self.spec.vector_features
         self._schema = vector_schema(self._features)
         self._pq = pq.ParquetWriter(self.tmp / "frames.parquet", self._schema)
@@ -367,8 +368,19 @@ class EpisodeWriter:
         rgb = values.get(RGB_FEATURE)
         if rgb is None:
             raise ValueError(f"frame lacks {RGB_FEATURE}")
+        self.add_image(rgb)
+        self.add_vectors(values)
+
+    def add_image(self, rgb: np.ndarray) -> None:
+        """The next frame's RGB image (H, W, 3) uint8 alone. With :meth:`add_vectors` for the same
+        frames (in any interleaving, e.g. images from an encoder thread during a first pass and
+        vectors after a whole-clip fit), the episode is the same as with :meth:`add_frame`."""
         self._video.write(rgb)
         self._istats.add(rgb)
+        self.images += 1
+
+    def add_vectors(self, values: dict[str, np.ndarray]) -> None:
+        """The next frame's vector features (every one of the spec); extra keys are ignored."""
         for f in self._features:
             if f.key not in values:
                 raise ValueError(f"frame lacks feature {f.key!r}")
@@ -403,6 +415,9 @@ class EpisodeWriter:
         if self.length == 0:
             self.abort()
             raise BadInput(self.meta.get("source"), "no usable frames: the episode would be empty")
+        if self.images != self.length:
+            self.abort()
+            raise ValueError(f"episode {self.key}: {self.images} images but {self.length} vector rows")
         self._flush()
         self._pq.close()
         self._video.close()

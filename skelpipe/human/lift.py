@@ -14,7 +14,7 @@ estimator (camera-aligned axes, any scale and origin) and the person's hand leng
    about the wrist, refined by robust Gauss-Newton with a weak prior toward the estimator's
    rotation (``R = I``) and an optional smoothness prior on the wrist's acceleration along each
    hand track. Without smoothness the normal equations are (N, 6, 6) batched solves; with it
-   they are one sparse block-banded system, never a per-frame Python loop.
+   they are one block-banded system (a banded Cholesky solve), never a per-frame Python loop.
 
 Residuals are in undistorted pixels (``f * normalised ray``); the reported RMSE is measured with
 the full distortion model against the observed pixels.
@@ -25,8 +25,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import sparse
-from scipy.sparse import linalg as sparse_linalg
+from scipy.linalg import solveh_banded
 from scipy.spatial.transform import Rotation
 
 from ..camera import Intrinsics, project_points
@@ -311,7 +310,7 @@ def _pose_step(template, rotvec, t, target, conf, focal, obs: HandObservations, 
     if pairs is None or len(pairs) == 0:
         step = -np.linalg.solve(h, g[..., None])[..., 0]
     else:
-        step = _solve_banded_system(h, g, t, pairs, settings.smoothness_m)
+        step = _solve_banded_system(h, g, t, pairs, settings.smoothness_m, _track_positions(obs))
 
     def cost(params):
         rv, tt = params[:, :3], params[:, 3:]
@@ -363,31 +362,44 @@ def _smoothness_triples(obs: HandObservations, ok: np.ndarray) -> np.ndarray:
     return np.stack([a[keep], b[keep], c[keep]], axis=1)
 
 
+def _track_positions(obs: HandObservations) -> np.ndarray:
+    """(N,) position of each hand-frame in (track, frame) order: frames of one track are adjacent,
+    so the smoothness coupling stays within a narrow band."""
+    order = np.lexsort((obs.frame, obs.track))
+    pos = np.empty(len(order), dtype=np.int64)
+    pos[order] = np.arange(len(order))
+    return pos
+
+
 def _solve_banded_system(h: np.ndarray, g: np.ndarray, t: np.ndarray, triples: np.ndarray,
-                         sigma_m: float) -> np.ndarray:
-    """Solve the block system with the acceleration prior on t: returns the (N, 6) step."""
+                         sigma_m: float, pos: np.ndarray) -> np.ndarray:
+    """Solve the block system with the acceleration prior on t: returns the (N, 6) step.
+
+    h (N, 6, 6), g (N, 6): per hand-frame normal equations; triples (M, 3): coupled frames;
+    pos (N,): :func:`_track_positions`. The matrix is symmetric positive definite and, with the
+    variables in track order, banded (a triple spans 3 adjacent blocks: half-bandwidth 17), so a
+    banded Cholesky (LAPACK ``pbsv``) solves it in O(N)."""
     n = len(h)
     coeffs = np.array([1.0, -2.0, 1.0])
     inv_var = 1.0 / sigma_m ** 2
     acc = (coeffs[None, :, None] * t[triples]).sum(1)                   # (M, 3) current acceleration
     grad = g.copy()
-    rows, cols, vals = [], [], []
-    # block diagonal
-    bi = np.repeat(np.arange(n), 36)
-    r_local = np.tile(np.repeat(np.arange(6), 6), n)
-    c_local = np.tile(np.tile(np.arange(6), 6), n)
-    rows.append(bi * 6 + r_local)
-    cols.append(bi * 6 + c_local)
-    vals.append(h.reshape(-1))
-    # acceleration coupling on the translation block (indices 3..5)
     for a in range(3):
         np.add.at(grad[:, 3:], triples[:, a], inv_var * coeffs[a] * acc)
+    p = pos[triples]                                                    # (M, 3) block positions
+    span = int((p.max(1) - p.min(1)).max())
+    band = np.zeros((6 * span + 6, 6 * n))                              # lower form: band[i - j, j]
+    for r in range(6):                                                  # block diagonal
+        for c in range(r + 1):
+            band[r - c, 6 * pos + c] += h[:, r, c]
+    for a in range(3):                                                  # acceleration coupling
         for b in range(3):
+            lower = p[:, a] >= p[:, b]
             for axis in range(3):
-                rows.append(triples[:, a] * 6 + 3 + axis)
-                cols.append(triples[:, b] * 6 + 3 + axis)
-                vals.append(np.full(len(triples), inv_var * coeffs[a] * coeffs[b]))
-    mat = sparse.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                            shape=(6 * n, 6 * n))
-    step = sparse_linalg.spsolve(mat, -grad.reshape(-1))
-    return np.asarray(step).reshape(n, 6)
+                row = 6 * p[lower, a] + 3 + axis
+                col = 6 * p[lower, b] + 3 + axis
+                np.add.at(band, (row - col, col), inv_var * coeffs[a] * coeffs[b])
+    rhs = np.zeros((n, 6))
+    rhs[pos] = -grad
+    step = solveh_banded(band, rhs.reshape(-1), lower=True, check_finite=False)
+    return step.reshape(n, 6)[pos]

@@ -1,15 +1,17 @@
-"""Batched forward kinematics with pytorch-kinematics, and URDF facts the config is checked against.
+"""Batched forward kinematics of the embodiment URDFs, and URDF facts the config is checked against.
 
-pytorch-kinematics ignores ``<mimic>``: coupled joints are expanded here before FK
-(``q = multiplier * q_source + offset``). Its bundled URDF parser rejects old ``<transmission>``
-tags and prints notes about unknown tags: transmissions are stripped, notes silenced.
-All transforms are float64 ``T_a_b`` matrices (see ``skelpipe.camera``), metres.
+FK runs in numpy (:mod:`.fk`), so the conversion path never imports torch (about 2.4 s and
+180 MB per worker); its joint order and results are those of pytorch-kinematics, which the bench
+keeps for IK (``tests/test_fk.py`` compares the two on every bundled URDF). ``<mimic>`` joints are
+expanded here before FK (``q = multiplier * q_source + offset``). pytorch-kinematics' URDF parser
+rejects old ``<transmission>`` tags and prints notes about unknown tags: transmissions are
+stripped (:func:`urdf_facts`), notes silenced (:func:`quiet_parser`). Chains are cached per
+process (:func:`KinematicChain.cached`). All transforms are float64 ``T_a_b`` matrices (see
+``skelpipe.camera``), metres.
 """
 
 from __future__ import annotations
 
-import contextlib
-import io
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from functools import lru_cache
@@ -17,10 +19,10 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
-import torch
 
 from ..errors import BadInput
 from .embodiment import Coupling, Embodiment
+from .fk import forward_tree, tree_joints
 
 
 @dataclass(frozen=True)
@@ -62,7 +64,8 @@ def urdf_facts(path: Path) -> UrdfFacts:
     return UrdfFacts(Path(path), roots[0], links, tuple(movable), tuple(mimic), ET.tostring(root))
 
 
-def _quiet_parser() -> None:
+def quiet_parser() -> None:
+    """Silence pytorch-kinematics' URDF parser notes (the bench's IK builds pk chains)."""
     from pytorch_kinematics.urdf_parser_py.xml_reflection import core
 
     core.on_error = lambda *a, **k: None
@@ -71,23 +74,27 @@ def _quiet_parser() -> None:
 class KinematicChain:
     """One URDF as a batched FK function for a fixed set of links, relative to ``root_link``.
 
-    joint_names: the order of the ``q`` columns (all movable URDF joints, pk order).
+    joint_names: the order of the ``q`` columns (all movable URDF joints, in pytorch-kinematics'
+    order: depth-first from the root, children in document order).
     """
 
     def __init__(self, urdf: Path, links: Sequence[str], root_link: str = ""):
-        import pytorch_kinematics as pk
-
-        _quiet_parser()
         self.facts = urdf_facts(Path(urdf))
-        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-            self.chain = pk.build_chain_from_urdf(self.facts.xml).to(dtype=torch.float64)
-        self.joint_names: list[str] = list(self.chain.get_joint_parameter_names())
         self.root_link = root_link or self.facts.root_link
         self.links = list(dict.fromkeys(list(links) + [self.root_link]))
         missing = [l for l in self.links if l not in self.facts.links]
         if missing:
             raise BadInput(urdf, f"URDF has no link {missing[0]!r}")
-        self._frame_indices = self.chain.get_frame_indices(*self.links)
+        self._joints, self.joint_names = tree_joints(ET.fromstring(self.facts.xml), self.facts.root_link,
+                                                     set(self.links))
+        slot = {j.child: i for i, j in enumerate(self._joints)}
+        self._slots = [slot.get(l, -1) for l in self.links]             # -1: the URDF root
+
+    @staticmethod
+    @lru_cache(maxsize=64)
+    def cached(urdf: Path, links: tuple[str, ...], root_link: str = "") -> "KinematicChain":
+        """The chain for (urdf, links, root_link), built once per process (chains are immutable)."""
+        return KinematicChain(urdf, links, root_link)
 
     def forward(self, q: np.ndarray) -> dict[str, np.ndarray]:
         """q: (B, n_joints) radians in ``joint_names`` order -> link -> (B, 4, 4) ``T_root_link``."""
@@ -96,10 +103,9 @@ class KinematicChain:
             raise ValueError(f"expected (B, {len(self.joint_names)}) joints, got {q.shape}")
         if len(q) == 0:
             return {l: np.zeros((0, 4, 4)) for l in self.links}
-        with torch.no_grad():
-            out = self.chain.forward_kinematics(torch.from_numpy(q), frame_indices=self._frame_indices)
-        mats = {name: tf.get_matrix().numpy() for name, tf in out.items()}
-        mats = {l: np.broadcast_to(mats[l], (len(q), 4, 4)) for l in self.links}
+        tree = forward_tree(self._joints, q)
+        eye = np.broadcast_to(np.eye(4), (len(q), 4, 4))
+        mats = {l: (eye if s < 0 else tree[s]) for l, s in zip(self.links, self._slots)}
         if self.root_link != self.facts.root_link:
             inv_root = np.linalg.inv(mats[self.root_link])
             mats = {l: inv_root @ m for l, m in mats.items()}

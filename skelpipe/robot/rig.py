@@ -44,7 +44,7 @@ class RigModel:
         col = 0
         for side in emb.sides():
             arm = emb.arms[side]
-            chain = KinematicChain(arm.urdf, [arm.flange_link], arm.root_link)
+            chain = KinematicChain.cached(arm.urdf, (arm.flange_link,), arm.root_link)
             # state columns of this arm, reordered to the chain's joint order
             cols = np.array([col + arm.joint_names.index(j) for j in chain.joint_names])
             self._arm[side] = (chain, cols)
@@ -54,7 +54,7 @@ class RigModel:
                 links = links_needed(hand.keypoints)
                 if emb.actions.ee_frame not in ("hand_root", "flange"):
                     links.append(emb.actions.ee_frame)
-                hchain = KinematicChain(hand.urdf, links, hand.root_link)
+                hchain = KinematicChain.cached(hand.urdf, tuple(links), hand.root_link)
                 couplings = hand_couplings(hchain.facts, hand.couplings)
                 hcols = np.arange(col, col + len(hand.joint_names))
                 self._hand[side] = (hchain, couplings, hcols)

@@ -1,10 +1,11 @@
 """``skelpipe lift-human``: human clips -> one human-dataset episode each, with metric 2.5-D hand
 keypoints from a pluggable estimator and the two-stage metric lift.
 
-Per clip (one worker job): pass 1 decodes the frames and runs the estimator (only the small
-detections are kept); hand identities are tracked; the metric lift fits all hand-frames at once;
-pass 2 decodes again and writes frames plus keypoints. Memory stays flat in clip length except
-for the detections (about 1 kB per frame).
+Per clip (one worker job), one decode: a decoder thread, the estimator and an encoder thread
+(the RGB video) run at once over bounded queues (:mod:`skelpipe.threads`); only the small
+detections are kept. Then hand identities are tracked, the metric lift fits all hand-frames at
+once, and the vector rows (keypoints, fit quality) are written. Memory stays flat in clip length
+except for the detections (about 1.5 kB per hand-frame: the whole-clip fit needs them all).
 
 Per frame the dataset also stores ``hand_fit.rmse_px`` (reprojection RMSE per coordinate, px)
 and ``hand_fit.scale`` (metres per estimator unit), left then right; both 0 where the hand is
@@ -18,7 +19,7 @@ import math
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -36,6 +37,7 @@ from ..memory import pin_malloc_mmap_threshold
 from ..parallel import EpisodeJob, JobResult, run_jobs
 from ..progress import echo, warn
 from ..skeleton import HANDS, NUM_KEYPOINTS
+from ..threads import Sink, prefetch
 from ..video import VideoSettings, iter_frames, probe
 
 STAGE = "lift-human"
@@ -43,6 +45,7 @@ HAND_SIZE_RANGE_M = (0.10, 0.30)
 DEFAULT_FOV_DEG = 69.0
 FIT_RMSE_FEATURE = "hand_fit.rmse_px"
 FIT_SCALE_FEATURE = "hand_fit.scale"
+FRAMES_IN_FLIGHT = 4        # queue depth between the decoder, the estimator and the encoder (frames)
 FIXTURE_CLIP = Path(__file__).resolve().parents[2] / "fixtures" / "human" / "hand_landmarker_test_video.mp4"
 
 
@@ -305,22 +308,28 @@ def _stored_frames(job: ClipJob):
         yield frame
 
 
-def detect_clip(job: ClipJob) -> tuple[list[list[HandDetection]], dict[str, Any], dict[str, float]]:
-    """Pass 1: decode and run the estimator. Returns (per-frame detections, estimator facts, seconds).
-    Memory: the detections (about 1.5 kB per hand-frame) plus one frame (see :mod:`skelpipe.memory`)."""
+def detect_clip(job: ClipJob, on_frame: Callable[[np.ndarray], None] | None = None
+                ) -> tuple[list[list[HandDetection]], dict[str, Any], dict[str, float]]:
+    """Decode (in a prefetch thread) and run the estimator on every frame; each decoded frame is
+    also handed to ``on_frame`` (the encoder thread). Returns (per-frame detections, estimator
+    facts, seconds: decode_wait_s = time the estimator waited for the decoder, estimator_s).
+    Memory: the detections (about 1.5 kB per hand-frame) plus the frames in flight (bounded)."""
     pin_malloc_mmap_threshold()
     estimator = create_estimator(job.estimator, job.estimator_options, job.clip)
     detections: list[list[HandDetection]] = []
-    timing = {"decode_s": 0.0, "estimator_s": 0.0}
+    timing = {"decode_wait_s": 0.0, "estimator_s": 0.0, "encode_wait_s": 0.0}
     try:
-        frames = _stored_frames(job)
         t0 = time.perf_counter()
-        for index, frame in enumerate(frames):
+        for index, frame in enumerate(prefetch(_stored_frames(job), FRAMES_IN_FLIGHT, "decode")):
             t1 = time.perf_counter()
-            timing["decode_s"] += t1 - t0
+            timing["decode_wait_s"] += t1 - t0
+            if on_frame is not None:
+                on_frame(frame)
+            t2 = time.perf_counter()
+            timing["encode_wait_s"] += t2 - t1
             detections.append(list(estimator.detect(frame, index, index / job.fps)))
             t0 = time.perf_counter()
-            timing["estimator_s"] += t0 - t1
+            timing["estimator_s"] += t0 - t2
         facts = estimator.describe()
     finally:
         estimator.close()
@@ -359,8 +368,16 @@ def lift_detections(detections: list[list[HandDetection]], intr: Intrinsics, han
 
 
 def lift_clip(writer, job: ClipJob) -> dict[str, Any]:
-    """Worker: one clip -> one episode (see the module docstring). Returns a small report."""
-    detections, facts, timing = detect_clip(job)
+    """Worker: one clip -> one episode (see the module docstring). Returns a small report.
+
+    One decode: decoding, the estimator and the H.264 encode of the RGB frames run in three
+    threads over bounded queues; the whole-clip fit (its smoothness prior couples every frame of
+    a track) runs after the last frame, then the vector rows are written."""
+    writer.set_task(job.task)
+    with Sink(writer.add_image, FRAMES_IN_FLIGHT, "encode") as encoder:
+        detections, facts, timing = detect_clip(job, on_frame=encoder.put)
+        t0 = time.perf_counter()
+    timing["encode_wait_s"] += time.perf_counter() - t0
     num = len(detections)
     if num == 0:
         raise BadInput(job.clip, "video has no decodable frames")
@@ -371,28 +388,18 @@ def lift_clip(writer, job: ClipJob) -> dict[str, Any]:
     if not valid_hands.any() and not job.allow_empty:
         raise BadInput(job.clip, f"no hands found in any of its {num} frames (pass --allow-empty to keep "
                                  "it as an all-invalid episode)")
-    writer.set_task(job.task)
-    timing["decode2_s"] = timing["write_s"] = 0.0
-    written = 0
     t0 = time.perf_counter()
-    for index, frame in enumerate(_stored_frames(job)):
-        t1 = time.perf_counter()
-        timing["decode2_s"] += t1 - t0
-        if index >= num:
-            break
-        writer.add_frame({RGB_FEATURE: frame, KEYPOINTS_FEATURE: to_flat(keypoints[index]),
-                          FIT_RMSE_FEATURE: rmse[index], FIT_SCALE_FEATURE: scale[index]})
-        written += 1
-        t0 = time.perf_counter()
-        timing["write_s"] += t0 - t1
-    if written != num:
-        raise BadInput(job.clip, f"decoded {written} frames on the second pass, {num} on the first")
+    for index in range(num):
+        writer.add_vectors({KEYPOINTS_FEATURE: to_flat(keypoints[index]), FIT_RMSE_FEATURE: rmse[index],
+                            FIT_SCALE_FEATURE: scale[index]})
+    timing["write_vectors_s"] = time.perf_counter() - t0
     ok_rmse = result.rmse_px[result.ok]
     report = {
         "frames": num,
         "detected_fraction": {h: float(valid_hands[:, s].mean()) for s, h in enumerate(HANDS)},
-        "rmse_px_median": float(np.median(ok_rmse)) if len(ok_rmse) else 0.0,
-        "rmse_px_p95": float(np.percentile(ok_rmse, 95)) if len(ok_rmse) else 0.0,
+        # rounded to 1e-6 px: the last float64 digits depend on the solver's rounding, not the data
+        "rmse_px_median": round(float(np.median(ok_rmse)), 6) if len(ok_rmse) else 0.0,
+        "rmse_px_p95": round(float(np.percentile(ok_rmse, 95)), 6) if len(ok_rmse) else 0.0,
         "hand_swaps": list(assign.swaps),
         "timing_s": {k: round(v, 4) for k, v in timing.items()},
     }
