@@ -1,9 +1,11 @@
-"""Benchmark of `skelpipe lift-human`: frames/s split into decode, estimator, optimisation, writing.
+"""Benchmark of `skelpipe lift-human`: the whole stage against the estimator alone on the same clip.
 
 Runs the real stage (MediaPipe Tasks, two hands) on the bundled clip and on the real clips in
 ../shared/data/human when present, plus a two-hand clip built from a real video beside its
-mirror image. Prints a table and writes it into docs/benchmarks.md between the
-``<!-- lift_human:start -->`` / ``<!-- lift_human:end -->`` markers. Exits 1 if the
+mirror image. For each clip, in the same run: the estimator alone (decode outside the timer, one
+thread: the rate the stage is measured against), then the whole stage (decoder thread, estimator,
+encoder thread, fit, parquet, pack). Prints a table and writes it into docs/benchmarks.md between
+the ``<!-- lift_human:start -->`` / ``<!-- lift_human:end -->`` markers. Exits 1 if the
 optimisation costs more than 5 % of the estimator's time.
 
     python benchmarks/lift_human.py [--quick] [--memory 1,4,16]
@@ -47,9 +49,29 @@ def mirrored_clip(source: Path, out: Path, frames: int) -> Path:
     return out
 
 
+def estimator_only(clip: Path) -> tuple[int, float]:
+    """(frames, seconds in ``detect``) of MediaPipe alone over the clip's frames, one thread."""
+    from skelpipe.human.estimators import EstimatorOptions, create_estimator
+
+    est = create_estimator("mediapipe", EstimatorOptions(), clip)
+    seconds, n = 0.0, 0
+    try:
+        for i, frame in enumerate(iter_frames(clip)):
+            w, h = frame.shape[1] // 2 * 2, frame.shape[0] // 2 * 2      # the stored (even) size
+            frame = np.ascontiguousarray(frame[:h, :w])
+            t0 = time.perf_counter()
+            est.detect(frame, i, i / 30.0)
+            seconds += time.perf_counter() - t0
+            n += 1
+    finally:
+        est.close()
+    return n, seconds
+
+
 def bench_clip(name: str, clip: Path, workdir: Path) -> dict:
     info = probe(clip)
     out = workdir / f"ds-{name}"
+    est_frames, est_s = estimator_only(clip)
     t0 = time.perf_counter()
     result = run(LiftHumanConfig(clips=(clip,), out=out, hand_size=HandSize(0.18, 0.18), quiet=True))
     total = time.perf_counter() - t0
@@ -58,8 +80,9 @@ def bench_clip(name: str, clip: Path, workdir: Path) -> dict:
     frames = rep["frames"]
     return {"name": name, "size": f"{info.width}x{info.height}", "frames": frames,
             "hands": sum(rep["detected_fraction"].values()),
-            "decode": t["decode_s"] + t["decode2_s"], "estimator": t["estimator_s"], "lift": t["lift_s"],
-            "write": t["write_s"], "total": total}
+            "decode_wait": t["decode_wait_s"], "encode_wait": t["encode_wait_s"], "estimator": t["estimator_s"],
+            "lift": t["lift_s"], "write": t["write_vectors_s"], "total": total,
+            "estimator_alone": est_s, "estimator_alone_frames": est_frames}
 
 
 PEAK_RUN = """
@@ -100,14 +123,18 @@ def fps(frames: int, seconds: float) -> str:
 
 
 def table(rows: list[dict]) -> str:
-    lines = ["| clip | size | frames | hands/frame | decode (2 passes) | estimator | optimisation | writing "
-             "| whole stage | optimisation / estimator |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| clip | size | frames | hands/frame | estimator alone (fps) | whole stage (fps) | stage / estimator "
+             "| estimator in the stage (fps) | waits for decode / encode (ms/frame) | fit (ms/frame) "
+             "| fit / estimator | vector rows (ms/frame) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['name']} | {r['size']} | {r['frames']} | {r['hands']:.2f} | {fps(r['frames'], r['decode'])} "
-                     f"| {fps(r['frames'], r['estimator'])} | {fps(r['frames'], r['lift'])} "
-                     f"| {fps(r['frames'], r['write'])} | {fps(r['frames'], r['total'])} "
-                     f"| {100 * r['lift'] / r['estimator']:.1f} % |")
+        n = r["frames"]
+        alone = r["estimator_alone_frames"] / r["estimator_alone"]
+        lines.append(f"| {r['name']} | {r['size']} | {n} | {r['hands']:.2f} | {alone:.1f} | {n / r['total']:.1f} "
+                     f"| {n / r['total'] / alone:.2f} | {fps(n, r['estimator'])} "
+                     f"| {1e3 * r['decode_wait'] / n:.2f} / {1e3 * r['encode_wait'] / n:.2f} "
+                     f"| {1e3 * r['lift'] / n:.3f} | {100 * r['lift'] / r['estimator_alone']:.2f} % "
+                     f"| {1e3 * r['write'] / n:.3f} |")
     return "\n".join(lines)
 
 
@@ -142,6 +169,7 @@ def main() -> int:
         clips = [("bundled demo clip (1 hand)", demo_clip())]
         if not args.quick and human.is_dir():
             dex = human / "dex_retargeting" / "human_hand_video.mp4"
+            clips.append(("MediaPipe gesture clip", human / "mediapipe_samples" / "gesture_recognizer_test_video.mp4"))
             clips.append(("dex-retargeting webcam (1 hand)", dex))
             clips.append(("mirrored dex-retargeting (2 hands)", mirrored_clip(dex, work / "mirror.mp4", 300)))
         rows = [bench_clip(name.split(" (")[0].replace(" ", "-"), clip, work) | {"name": name}
@@ -149,9 +177,13 @@ def main() -> int:
     text = "\n".join([
         "## lift-human (MediaPipe Tasks HandLandmarker, VIDEO mode, 2 hands max)",
         "",
-        "Frames per second of each part, measured by `benchmarks/lift_human.py` inside the stage "
-        f"(one worker). Machine: {machine()}; {time.strftime('%Y-%m-%d')}. Decode counts both passes "
-        "(detection, then writing); writing is the h264 encode + parquet.",
+        "Measured by `benchmarks/lift_human.py` (one worker). Machine: "
+        f"{machine()}; {time.strftime('%Y-%m-%d')}. *Estimator alone*: MediaPipe's `detect` over the "
+        "clip's frames in the same run, decoding outside the timer, one thread. *Whole stage*: the "
+        "command's work from start to the packed dataset (decoder thread, estimator, the writer's H.264 "
+        "encoder thread, tracking + fit, parquet rows, pack), one decode. The waits are the time the "
+        "estimator thread spent waiting for a decoded frame or for room in the encoder's queue; "
+        "*estimator in the stage* is its rate while the other threads share the two cores.",
         "",
         table(rows),
         "",
@@ -161,7 +193,7 @@ def main() -> int:
     print(text)
     if not args.no_doc:
         write_section("lift_human", text)
-    worst = max(r["lift"] / r["estimator"] for r in rows)
+    worst = max(r["lift"] / r["estimator_alone"] for r in rows)
     if worst > MAX_OPTIMISATION_SHARE:
         print(f"FAIL: optimisation is {100 * worst:.1f} % of the estimator's time", file=sys.stderr)
         return 1

@@ -33,11 +33,13 @@ import pyarrow.parquet as pq
 from .. import __version__
 from ..errors import BadDataset, BadInput, SkelpipeError
 from ..keypoints import KEYPOINTS_FEATURE, KeypointStats, from_flat, valid_points, validity_gate
+from ..threads import Sink
 from ..video import VideoWriter
 from .schema import RGB_FEATURE, SCHEMA_VERSION, WORK_DIR, DatasetSpec, Feature
 from .stats import ImageStats, VectorStats
 
 FRAME_BATCH = 256
+IMAGES_IN_FLIGHT = 4        # images queued for the encoder thread (frames)
 _PA_TYPES = {"float32": pa.float32(), "float64": pa.float64(), "int64": pa.int64()}
 
 
@@ -333,7 +335,10 @@ class EpisodeWriter:
     """Writes one episode into ``tmp/`` frame by frame; :meth:`commit` renames it into place.
 
     Memory is flat in episode length: vectors are flushed to parquet every ``FRAME_BATCH`` frames
-    and frames are encoded as they arrive.
+    and frames are encoded as they arrive, by an encoder thread (PyAV releases the GIL while x264
+    works, so the encode overlaps the caller's decoding on a second core) with at most
+    ``IMAGES_IN_FLIGHT`` frames queued. The writer keeps a reference to each image until it is
+    encoded: callers hand over a fresh array per frame and do not modify it afterwards.
     """
 
     def __init__(self, ds: Dataset, key: str, identity: str):
@@ -358,6 +363,7 @@ class EpisodeWriter:
         self._kp_stats: list[KeypointStats] = []
         self._video = VideoWriter(self.tmp / f"{RGB_FEATURE}.mp4", self.spec.image_width,
                                   self.spec.image_height, self.spec.fps, self.spec.video)
+        self._encoder = Sink(self._encode, IMAGES_IN_FLIGHT, "encode")
         self.on_frame = None  # optional progress callback
 
     def set_task(self, task: str) -> None:
@@ -375,9 +381,13 @@ class EpisodeWriter:
         """The next frame's RGB image (H, W, 3) uint8 alone. With :meth:`add_vectors` for the same
         frames (in any interleaving, e.g. images from an encoder thread during a first pass and
         vectors after a whole-clip fit), the episode is the same as with :meth:`add_frame`."""
+        self._encoder.put(rgb)
+        self.images += 1
+
+    def _encode(self, rgb: np.ndarray) -> None:
+        """Encoder thread: one image into the video and the image statistics."""
         self._video.write(rgb)
         self._istats.add(rgb)
-        self.images += 1
 
     def add_vectors(self, values: dict[str, np.ndarray]) -> None:
         """The next frame's vector features (every one of the spec); extra keys are ignored."""
@@ -418,6 +428,11 @@ class EpisodeWriter:
         if self.images != self.length:
             self.abort()
             raise ValueError(f"episode {self.key}: {self.images} images but {self.length} vector rows")
+        try:
+            self._encoder.close()                  # the last queued images; re-raises an encode error
+        except BaseException:
+            self.abort()
+            raise
         self._flush()
         self._pq.close()
         self._video.close()
@@ -440,6 +455,7 @@ class EpisodeWriter:
         return record
 
     def abort(self) -> None:
+        self._encoder.cancel()
         try:
             self._pq.close()
         except Exception:  # noqa: BLE001

@@ -159,8 +159,9 @@ def lift_hands(obs: HandObservations, intr: Intrinsics,
 
     # stage 2: rotation (axis-angle about the wrist) and translation, jointly
     rotvec = np.zeros((n, 3))
+    smooth = _Smoothness.build(obs, ok, settings.smoothness_m)
     for _ in range(settings.stage2_iterations):
-        rotvec, t = _pose_step(template, rotvec, t, target, conf, focal, obs, ok, settings)
+        rotvec, t = _pose_step(template, rotvec, t, target, conf, focal, smooth, settings)
     points = _rotate(template, rotvec) + t[:, None, :]
 
     nan = np.full((NUM_KEYPOINTS, 3), np.nan)
@@ -287,7 +288,7 @@ def _accept(cost_fn, x, step, halvings: int = 4):
     return out
 
 
-def _pose_step(template, rotvec, t, target, conf, focal, obs: HandObservations, ok, settings):
+def _pose_step(template, rotvec, t, target, conf, focal, smooth: "_Smoothness | None", settings):
     """One robust Gauss-Newton step on (rotation, translation) of all hand-frames."""
     n = len(template)
     if n == 0:
@@ -306,11 +307,10 @@ def _pose_step(template, rotvec, t, target, conf, focal, obs: HandObservations, 
     h[:, :3, :3] += inv_var_rot * np.eye(3)
     g[:, :3] += inv_var_rot * rotvec
     h += 1e-9 * np.eye(6)
-    pairs = _smoothness_triples(obs, ok) if settings.smoothness_m is not None else None
-    if pairs is None or len(pairs) == 0:
+    if smooth is None:
         step = -np.linalg.solve(h, g[..., None])[..., 0]
     else:
-        step = _solve_banded_system(h, g, t, pairs, settings.smoothness_m, _track_positions(obs))
+        step = smooth.solve(h, g, t)
 
     def cost(params):
         rv, tt = params[:, :3], params[:, 3:]
@@ -321,13 +321,10 @@ def _pose_step(template, rotvec, t, target, conf, focal, obs: HandObservations, 
     # compose the rotation increment on the left: R <- exp(d) R, expressed as a combined rotvec
     new_rot = (Rotation.from_rotvec(step[:, :3]) * Rotation.from_rotvec(rotvec)).as_rotvec()
     combined = np.concatenate([new_rot - rotvec, step[:, 3:]], axis=1)
-    if pairs is not None and len(pairs):
+    if smooth is not None:
         # coupled frames: backtrack one global step length on the total cost
-        inv_var_s = 1.0 / settings.smoothness_m ** 2
-
         def total(p):
-            acc = p[pairs[:, 0], 3:] - 2 * p[pairs[:, 1], 3:] + p[pairs[:, 2], 3:]
-            return cost(p).sum() + 0.5 * inv_var_s * (acc ** 2).sum()
+            return cost(p).sum() + smooth.cost(p[:, 3:])
 
         base = total(params)
         for factor in (1.0, 0.5, 0.25, 0.125):
@@ -362,44 +359,64 @@ def _smoothness_triples(obs: HandObservations, ok: np.ndarray) -> np.ndarray:
     return np.stack([a[keep], b[keep], c[keep]], axis=1)
 
 
-def _track_positions(obs: HandObservations) -> np.ndarray:
-    """(N,) position of each hand-frame in (track, frame) order: frames of one track are adjacent,
-    so the smoothness coupling stays within a narrow band."""
-    order = np.lexsort((obs.frame, obs.track))
-    pos = np.empty(len(order), dtype=np.int64)
-    pos[order] = np.arange(len(order))
-    return pos
+class _Smoothness:
+    """The acceleration prior on the wrist translation along each hand track, as a block-banded
+    addition to the (N, 6, 6) per-frame normal equations.
 
+    triples (M, 3): (prev, mid, next) hand-frames of one track on consecutive frames; with the
+    variables in (track, frame) order the coupling stays within a narrow band (a triple spans 3
+    adjacent blocks: half-bandwidth 17), and the matrix is symmetric positive definite, so a
+    banded Cholesky (LAPACK ``pbsv``) solves it in O(N). The coupling part of the band is the
+    same in every iteration and is built once."""
 
-def _solve_banded_system(h: np.ndarray, g: np.ndarray, t: np.ndarray, triples: np.ndarray,
-                         sigma_m: float, pos: np.ndarray) -> np.ndarray:
-    """Solve the block system with the acceleration prior on t: returns the (N, 6) step.
+    COEFFS = np.array([1.0, -2.0, 1.0])
 
-    h (N, 6, 6), g (N, 6): per hand-frame normal equations; triples (M, 3): coupled frames;
-    pos (N,): :func:`_track_positions`. The matrix is symmetric positive definite and, with the
-    variables in track order, banded (a triple spans 3 adjacent blocks: half-bandwidth 17), so a
-    banded Cholesky (LAPACK ``pbsv``) solves it in O(N)."""
-    n = len(h)
-    coeffs = np.array([1.0, -2.0, 1.0])
-    inv_var = 1.0 / sigma_m ** 2
-    acc = (coeffs[None, :, None] * t[triples]).sum(1)                   # (M, 3) current acceleration
-    grad = g.copy()
-    for a in range(3):
-        np.add.at(grad[:, 3:], triples[:, a], inv_var * coeffs[a] * acc)
-    p = pos[triples]                                                    # (M, 3) block positions
-    span = int((p.max(1) - p.min(1)).max())
-    band = np.zeros((6 * span + 6, 6 * n))                              # lower form: band[i - j, j]
-    for r in range(6):                                                  # block diagonal
-        for c in range(r + 1):
-            band[r - c, 6 * pos + c] += h[:, r, c]
-    for a in range(3):                                                  # acceleration coupling
-        for b in range(3):
-            lower = p[:, a] >= p[:, b]
-            for axis in range(3):
-                row = 6 * p[lower, a] + 3 + axis
-                col = 6 * p[lower, b] + 3 + axis
-                np.add.at(band, (row - col, col), inv_var * coeffs[a] * coeffs[b])
-    rhs = np.zeros((n, 6))
-    rhs[pos] = -grad
-    step = solveh_banded(band, rhs.reshape(-1), lower=True, check_finite=False)
-    return step.reshape(n, 6)[pos]
+    def __init__(self, obs: HandObservations, ok: np.ndarray, sigma_m: float):
+        self.n = len(obs)
+        self.triples = _smoothness_triples(obs, ok)
+        self.inv_var = 1.0 / sigma_m ** 2
+        order = np.lexsort((obs.frame, obs.track))
+        self.pos = np.empty(self.n, dtype=np.int64)
+        self.pos[order] = np.arange(self.n)
+        p = self.pos[self.triples]                                      # (M, 3) block positions
+        span = int((p.max(1) - p.min(1)).max()) if len(p) else 0
+        self.coupling = np.zeros((6 * span + 6, 6 * self.n))            # lower form: band[i - j, j]
+        for a in range(3):
+            for b in range(3):
+                lower = p[:, a] >= p[:, b]
+                for axis in range(3):
+                    row = 6 * p[lower, a] + 3 + axis
+                    col = 6 * p[lower, b] + 3 + axis
+                    np.add.at(self.coupling, (row - col, col), self.inv_var * self.COEFFS[a] * self.COEFFS[b])
+
+    @staticmethod
+    def build(obs: HandObservations, ok: np.ndarray, sigma_m: float | None) -> "_Smoothness | None":
+        """None when the prior is off or no track has three consecutive lifted frames."""
+        if sigma_m is None:
+            return None
+        prior = _Smoothness(obs, ok, sigma_m)
+        return prior if len(prior.triples) else None
+
+    def acceleration(self, t: np.ndarray) -> np.ndarray:
+        """(M, 3) second differences of the translations t (N, 3), metres per frame^2."""
+        return (self.COEFFS[None, :, None] * t[self.triples]).sum(1)
+
+    def cost(self, t: np.ndarray) -> float:
+        return 0.5 * self.inv_var * float((self.acceleration(t) ** 2).sum())
+
+    def solve(self, h: np.ndarray, g: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """The (N, 6) Gauss-Newton step of the normal equations h (N, 6, 6), g (N, 6) plus the prior
+        at the current translations t (N, 3)."""
+        n, pos = self.n, self.pos
+        acc = self.acceleration(t)
+        grad = g.copy()
+        for a in range(3):
+            np.add.at(grad[:, 3:], self.triples[:, a], self.inv_var * self.COEFFS[a] * acc)
+        band = self.coupling.copy()
+        for r in range(6):                                              # block diagonal
+            for c in range(r + 1):
+                band[r - c, 6 * pos + c] += h[:, r, c]
+        rhs = np.zeros((n, 6))
+        rhs[pos] = -grad
+        step = solveh_banded(band, rhs.reshape(-1), lower=True, check_finite=False)
+        return step.reshape(n, 6)[pos]

@@ -56,13 +56,21 @@ class HandAssignment:
     swaps: tuple[int, ...] = field(default=())
 
 
-def _centre_and_size(det: HandDetection) -> tuple[np.ndarray, float]:
-    px = det.pixels[np.isfinite(det.pixels).all(-1)]
-    if len(px) == 0:
-        return np.full(2, np.nan), 1.0
-    lo, hi = px.min(0), px.max(0)
-    wrist = det.pixels[0] if np.isfinite(det.pixels[0]).all() else px.mean(0)
-    return 0.5 * (wrist + px.mean(0)), float(max(np.linalg.norm(hi - lo), 1.0))
+def centres_and_sizes(pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """pixels (K, 21, 2) of K detections -> centres (K, 2) (the mean of the wrist and the keypoint
+    centroid, px; NaN without finite keypoints) and sizes (K,) (bounding-box diagonal, >= 1 px)."""
+    finite = np.isfinite(pixels).all(-1)                                 # (K, 21)
+    count = finite.sum(1)
+    safe = np.where(finite[..., None], pixels, 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = safe.sum(1) / count[:, None]
+    lo = np.where(finite[..., None], pixels, np.inf).min(1)
+    hi = np.where(finite[..., None], pixels, -np.inf).max(1)
+    wrist = np.where(finite[:, :1], pixels[:, 0], mean)
+    centre = np.where(count[:, None] > 0, 0.5 * (wrist + mean), np.nan)
+    size = np.where(count > 0, np.maximum(np.linalg.norm(np.where(count[:, None] > 0, hi - lo, 0.0), axis=-1), 1.0),
+                    1.0)
+    return centre, size
 
 
 def assign_hands(frames: Sequence[Sequence[HandDetection]],
@@ -74,9 +82,12 @@ def assign_hands(frames: Sequence[Sequence[HandDetection]],
     tracks: list[_Track] = []
     swaps: list[int] = []
     next_id = 0
+    flat = [d for dets in frames for d in dets]
+    centres, sizes = centres_and_sizes(np.array([d.pixels for d in flat], float).reshape(-1, 21, 2))
+    first = np.concatenate([[0], np.cumsum([len(dets) for dets in frames])])
     for t, dets in enumerate(frames):
         order = sorted(range(len(dets)), key=lambda i: -dets[i].score)[:2]
-        geo = [_centre_and_size(dets[i]) for i in order]
+        geo = [(centres[first[t] + i], float(sizes[first[t] + i])) for i in order]
         live = [tr for tr in tracks if t - tr.last_frame <= settings.max_gap]
         tracks = live
         matched: dict[int, _Track] = {}

@@ -37,7 +37,7 @@ from ..memory import pin_malloc_mmap_threshold
 from ..parallel import EpisodeJob, JobResult, run_jobs
 from ..progress import echo, warn
 from ..skeleton import HANDS, NUM_KEYPOINTS
-from ..threads import Sink, prefetch
+from ..threads import prefetch
 from ..video import VideoSettings, iter_frames, probe
 
 STAGE = "lift-human"
@@ -370,14 +370,11 @@ def lift_detections(detections: list[list[HandDetection]], intr: Intrinsics, han
 def lift_clip(writer, job: ClipJob) -> dict[str, Any]:
     """Worker: one clip -> one episode (see the module docstring). Returns a small report.
 
-    One decode: decoding, the estimator and the H.264 encode of the RGB frames run in three
-    threads over bounded queues; the whole-clip fit (its smoothness prior couples every frame of
+    One decode: decoding, the estimator and the H.264 encode of the RGB frames (the writer's
+    encoder thread) run in three threads over bounded queues; the whole-clip fit (its smoothness prior couples every frame of
     a track) runs after the last frame, then the vector rows are written."""
     writer.set_task(job.task)
-    with Sink(writer.add_image, FRAMES_IN_FLIGHT, "encode") as encoder:
-        detections, facts, timing = detect_clip(job, on_frame=encoder.put)
-        t0 = time.perf_counter()
-    timing["encode_wait_s"] += time.perf_counter() - t0
+    detections, facts, timing = detect_clip(job, on_frame=writer.add_image)   # the writer's encoder thread
     num = len(detections)
     if num == 0:
         raise BadInput(job.clip, "video has no decodable frames")
