@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 from typing import Any, Iterator, Sequence
 
@@ -239,6 +240,29 @@ class _RosbagsReaderBag(Bag):
             self._reader = None
 
 
+#: message definitions (text, type) -> parsed types, and parsed types -> a typestore whose
+#: generated deserialisers are warm; per process (see :func:`_reuse_rosbags_types`)
+_TYPESTORES: dict[str, Any] = {}
+
+
+def _reuse_rosbags_types() -> None:
+    """rosbags parses every connection's embedded message definition and generates its
+    deserialisers again on each open (about 0.15 s a recording, most of a short recording's fixed
+    cost). The parsers are pure functions of the definition text: memoise them once per process."""
+    from rosbags.highlevel import anyreader
+
+    if not hasattr(anyreader.get_types_from_msg, "cache_info"):
+        anyreader.get_types_from_msg = lru_cache(maxsize=512)(anyreader.get_types_from_msg)
+        anyreader.get_types_from_idl = lru_cache(maxsize=512)(anyreader.get_types_from_idl)
+
+
+def _shared_typestore(store: Any) -> Any:
+    """The process's typestore with the same type definitions as ``store`` (its generated
+    deserialisers are kept between recordings), or ``store`` itself the first time."""
+    key = repr(sorted(store.fielddefs.items()))
+    return _TYPESTORES.setdefault(key, store)
+
+
 class RosbagsBag(_RosbagsReaderBag):
     """rosbag2 folders, ROS 2 MCAP files and ROS 1 bags through ``rosbags.highlevel.AnyReader``."""
 
@@ -247,6 +271,7 @@ class RosbagsBag(_RosbagsReaderBag):
     def __init__(self, path: Path, skip_damaged: bool = False):
         from rosbags.highlevel import AnyReader
 
+        _reuse_rosbags_types()
         self.path = path
         self.skip_damaged = skip_damaged
         self._reader = AnyReader([path])
@@ -255,6 +280,7 @@ class RosbagsBag(_RosbagsReaderBag):
         except Exception:
             self._reader = None
             raise
+        self._reader.typestore = _shared_typestore(self._reader.typestore)
         self.topics = {c.topic: canonical_type(c.msgtype) for c in self._reader.connections}
 
     def _deserialize(self, raw: bytes, msgtype: str) -> Any:

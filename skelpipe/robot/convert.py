@@ -126,10 +126,19 @@ def _probe(path: Path, emb: Embodiment, bag: Bag) -> RecordingProbe:
             if len(firsts[m.topic]) < PROBE_MESSAGES:
                 firsts[m.topic].append((m.msg.stamp_ns, m.log_ns))
                 names.setdefault(m.topic, m.msg.names)
-        done = (all(len(v) >= PROBE_MESSAGES for v in firsts.values())
-                and len(firsts["camera"]) >= CAMERA_PROBE_MESSAGES)
-        if done and (info is not None or not cam.info_topic) and first_image is not None:
+        joints_done = all(len(firsts[t]) >= PROBE_MESSAGES for t in joint_topics + cmd_topics)
+        if joints_done and firsts["camera"] and (info is not None or not cam.info_topic):
             break
+    seen = len(firsts["camera"])
+    if 0 < seen < CAMERA_PROBE_MESSAGES:
+        # the rest of the camera stamps from the camera topic alone: the joint states of those
+        # seconds (the bulk of the messages) are not deserialised twice
+        images = (m for m in bag.messages([cam.image_topic]) if isinstance(m.msg, ImageMessage))
+        for k, m in enumerate(images):
+            if k >= CAMERA_PROBE_MESSAGES:
+                break
+            if k >= seen:
+                firsts["camera"].append((m.msg.stamp_ns, m.log_ns))
     if not firsts["camera"]:
         raise BadInput(path, f"camera topic {cam.image_topic!r} has no image messages")
     for t in joint_topics:
@@ -232,16 +241,17 @@ class RecordingConverter:
         self.state_names = emb.recorded_joint_names()
         self.action_names = action_names(emb, self.rig.hand_joint_names)
 
-    def run(self, path: str | Path, emit: Callable[[dict], None]) -> ConvertResult:
+    def run(self, path: str | Path, emit: Callable[[dict], None], probe: RecordingProbe | None = None) -> ConvertResult:
         """Convert the recording at ``path``; a damaged recording (unreadable chunks, records or
         messages) is a BadInput unless ``allow_damaged``, which converts what is readable and
-        reports the damage in the sync report (``damaged``, ``messages_unreadable``, a warning)."""
+        reports the damage in the sync report (``damaged``, ``messages_unreadable``, a warning).
+        ``probe``: this recording's :func:`probe_recording` result when the caller has one."""
         path = Path(path)
         damage = scan_recording(path)
         if damage and not self.allow_damaged:
             raise damage_error(damage)
         with open_bag(path, skip_damaged=bool(damage)) as bag:
-            probe = probe_recording(path, self.emb, bag)
+            probe = probe or probe_recording(path, self.emb, bag)
             run = _Run(self, probe, emit)
             run.report.damaged = [d.to_json() for d in damage]
             run.report.warnings += [f"damaged recording, converted what is readable: {d.describe()}" for d in damage]

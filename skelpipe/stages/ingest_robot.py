@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import re
 import shutil
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +22,7 @@ from ..hashing import file_sha256, identity_key
 from ..parallel import EpisodeJob, run_jobs
 from ..progress import echo, warn
 from ..robot.actions import action_names
-from ..robot.convert import SOURCE_TIME_FEATURE, RecordingConverter, dataset_fps, probe_recording
+from ..robot.convert import SOURCE_TIME_FEATURE, RecordingConverter, RecordingProbe, dataset_fps, probe_recording
 from ..robot.embodiment import Embodiment, load_embodiment
 from ..robot.rig import RigModel
 from ..video import VideoSettings
@@ -75,6 +75,7 @@ class _Job:
     chunk_frames: int
     sha256: str
     allow_damaged: bool = False
+    probe: RecordingProbe | None = None    # the parent's probe: the worker does not probe again
 
 
 def parse_overrides(items: tuple[str, ...]) -> dict[str, Any]:
@@ -123,7 +124,7 @@ def ingest_worker(writer: EpisodeWriter, job: _Job) -> dict:
     writer.set_task(job.task)
     converter = RecordingConverter(emb, job.chunk_frames, job.allow_damaged)
     writer.meta.update({"source": job.bag})
-    result = converter.run(job.bag, writer.add_frame)
+    result = converter.run(job.bag, writer.add_frame, probe=job.probe)
     writer.meta.update(result.meta)
     writer.meta["sha256"] = job.sha256
     if result.frames == 0:
@@ -149,11 +150,12 @@ def run(cfg: IngestRobotConfig) -> IngestRobotResult:
     urdfs = sorted({str(a.urdf) for a in emb.arms.values()} | {str(h.urdf) for h in emb.hands.values()})
     config_id = {"embodiment": emb.raw, "task": cfg.task, "urdf_sha256": [file_sha256(u) for u in urdfs]}
     jobs = []
-    for key, bag in zip(_episode_keys(cfg.bags), cfg.bags):
+    for key, bag, probe in zip(_episode_keys(cfg.bags), cfg.bags, probes):
         digest = file_sha256(bag)
         identity = identity_key([digest], config_id, STAGE)
         jobs.append(EpisodeJob(key, identity, _Job(str(Path(bag).resolve()), str(emb.path), overrides,
-                                                    cfg.task, cfg.chunk_frames, digest, cfg.allow_damaged)))
+                                                    cfg.task, cfg.chunk_frames, digest, cfg.allow_damaged,
+                                                    replace(probe, path=Path(bag).resolve()))))
     out = Path(cfg.out)
     if cfg.executor is not None and cfg.executor.executor != "local":
         if cfg.shard is not None:
