@@ -4,12 +4,19 @@ Bags: ROS 2 MCAP, 30 fps 640x480 JPEG camera, 100 Hz joint states (two topics), 
 stand-in (``fr3_xhand``), stored frames resized to ``--size`` (default 320x240). For each duration:
 
 - ingest: the whole stage (probe, stream, sync, FK, projection, decode, resize, encode, pack) in a
-  fresh process, one worker, 1 torch thread: frames/s, peak RSS, time shares by section;
+  fresh process, one worker: frames/s, peak RSS, time shares by section;
 - floor: in a fresh process, read the same JPEG messages, decode, resize, encode to mp4 with the
   same encoder settings — the unavoidable work; ratio = ingest frames/s / floor frames/s.
 
-Usage: ``python benchmarks/ingest_robot.py [--durations 60 240] [--work DIR] [--no-docs]``.
-Writes its section of ``docs/benchmarks.md`` between the ``ingest_robot`` markers.
+Then a collection: ``--collection`` copies of one ``--collection-duration`` bag, ingested by one
+command with ``--workers 1`` and ``--workers 2`` against the floor over the same files (one or two
+floor processes, each on its share of the files), and the per-recording fixed cost: in one warm
+process, recordings of two lengths are ingested in turn and ``wall = fixed + frames x per_frame``
+is solved for ``fixed`` (everything but per-frame work, including the run's commit and pack).
+Start-up: ``skelpipe --help`` and the whole command on a 2 s bag, from process start.
+
+Usage: ``python benchmarks/ingest_robot.py [--durations 60 240] [--collection 200] [--work DIR]
+[--no-docs]``. Writes its section of ``docs/benchmarks.md`` between the ``ingest_robot`` markers.
 """
 
 from __future__ import annotations
@@ -41,27 +48,32 @@ def peak_rss_mb() -> float:
 
 
 
-def _child_ingest(bag: str, out: str, width: int, height: int) -> dict:
-    import torch
+def _resize_override(width: int, height: int) -> tuple[str, ...]:
+    return (f"camera.resize={{width: {width}, height: {height}}}",)
 
-    torch.set_num_threads(1)
+
+def _child_ingest(bags: list[str], out: str, width: int, height: int, workers: int = 1) -> dict:
     import cv2
 
     cv2.setNumThreads(1)
-    import pytorch_kinematics  # noqa: F401 - library import time is not throughput (the floor's are outside too)
-
+    t_import = time.perf_counter()
     from skelpipe.stages.ingest_robot import IngestRobotConfig, run
 
     t0 = time.perf_counter()
-    res = run(IngestRobotConfig(bags=(Path(bag),), embodiment="fr3_xhand", out=Path(out), quiet=True, workers=1,
-                                overrides=(f"camera.resize={{width: {width}, height: {height}}}",)))
+    res = run(IngestRobotConfig(bags=tuple(Path(b) for b in bags), embodiment="fr3_xhand", out=Path(out), quiet=True,
+                                workers=workers, overrides=_resize_override(width, height)))
     wall = time.perf_counter() - t0
-    ep = res.episodes[0]
-    return {"wall_s": wall, "frames": ep["frames"], "timings_s": ep["timings_s"],
-            "peak_rss_mb": peak_rss_mb()}
+    eps = res.episodes
+    timings: dict[str, float] = {}
+    for ep in eps:
+        for k, v in ep["timings_s"].items():
+            timings[k] = timings.get(k, 0.0) + v
+    children = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024     # the pool's workers, if any
+    return {"wall_s": wall, "import_s": t0 - t_import, "frames": sum(ep["frames"] for ep in eps),
+            "timings_s": timings, "peak_rss_mb": max(peak_rss_mb(), children)}
 
 
-def _child_floor(bag: str, out: str, width: int, height: int, reduced: bool = False) -> dict:
+def _child_floor(bags: list[str], out: str, width: int, height: int, reduced: bool = False) -> dict:
     import cv2
     import numpy as np
 
@@ -72,24 +84,109 @@ def _child_floor(bag: str, out: str, width: int, height: int, reduced: bool = Fa
     t0 = time.perf_counter()
     n = 0
     Path(out).mkdir(parents=True, exist_ok=True)
-    with open_bag(bag) as b, VideoWriter(Path(out) / "floor.mp4", width, height, 30, VideoSettings()) as vw:
-        for m in b.messages(["/camera/color/image_raw/compressed"]):
-            flag = cv2.IMREAD_REDUCED_COLOR_2 if reduced else cv2.IMREAD_COLOR
-            bgr = cv2.imdecode(np.frombuffer(m.msg.data, np.uint8), flag)
-            rgb = cv2.cvtColor(cv2.resize(bgr, (width, height), interpolation=cv2.INTER_AREA), cv2.COLOR_BGR2RGB)
-            vw.write(rgb)
-            n += 1
+    for i, bag in enumerate(bags):
+        with open_bag(bag) as b, VideoWriter(Path(out) / f"floor{i}.mp4", width, height, 30, VideoSettings()) as vw:
+            for m in b.messages(["/camera/color/image_raw/compressed"]):
+                flag = cv2.IMREAD_REDUCED_COLOR_2 if reduced else cv2.IMREAD_COLOR
+                bgr = cv2.imdecode(np.frombuffer(m.msg.data, np.uint8), flag)
+                rgb = cv2.cvtColor(cv2.resize(bgr, (width, height), interpolation=cv2.INTER_AREA), cv2.COLOR_BGR2RGB)
+                vw.write(rgb)
+                n += 1
     return {"wall_s": time.perf_counter() - t0, "frames": n,
             "peak_rss_mb": peak_rss_mb()}
 
 
-def _run_child(mode: str, bag: Path, out: Path, width: int, height: int) -> dict:
+def _child_fixed(short: str, long: str, out: str, width: int, height: int, repeats: int) -> dict:
+    """wall = fixed + frames x per_frame, from alternating runs on two bag lengths in one warm process."""
+    import shutil
+
+    import cv2
+    import numpy as np
+
+    cv2.setNumThreads(1)
+    from skelpipe.stages.ingest_robot import IngestRobotConfig, run
+
+    def one(bag: str, k: int) -> tuple[int, float]:
+        dest = Path(out) / f"d{k}"
+        t0 = time.perf_counter()
+        res = run(IngestRobotConfig(bags=(Path(bag),), embodiment="fr3_xhand", out=dest, quiet=True, workers=1,
+                                    overrides=_resize_override(width, height)))
+        wall = time.perf_counter() - t0
+        shutil.rmtree(dest)
+        return res.episodes[0]["frames"], wall
+
+    one(short, -1)                                                    # warm: imports, caches
+    samples = [one(bag, 2 * k + j) for k in range(repeats) for j, bag in enumerate((short, long))]
+    frames = np.array([f for f, _ in samples], float)
+    walls = np.array([w for _, w in samples])
+    per_frame, fixed = np.polyfit(frames, walls, 1)
+    return {"fixed_s": float(fixed), "per_frame_ms": 1e3 * float(per_frame),
+            "samples": [[int(f), float(w)] for f, w in samples]}
+
+
+def _run_child(mode: str, bags: list[Path], out: Path, width: int, height: int, extra: str = "") -> dict:
     env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
-    cmd = [sys.executable, __file__, "--child", mode, str(bag), str(out), str(width), str(height)]
+    cmd = [sys.executable, __file__, "--child", mode, ",".join(map(str, bags)), str(out), str(width), str(height),
+           extra]
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=REPO)
     if proc.returncode != 0:
         raise SystemExit(f"{mode} child failed:\n{proc.stderr[-3000:]}")
     return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def _parallel_floor(bags: list[Path], out: Path, width: int, height: int, processes: int) -> dict:
+    """The reduced-decode floor over ``bags`` in ``processes`` concurrent processes (wall = the slowest)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    shares = [bags[i::processes] for i in range(processes)]
+    t0 = time.perf_counter()
+    with ThreadPoolExecutor(processes) as pool:
+        parts = list(pool.map(lambda k: _run_child("floor_reduced", shares[k], out / f"p{k}", width, height),
+                              range(processes)))
+    return {"wall_s": time.perf_counter() - t0, "frames": sum(p["frames"] for p in parts),
+            "peak_rss_mb": max(p["peak_rss_mb"] for p in parts)}
+
+
+def collection_rows(work: Path, count: int, duration: float, size: tuple[int, int]) -> list[dict]:
+    """Ingest ``count`` copies of one ``duration`` bag with 1 and 2 workers, each against the floor
+    over the same files in the same run."""
+    import shutil
+
+    src = make_bag(work, duration)
+    folder = work / f"collection_{count}x{int(duration)}s"
+    if len(list(folder.glob("*.mcap"))) != count:
+        shutil.rmtree(folder, ignore_errors=True)
+        folder.mkdir(parents=True)
+        for i in range(count):
+            shutil.copyfile(src, folder / f"rec_{i:04d}.mcap")
+    bags = sorted(folder.glob("*.mcap"))
+    rows = []
+    for workers in (1, 2):
+        with tempfile.TemporaryDirectory(dir=work) as tmp:
+            floor = _parallel_floor(bags, Path(tmp) / "floor", *size, workers)
+        with tempfile.TemporaryDirectory(dir=work) as tmp:
+            ingest = _run_child("ingest", bags, Path(tmp) / "out", *size, extra=str(workers))
+        rows.append({"workers": workers, "count": count, "duration": duration, "ingest": ingest, "floor": floor})
+        print(json.dumps(rows[-1]), flush=True)
+    return rows
+
+
+def startup_rows(work: Path) -> dict:
+    """Seconds from process start: ``skelpipe --help`` (best of 3) and a whole ingest of a 2 s bag."""
+    exe = [sys.executable, "-m", "skelpipe.cli"]
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    helps = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        subprocess.run(exe + ["--help"], capture_output=True, check=True, env=env, cwd=REPO)
+        helps.append(time.perf_counter() - t0)
+    bag = make_bag(work, 2.0)
+    with tempfile.TemporaryDirectory(dir=work) as tmp:
+        t0 = time.perf_counter()
+        subprocess.run(exe + ["ingest-robot", str(bag), "-e", "fr3_xhand", "-o", str(Path(tmp) / "o"), "-q"],
+                       capture_output=True, check=True, env=env, cwd=REPO)
+        whole = time.perf_counter() - t0
+    return {"help_s": min(helps), "ingest_2s_bag_s": whole}
 
 
 def make_bag(work: Path, duration: float) -> Path:
@@ -114,7 +211,7 @@ def make_bag(work: Path, duration: float) -> Path:
 def table(rows: list[dict], size: tuple[int, int]) -> str:
     lines = [
         f"Generated ROS 2 MCAP bags, 30 fps 640x480 JPEG + 100 Hz joint states (2 topics, 38 joints), "
-        f"`fr3_xhand`, stored at {size[0]}x{size[1]}; one worker, 1 torch thread; "
+        f"`fr3_xhand`, stored at {size[0]}x{size[1]}; one worker (its encoder thread included); "
         f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs shared with other jobs "
         f"(fastest of {rows[0].get('repeats', 1)} alternating runs each).",
         "",
@@ -139,8 +236,8 @@ def table(rows: list[dict], size: tuple[int, int]) -> str:
                   "JPEG decode, as the issue defines the floor. Reduced: libjpeg's scaled decode straight to 1/2 "
                   "size, which ingest-robot itself uses whenever the stored size allows (here 640x480 -> 320x240), "
                   "so the reduced floor is the like-for-like one. Ingest wall time is the whole stage in a fresh "
-                  "process (library imports excluded for both, as they are start-up costs: pytorch-kinematics takes "
-                  "~1.3 s to import), probe, hashing, streaming sync, batched FK, "
+                  "process (library imports excluded for both: they are start-up costs, measured below), probe, "
+                  "hashing, streaming sync, batched FK, "
                   "projection, decode, resize, encode, parquet and pack.",
               "",
               "Where ingest spends time beyond the floor (per frame, measured with the section timers and "
@@ -160,6 +257,8 @@ def main() -> None:
     ap.add_argument("--size", type=int, nargs=2, default=[320, 240], help="stored frame size, pixels")
     ap.add_argument("--work", type=Path, default=None, help="folder for the bags (kept between runs)")
     ap.add_argument("--repeats", type=int, default=2, help="runs of each (fastest kept)")
+    ap.add_argument("--collection", type=int, default=200, help="recordings in the collection run (0: skip)")
+    ap.add_argument("--collection-duration", type=float, default=10.0, help="seconds per collection recording")
     ap.add_argument("--no-docs", action="store_true", help="do not update docs/benchmarks.md")
     args = ap.parse_args()
     work = args.work or Path(tempfile.gettempdir()) / "skelpipe_bench_ingest_robot"
@@ -173,23 +272,56 @@ def main() -> None:
         for _ in range(args.repeats):  # alternate, keep the fastest of each (the machine is shared)
             for mode in ("floor", "ingest", "floor_reduced"):
                 with tempfile.TemporaryDirectory(dir=work) as tmp:
-                    runs[mode].append(_run_child(mode, bag, Path(tmp) / "out", *args.size))
+                    runs[mode].append(_run_child(mode, [bag], Path(tmp) / "out", *args.size, extra="1"))
         best = {m: min(r, key=lambda x: x["wall_s"]) | {"peak_rss_mb": max(x["peak_rss_mb"] for x in r)}
                 for m, r in runs.items()}
         rows.append({"duration": d, "repeats": args.repeats} | best)
         print(json.dumps(rows[-1]), flush=True)
     section = table(rows, tuple(args.size))
+    if args.collection:
+        coll = collection_rows(work, args.collection, args.collection_duration, tuple(args.size))
+        with tempfile.TemporaryDirectory(dir=work) as tmp:
+            fixed = _run_child("fixed", [make_bag(work, 2.0), make_bag(work, args.collection_duration)],
+                               Path(tmp), *args.size, extra="3")
+        section += "\n\n" + collection_table(coll, fixed, startup_rows(work), tuple(args.size))
     print(section)
     if not args.no_docs:
         write_section("ingest_robot", "## ingest-robot\n\n" + section)
 
 
+def collection_table(rows: list[dict], fixed: dict, startup: dict, size: tuple[int, int]) -> str:
+    r0 = rows[0]
+    lines = [f"### A collection: {r0['count']} recordings of {r0['duration']:.0f} s", "",
+             f"{r0['count']} copies of one generated {r0['duration']:.0f} s bag (as above), one `ingest-robot` command "
+             f"(stored at {size[0]}x{size[1]}), against the reduced-decode floor over the same files in the same run "
+             "(with 2 workers: two floor processes, each on half of the files).", "",
+             "| workers | frames | ingest frames/s | floor frames/s | ratio to floor | peak RSS per process ingest / floor (MB) |",
+             "|---|---|---|---|---|---|"]
+    for r in rows:
+        a, b = r["ingest"], r["floor"]
+        fa, fb = a["frames"] / a["wall_s"], b["frames"] / b["wall_s"]
+        lines.append(f"| {r['workers']} | {a['frames']} | {fa:.1f} | {fb:.1f} | {fa / fb:.2f} | "
+                     f"{a['peak_rss_mb']:.0f} / {b['peak_rss_mb']:.0f} |")
+    lines += ["", f"Per-recording fixed cost in a warm worker (everything but per-frame work, including the run's "
+                  f"probe, hashing, commit and pack): **{fixed['fixed_s']:.3f} s**; per-frame cost "
+                  f"{fixed['per_frame_ms']:.2f} ms (least-squares fit over alternating 2 s and "
+                  f"{r0['duration']:.0f} s recordings: {len(fixed['samples'])} runs).", "",
+              f"Start-up from process start: `skelpipe --help` {startup['help_s']:.2f} s; a whole `ingest-robot` "
+              f"of a 2 s bag (60 frames, so the first frame comes sooner) {startup['ingest_2s_bag_s']:.2f} s. Peak RSS "
+              "of an ingest worker no longer includes torch: the conversion path runs FK in numpy "
+              "(`skelpipe/robot/fk.py`)."]
+    return "\n".join(lines)
+
+
 if __name__ == "__main__":
     if len(sys.argv) > 1 and sys.argv[1] == "--child":
-        mode, bag, out, w, h = sys.argv[2:7]
+        mode, bags, out, w, h, extra = sys.argv[2:8]
+        paths = bags.split(",")
         if mode == "ingest":
-            print(json.dumps(_child_ingest(bag, out, int(w), int(h))))
+            print(json.dumps(_child_ingest(paths, out, int(w), int(h), workers=int(extra or 1))))
+        elif mode == "fixed":
+            print(json.dumps(_child_fixed(paths[0], paths[1], out, int(w), int(h), int(extra or 3))))
         else:
-            print(json.dumps(_child_floor(bag, out, int(w), int(h), reduced=mode == "floor_reduced")))
+            print(json.dumps(_child_floor(paths, out, int(w), int(h), reduced=mode == "floor_reduced")))
     else:
         main()
