@@ -33,7 +33,7 @@ import pyarrow.parquet as pq
 from .. import __version__
 from ..errors import BadDataset, BadInput, SkelpipeError
 from ..keypoints import KEYPOINTS_FEATURE, KeypointStats, from_flat, valid_points, validity_gate
-from ..threads import Sink
+from ..threads import Sink, prefetch
 from ..video import VideoWriter
 from .schema import RGB_FEATURE, SCHEMA_VERSION, WORK_DIR, DatasetSpec, Feature
 from .stats import ImageStats, VectorStats
@@ -241,7 +241,8 @@ class Dataset:
         stats = ImageStats()
         try:
             with VideoWriter(tmp, width, height, self.spec.fps, self.spec.video) as vw:
-                for frame in frames:
+                # the frames (decode + drawing) are made in a thread while this one encodes
+                for frame in prefetch(frames, IMAGES_IN_FLIGHT, "frames"):
                     vw.write(frame)
                     stats.add(frame)
             if vw.count != rec["length"]:
