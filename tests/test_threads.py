@@ -1,0 +1,82 @@
+"""skelpipe.threads: order, bounded queues, errors re-raised in the caller, early stop."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+
+from skelpipe.threads import Sink, prefetch
+
+
+def test_prefetch_keeps_order_and_stays_bounded():
+    made = []
+
+    def items():
+        for i in range(50):
+            made.append(i)
+            yield i
+
+    got = []
+    for x in prefetch(items(), depth=3):
+        time.sleep(0.001)
+        assert len(made) - len(got) <= 3 + 2          # queue + the item in hand + the one being put
+        got.append(x)
+    assert got == list(range(50))
+
+
+def test_prefetch_reraises_the_producers_error():
+    def items():
+        yield 1
+        raise ValueError("bad frame 2")
+
+    with pytest.raises(ValueError, match="bad frame 2"):
+        list(prefetch(items()))
+
+
+def test_prefetch_stops_and_closes_the_producer_when_the_consumer_stops():
+    closed = threading.Event()
+
+    def items():
+        try:
+            i = 0
+            while True:
+                yield i
+                i += 1
+        finally:
+            closed.set()
+
+    for x in prefetch(items(), depth=2):
+        if x == 3:
+            break
+    assert closed.wait(2.0)
+
+
+def test_sink_consumes_in_order_and_close_waits():
+    seen = []
+    with Sink(lambda x: (time.sleep(0.001), seen.append(x)), depth=2) as sink:
+        for i in range(30):
+            sink.put(i)
+    assert seen == list(range(30))
+
+
+def test_sink_error_reaches_the_caller():
+    def consume(x):
+        if x == 5:
+            raise RuntimeError("encoder failed at 5")
+
+    sink = Sink(consume, depth=2)
+    with pytest.raises(RuntimeError, match="encoder failed at 5"):
+        for i in range(100):
+            sink.put(i)
+        sink.close()
+
+
+def test_sink_cancel_returns_without_draining():
+    seen = []
+    sink = Sink(lambda x: (time.sleep(0.2), seen.append(x)), depth=1)
+    sink.put(0)
+    sink.put(1)                                # queued while 0 is consumed
+    sink.cancel()
+    assert seen in ([0], [])                   # the queued item is dropped, not consumed
