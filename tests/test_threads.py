@@ -80,3 +80,22 @@ def test_sink_cancel_returns_without_draining():
     sink.put(1)                                # queued while 0 is consumed
     sink.cancel()
     assert seen in ([0], [])                   # the queued item is dropped, not consumed
+
+
+def test_an_encode_error_in_the_writer_thread_fails_the_commit_and_leaves_nothing(tmp_path):
+    import numpy as np
+
+    from skelpipe.dataset.synthetic import HEIGHT, STATE_NAMES, WIDTH, synthetic_spec
+    from skelpipe.dataset.work import Dataset
+    from skelpipe.keypoints import empty, to_flat
+
+    ds = Dataset.create_or_open(tmp_path / "ds", synthetic_spec())
+    writer = ds.writer("ep", "id")
+    vectors = {"observation.keypoints": to_flat(empty(1)[0]), "observation.state": np.zeros(len(STATE_NAMES))}
+    with pytest.raises(Exception):
+        with writer:
+            writer.add_image(np.zeros((HEIGHT, WIDTH, 3), np.uint8))
+            writer.add_image(np.zeros((HEIGHT + 2, WIDTH, 3), np.uint8))     # wrong size: fails in the thread
+            for _ in range(2):
+                writer.add_vectors(vectors)
+    assert not writer.tmp.exists() and ds.record("ep") is None
