@@ -53,8 +53,9 @@ SANITY = ("oracle", "replay", "random")
 @dataclass(frozen=True)
 class TransferConfig:
     """out: output folder. seeds: training / sampling seeds 0..seeds-1. rig / embodiment /
-    world_seed: as ``synth-world``. tasks: the tasks (one multi-task model per run, told apart by
-    the instruction). seen: variations the robot demos cover; missing: robot-missing variations
+    world_seed: as ``synth-world``. tasks: the tasks (default one; several train one multi-task
+    model per run, told apart by the instruction, which the tiny preset does not manage in 3000
+    steps: docs/benchmarks.md). seen: variations the robot demos cover; missing: robot-missing variations
     (human demos and evaluation only), the same for every task. robot_episodes: robot demos per
     task and seen variation; human_episodes: human demos per task and variation;
     heldout_episodes: held-out robot demos per task and variation. vae_steps / steps / action_steps / batch_size / lr / preset: training
@@ -69,11 +70,11 @@ class TransferConfig:
     rig: Path | None = None
     embodiment: str = "fr3_xhand"
     world_seed: int = 0
-    tasks: tuple[str, ...] = TASKS
+    tasks: tuple[str, ...] = ("reach_grasp",)
     seen: tuple[str, ...] = ("centre",)
     missing: tuple[str, ...] = ("left", "right", "rotated", "pad_moved", "distractor")
     robot_episodes: int = 8
-    human_episodes: int = 3
+    human_episodes: int = 4
     heldout_episodes: int = 2
     preset: str = "tiny"
     vae_steps: int = 400
@@ -81,7 +82,7 @@ class TransferConfig:
     action_steps: int | None = None
     batch_size: int = 8
     lr: float = 1e-3
-    rollouts: int = 4
+    rollouts: int = 8
     time_limit: float = 1.5
     execute_s: float = 0.8
     variants: tuple[str, ...] = tuple(VARIANTS)
