@@ -240,12 +240,17 @@ def table(rows: list[dict], size: tuple[int, int]) -> str:
                   "hashing, streaming sync, batched FK, "
                   "projection, decode, resize, encode, parquet and pack.",
               "",
-              "Where ingest spends time beyond the floor (per frame, measured with the section timers and "
-              "cProfile): the dataset writer's per-frame statistics + parquet (~0.3-0.4 ms), deserialising "
-              "2 x 100 Hz JointState messages with rosbags (~0.25 ms), synchronisation bookkeeping (~0.2 ms), "
-              "FK + projection (~0.1 ms, batched over 64 frames), plus ~0.7 s per run for probe, hashing, "
-              "commit and pack. Peak RSS is the torch + pytorch-kinematics baseline (~500 MB of the total) and "
-              "does not grow with bag length: buffers hold a bounded time window and frames are streamed.",
+              "Where ingest spends time beyond the floor (cProfile of the 60 s bag, per frame): rosbags "
+              "deserialising the 2 x 100 Hz JointState messages (about 0.7 ms: 6.7 pure-Python CDR "
+              "messages per camera frame), the dataset writer's per-frame statistics and parquet rows (about "
+              "0.4 ms), synchronisation bookkeeping (about 0.2 ms) and FK + projection (0.05 ms, numpy, "
+              "batched over 64 frames). The H.264 encode runs in the writer's thread, but overlaps the main "
+              "thread only partly: the main thread spends about two thirds of the stream waiting for room in "
+              "the encoder's queue, so the encoder thread runs at about 3.3 ms/frame beside it, against "
+              "2.6 ms/frame for the floor's decode + resize + encode in one thread. Why it runs slower there "
+              "is not established (GIL hand-offs between the threads are the likely cause; a 0.5 ms switch "
+              "interval did not help in a test on a loaded machine). Peak RSS is about 300 MB without torch "
+              "and does not grow with bag length: buffers hold a bounded time window and frames are streamed.",
               f"Command: `python benchmarks/ingest_robot.py --durations {' '.join(str(int(r['duration'])) for r in rows)}"
               f" --repeats {rows[0].get('repeats', 1)}`."]
     return "\n".join(lines)
