@@ -66,7 +66,9 @@ def reading(cfg: TransferConfig, table: dict) -> list[str]:
 
 def section(cfg: TransferConfig, results: dict, out: Path, wall_s: float, complete: bool) -> str:
     t = results["timings_s"]
-    settings = (f"tasks {', '.join(f'`{t}`' for t in cfg.tasks)} (one multi-task model per run); robot demos "
+    tasks = (f"tasks {', '.join(f'`{t}`' for t in cfg.tasks)} (one multi-task model per run)" if len(cfg.tasks) > 1
+             else f"task `{cfg.tasks[0]}`")
+    settings = (f"{tasks}; robot demos "
                 f"{cfg.robot_episodes} per task and seen variation ({', '.join(cfg.seen)}); human demos "
                 f"{cfg.human_episodes} per task and variation ({', '.join(cfg.variations)}); held-out robot demos "
                 f"{cfg.heldout_episodes} per task and variation (world seed {cfg.world_seed}, held-out and rollout seeds derived); "
