@@ -240,8 +240,8 @@ class _RosbagsReaderBag(Bag):
             self._reader = None
 
 
-#: message definitions (text, type) -> parsed types, and parsed types -> a typestore whose
-#: generated deserialisers are warm; per process (see :func:`_reuse_rosbags_types`)
+#: repr of a typestore's type definitions -> the first typestore with them, whose generated
+#: deserialisers stay warm; per process (see :func:`_shared_typestore`)
 _TYPESTORES: dict[str, Any] = {}
 
 
