@@ -151,18 +151,20 @@ def lift_hands(obs: HandObservations, intr: Intrinsics,
     ok &= np.isfinite(t).all(-1) & (t[:, 2] > MIN_DEPTH_M)
     t = np.where(ok[:, None], t, np.array([0.0, 0.0, 1.0]))
     conf = np.where(ok[:, None], conf, 0.0)
+    problem = _Problem(template, target, conf, focal, settings)
 
     # stage 1: robust refinement of the translation, rotation fixed
+    fit = problem.evaluate(None, t)
     for _ in range(settings.stage1_iterations):
-        t = _translation_step(template, t, target, conf, focal, settings)
-    stage1 = template + t[:, None, :]
+        fit = _translation_step(problem, fit)
+    stage1 = fit.points
 
     # stage 2: rotation (axis-angle about the wrist) and translation, jointly
-    rotvec = np.zeros((n, 3))
+    fit = problem.evaluate(np.zeros((n, 3)), fit.t)
     smooth = _Smoothness.build(obs, ok, settings.smoothness_m)
     for _ in range(settings.stage2_iterations):
-        rotvec, t = _pose_step(template, rotvec, t, target, conf, focal, smooth, settings)
-    points = _rotate(template, rotvec) + t[:, None, :]
+        fit = _pose_step(problem, fit, smooth)
+    points, rotvec = fit.points, fit.rotvec
 
     nan = np.full((NUM_KEYPOINTS, 3), np.nan)
     points = np.where(ok[:, None, None], points, nan)
@@ -196,7 +198,7 @@ def _rotate(template: np.ndarray, rotvec: np.ndarray) -> np.ndarray:
     if len(template) == 0:
         return template.copy()
     mats = Rotation.from_rotvec(rotvec).as_matrix()  # (N, 3, 3)
-    return np.einsum("nij,nkj->nki", mats, template)
+    return template @ np.swapaxes(mats, 1, 2)
 
 
 def _linear_translation(template: np.ndarray, rays: np.ndarray, conf: np.ndarray,
@@ -222,17 +224,45 @@ def _linear_translation(template: np.ndarray, rays: np.ndarray, conf: np.ndarray
     return out
 
 
-def _projection(points: np.ndarray, focal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Ideal-pixel projection and its Jacobian: (N, 21, 3) -> (N, 21, 2), (N, 21, 2, 3)."""
-    z = np.maximum(points[..., 2], MIN_DEPTH_M)
-    inv_z = 1.0 / z
-    proj = points[..., :2] * inv_z[..., None] * focal
+def _project(points: np.ndarray, focal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Ideal-pixel projection: (N, 21, 3) metres -> ((N, 21, 2) px, (N, 21) 1 / clamped depth)."""
+    inv_z = 1.0 / np.maximum(points[..., 2], MIN_DEPTH_M)
+    return points[..., :2] * inv_z[..., None] * focal, inv_z
+
+
+def _translation_jacobian(points: np.ndarray, inv_z: np.ndarray, focal: np.ndarray) -> np.ndarray:
+    """d(ideal pixel) / d(point) of the projection: (N, 21, 2, 3)."""
     jac = np.zeros(points.shape[:-1] + (2, 3))
+    inv_z2 = inv_z ** 2
     jac[..., 0, 0] = focal[0] * inv_z
     jac[..., 1, 1] = focal[1] * inv_z
-    jac[..., 0, 2] = -focal[0] * points[..., 0] * inv_z ** 2
-    jac[..., 1, 2] = -focal[1] * points[..., 1] * inv_z ** 2
-    return proj, jac
+    jac[..., 0, 2] = -focal[0] * points[..., 0] * inv_z2
+    jac[..., 1, 2] = -focal[1] * points[..., 1] * inv_z2
+    return jac
+
+
+def _pose_jacobian(rotated: np.ndarray, points: np.ndarray, inv_z: np.ndarray, focal: np.ndarray) -> np.ndarray:
+    """d(ideal pixel) / d(rotation increment, translation): (N, 21, 2, 6), written out.
+
+    With the projection's rows ``j_r`` and the left increment ``d X / d omega = -[R Q]_x``, the
+    rotation columns are ``(R Q) x j_r``; the translation columns are ``j_r`` itself."""
+    vx, vy, vz = rotated[..., 0], rotated[..., 1], rotated[..., 2]
+    inv_z2 = inv_z ** 2
+    a, b = focal[0] * inv_z, focal[1] * inv_z                             # d u / d x, d v / d y
+    c = -focal[0] * points[..., 0] * inv_z2                              # d u / d z
+    e = -focal[1] * points[..., 1] * inv_z2                              # d v / d z
+    jac = np.zeros(rotated.shape[:-1] + (2, 6))
+    jac[..., 0, 0] = c * vy
+    jac[..., 0, 1] = a * vz - c * vx
+    jac[..., 0, 2] = -a * vy
+    jac[..., 0, 3] = a
+    jac[..., 0, 5] = c
+    jac[..., 1, 0] = e * vy - b * vz
+    jac[..., 1, 1] = -e * vx
+    jac[..., 1, 2] = b * vx
+    jac[..., 1, 4] = b
+    jac[..., 1, 5] = e
+    return jac
 
 
 def _normal_equations(jac: np.ndarray, res: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -245,42 +275,95 @@ def _normal_equations(jac: np.ndarray, res: np.ndarray, w: np.ndarray) -> tuple[
     return jt_w @ j2, (jt_w @ res.reshape(n, 2 * k, 1))[..., 0]
 
 
-def _robust_weights(residual: np.ndarray, conf: np.ndarray, settings: LiftSettings) -> np.ndarray:
-    """IRLS weights of the Huber loss on each keypoint's 2-D residual: (N, 21)."""
-    norm = np.linalg.norm(residual, axis=-1)
+def _residual_norm(residual: np.ndarray) -> np.ndarray:
+    """(N, 21, 2) px -> (N, 21) each keypoint's 2-D residual length, px."""
+    sq = residual * residual
+    return np.sqrt(sq[..., 0] + sq[..., 1])
+
+
+def _robust_weights(norm: np.ndarray, conf: np.ndarray, settings: LiftSettings) -> np.ndarray:
+    """IRLS weights of the Huber loss, from the residual lengths (N, 21): (N, 21)."""
     huber = np.where(norm <= settings.huber_px, 1.0, settings.huber_px / np.maximum(norm, 1e-12))
     return conf * huber / settings.pixel_sigma_px ** 2
 
 
-def _huber_cost(residual: np.ndarray, conf: np.ndarray, settings: LiftSettings) -> np.ndarray:
-    """Per hand-frame robust data cost (N,)."""
-    norm = np.linalg.norm(residual, axis=-1)
+def _huber_cost(norm: np.ndarray, conf: np.ndarray, settings: LiftSettings) -> np.ndarray:
+    """Per hand-frame robust data cost (N,), from the residual lengths (N, 21)."""
     d = settings.huber_px
     rho = np.where(norm <= d, 0.5 * norm ** 2, d * norm - 0.5 * d * d)
     return (conf * rho).sum(-1) / settings.pixel_sigma_px ** 2
 
 
-def _translation_step(template, t, target, conf, focal, settings):
-    """One robust Gauss-Newton step on the translation only (N, 3) -> (N, 3)."""
-    points = template + t[:, None, :]
-    proj, jac = _projection(points, focal)
-    res = proj - target
-    h, g = _normal_equations(jac, res, _robust_weights(res, conf, settings))
+@dataclass(frozen=True)
+class _Fit:
+    """The current estimate of every hand-frame and its cost. rotvec (N, 3) rad (None in stage 1:
+    the estimator's rotation), t (N, 3) m; rotated = R Q and points = R Q + t (N, 21, 3) m; inv_z
+    (N, 21) 1/m; res (N, 21, 2) px and its lengths norm (N, 21); cost (N,) robust data cost plus
+    the rotation prior. Every field is computed row by row, so rows of two fits can be mixed."""
+
+    rotvec: np.ndarray | None
+    t: np.ndarray
+    rotated: np.ndarray
+    points: np.ndarray
+    inv_z: np.ndarray
+    res: np.ndarray
+    norm: np.ndarray
+    cost: np.ndarray
+
+    def where(self, mask: np.ndarray, other: "_Fit") -> "_Fit":
+        """Rows of ``other`` where mask (N,) is true, this fit's elsewhere."""
+        if not mask.any():
+            return self
+        return _Fit(*(None if a is None else np.where(mask.reshape((-1,) + (1,) * (a.ndim - 1)), b, a)
+                      for a, b in zip(vars(self).values(), vars(other).values())))
+
+
+@dataclass(frozen=True)
+class _Problem:
+    """What stays fixed during the fit: template (N, 21, 3) m, target (N, 21, 2) ideal px, conf
+    (N, 21), focal (2,) px."""
+
+    template: np.ndarray
+    target: np.ndarray
+    conf: np.ndarray
+    focal: np.ndarray
+    settings: LiftSettings
+
+    @property
+    def inv_var_rot(self) -> float:
+        return 1.0 / self.settings.rotation_prior_rad ** 2
+
+    def evaluate(self, rotvec: np.ndarray | None, t: np.ndarray) -> _Fit:
+        """The fit at rotation ``rotvec`` (N, 3) (None: unrotated template) and translation t (N, 3)."""
+        rotated = self.template if rotvec is None else _rotate(self.template, rotvec)
+        points = rotated + t[:, None, :]
+        proj, inv_z = _project(points, self.focal)
+        res = proj - self.target
+        norm = _residual_norm(res)
+        cost = _huber_cost(norm, self.conf, self.settings)
+        if rotvec is not None:
+            cost = cost + 0.5 * self.inv_var_rot * (rotvec ** 2).sum(-1)
+        return _Fit(rotvec, t, rotated, points, inv_z, res, norm, cost)
+
+
+def _translation_step(problem: _Problem, fit: _Fit) -> _Fit:
+    """One robust Gauss-Newton step on the translation only (the rotation stays fixed)."""
+    h, g = _normal_equations(_translation_jacobian(fit.points, fit.inv_z, problem.focal), fit.res,
+                             _robust_weights(fit.norm, problem.conf, problem.settings))
     step = -np.linalg.solve(h + 1e-9 * np.eye(3), g[..., None])[..., 0]
-    return _accept(lambda tt: _huber_cost(_projection(template + tt[:, None, :], focal)[0] - target,
-                                          conf, settings), t, step)
+    return _accept(lambda tt: problem.evaluate(None, tt), fit, fit.t, step)
 
 
-def _accept(cost_fn, x, step, halvings: int = 4):
-    """Per hand-frame backtracking: take the largest of step, step/2, ... that lowers the cost."""
-    base = cost_fn(x)
-    out = x.copy()
+def _accept(evaluate, fit: _Fit, x: np.ndarray, step: np.ndarray, halvings: int = 4) -> _Fit:
+    """Per hand-frame backtracking from ``fit`` at parameters x (N, P): take the largest of step,
+    step/2, ... that does not raise that hand-frame's cost; ``evaluate`` maps parameters to a fit."""
+    out = fit
     pending = np.ones(len(x), dtype=bool)
     factor = 1.0
     for _ in range(halvings):
-        trial = x + factor * step
-        better = pending & (cost_fn(trial) <= base + 1e-12)
-        out[better] = trial[better]
+        trial = evaluate(x + factor * step)
+        better = pending & (trial.cost <= fit.cost + 1e-12)
+        out = out.where(better, trial)
         pending &= ~better
         if not pending.any():
             break
@@ -288,22 +371,14 @@ def _accept(cost_fn, x, step, halvings: int = 4):
     return out
 
 
-def _pose_step(template, rotvec, t, target, conf, focal, smooth: "_Smoothness | None", settings):
+def _pose_step(problem: _Problem, fit: _Fit, smooth: "_Smoothness | None") -> _Fit:
     """One robust Gauss-Newton step on (rotation, translation) of all hand-frames."""
-    n = len(template)
-    if n == 0:
-        return rotvec, t
-    rotated = _rotate(template, rotvec)                                   # (N, 21, 3)
-    proj, jac = _projection(rotated + t[:, None, :], focal)
-    res = proj - target
-    w = _robust_weights(res, conf, settings)
-    # d X / d(delta_omega) = -[R Q]_x (left increment), d X / d t = I
-    dx = np.zeros(rotated.shape[:-1] + (3, 6))
-    dx[..., :3] = -_skew(rotated)
-    dx[..., 3:] = np.eye(3)
-    jfull = jac @ dx                                                      # (N, 21, 2, 6)
-    h, g = _normal_equations(jfull, res, w)
-    inv_var_rot = 1.0 / settings.rotation_prior_rad ** 2
+    rotvec, t = fit.rotvec, fit.t
+    if len(t) == 0:
+        return fit
+    h, g = _normal_equations(_pose_jacobian(fit.rotated, fit.points, fit.inv_z, problem.focal), fit.res,
+                             _robust_weights(fit.norm, problem.conf, problem.settings))
+    inv_var_rot = problem.inv_var_rot
     h[:, :3, :3] += inv_var_rot * np.eye(3)
     g[:, :3] += inv_var_rot * rotvec
     h += 1e-9 * np.eye(6)
@@ -312,38 +387,22 @@ def _pose_step(template, rotvec, t, target, conf, focal, smooth: "_Smoothness | 
     else:
         step = smooth.solve(h, g, t)
 
-    def cost(params):
-        rv, tt = params[:, :3], params[:, 3:]
-        r = _projection(_rotate(template, rv) + tt[:, None, :], focal)[0] - target
-        return _huber_cost(r, conf, settings) + 0.5 * inv_var_rot * (rv ** 2).sum(-1)
+    def evaluate(params):
+        return problem.evaluate(params[:, :3], params[:, 3:])
 
     params = np.concatenate([rotvec, t], axis=1)
     # compose the rotation increment on the left: R <- exp(d) R, expressed as a combined rotvec
     new_rot = (Rotation.from_rotvec(step[:, :3]) * Rotation.from_rotvec(rotvec)).as_rotvec()
     combined = np.concatenate([new_rot - rotvec, step[:, 3:]], axis=1)
-    if smooth is not None:
-        # coupled frames: backtrack one global step length on the total cost
-        def total(p):
-            return cost(p).sum() + smooth.cost(p[:, 3:])
-
-        base = total(params)
-        for factor in (1.0, 0.5, 0.25, 0.125):
-            trial = params + factor * combined
-            if total(trial) <= base + 1e-12:
-                params = trial
-                break
-    else:
-        params = _accept(cost, params, combined)
-    return params[:, :3], params[:, 3:]
-
-
-def _skew(v: np.ndarray) -> np.ndarray:
-    """(..., 3) -> (..., 3, 3) cross-product matrices."""
-    out = np.zeros(v.shape + (3,))
-    out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
-    out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
-    out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
-    return out
+    if smooth is None:
+        return _accept(evaluate, fit, params, combined)
+    # coupled frames: backtrack one global step length on the total cost
+    base = fit.cost.sum() + smooth.cost(t)
+    for factor in (1.0, 0.5, 0.25, 0.125):
+        trial = evaluate(params + factor * combined)
+        if trial.cost.sum() + smooth.cost(trial.t) <= base + 1e-12:
+            return trial
+    return fit
 
 
 def _smoothness_triples(obs: HandObservations, ok: np.ndarray) -> np.ndarray:
@@ -375,9 +434,9 @@ class _Smoothness:
         self.n = len(obs)
         self.triples = _smoothness_triples(obs, ok)
         self.inv_var = 1.0 / sigma_m ** 2
-        order = np.lexsort((obs.frame, obs.track))
+        self.order = np.lexsort((obs.frame, obs.track))                # band position -> hand-frame
         self.pos = np.empty(self.n, dtype=np.int64)
-        self.pos[order] = np.arange(self.n)
+        self.pos[self.order] = np.arange(self.n)
         p = self.pos[self.triples]                                      # (M, 3) block positions
         span = int((p.max(1) - p.min(1)).max()) if len(p) else 0
         self.coupling = np.zeros((6 * span + 6, 6 * self.n))            # lower form: band[i - j, j]
@@ -413,9 +472,9 @@ class _Smoothness:
         for a in range(3):
             np.add.at(grad[:, 3:], self.triples[:, a], self.inv_var * self.COEFFS[a] * acc)
         band = self.coupling.copy()
-        for r in range(6):                                              # block diagonal
-            for c in range(r + 1):
-                band[r - c, 6 * pos + c] += h[:, r, c]
+        blocks = h[self.order]                                          # (N, 6, 6) in band order
+        for d in range(6):                                              # block diagonal: band[d, 6k + c] = h[k, c + d, c]
+            band[d].reshape(n, 6)[:, :6 - d] += np.diagonal(blocks, offset=-d, axis1=1, axis2=2)
         rhs = np.zeros((n, 6))
         rhs[pos] = -grad
         step = solveh_banded(band, rhs.reshape(-1), lower=True, check_finite=False)

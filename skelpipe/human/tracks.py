@@ -92,8 +92,12 @@ def assign_hands(frames: Sequence[Sequence[HandDetection]],
         tracks = live
         matched: dict[int, _Track] = {}
         if live and order:
-            cost = np.array([[np.linalg.norm(g[0] - tr.centre) / max(tr.size, g[1]) for g in geo] for tr in live])
-            cost = np.nan_to_num(cost, nan=1e9, posinf=1e9)
+            det_rows = first[t] + np.array(order)
+            diff = centres[det_rows][None, :, :] - np.array([tr.centre for tr in live])[:, None, :]   # (live, dets, 2)
+            sq = diff * diff
+            cost = np.sqrt(sq[..., 0] + sq[..., 1]) / np.maximum(np.array([tr.size for tr in live])[:, None],
+                                                                 sizes[det_rows][None, :])
+            cost[~np.isfinite(cost)] = 1e9
             rows, cols = linear_sum_assignment(cost)
             for r, c in zip(rows, cols):
                 if cost[r, c] <= settings.max_jump * (1 + t - live[r].last_frame):
