@@ -40,31 +40,35 @@ class VectorStats:
         self._stride = 1
 
     def add(self, x: np.ndarray) -> None:
-        x = np.asarray(x, dtype=np.float64)
-        if self.gate is not None:
-            measured = np.where(self.gate >= 0, x[np.maximum(self.gate, 0)] > 0.5, True)
-            self.n_el += measured
-            lo, hi = np.where(measured, x, np.inf), np.where(measured, x, -np.inf)
-            x = np.where(measured, x, np.nan)
-        else:
-            self.n_el += 1
-            lo = hi = x
-        if self.n % self._stride == 0:
-            self._samples.append(x.copy())
-            if len(self._samples) > MAX_SAMPLES:
-                self._samples = self._samples[::2]
-                self._stride *= 2
-        self.n += 1
-        x = np.nan_to_num(x, nan=0.0) if self.gate is not None else x
-        self.sum += x
-        self.sumsq += x * x
-        np.minimum(self.min, lo, out=self.min)
-        np.maximum(self.max, hi, out=self.max)
+        """One (D,) frame."""
+        self.add_many(np.asarray(x, dtype=np.float64).reshape(1, -1))
 
     def add_many(self, xs: np.ndarray) -> None:
-        """Add (T, D) frames in order."""
-        for x in np.asarray(xs):
-            self.add(x)
+        """Add (T, D) frames in order. Vectorised over T, and equal bit for bit to adding them one
+        by one: sums accumulate strictly in frame order (``np.add.accumulate``, not a pairwise sum)."""
+        xs = np.asarray(xs, dtype=np.float64).reshape(-1, len(self.sum))
+        if not len(xs):
+            return
+        if self.gate is not None:
+            measured = np.where(self.gate >= 0, xs[:, np.maximum(self.gate, 0)] > 0.5, True)   # (T, D)
+            self.n_el += measured.sum(0)
+            lo, hi = np.where(measured, xs, np.inf), np.where(measured, xs, -np.inf)
+            xs = np.where(measured, xs, np.nan)
+        else:
+            self.n_el += len(xs)
+            lo = hi = xs
+        for i in range(len(xs)):
+            if (self.n + i) % self._stride == 0:
+                self._samples.append(xs[i].copy())
+                if len(self._samples) > MAX_SAMPLES:
+                    self._samples = self._samples[::2]
+                    self._stride *= 2
+        self.n += len(xs)
+        x = np.nan_to_num(xs, nan=0.0) if self.gate is not None else xs
+        self.sum = np.add.accumulate(np.concatenate([self.sum[None], x]), axis=0)[-1]
+        self.sumsq = np.add.accumulate(np.concatenate([self.sumsq[None], x * x]), axis=0)[-1]
+        np.minimum(self.min, lo.min(0), out=self.min)
+        np.maximum(self.max, hi.max(0), out=self.max)
 
     def result(self) -> dict[str, list[float]]:
         if self.n == 0:
@@ -100,10 +104,14 @@ class ImageStats:
         self.hist = np.zeros((3, 256), dtype=np.int64)
 
     def add(self, rgb: np.ndarray) -> None:
+        """One (H, W, 3) uint8 frame (OpenCV's histogram: C code that releases the GIL, so the
+        encoder thread that calls it does not hold up the caller)."""
+        import cv2  # here: the stats stage itself never draws frames
+
         step = max(1, max(rgb.shape[0], rgb.shape[1]) // self.target)
-        sub = rgb[::step, ::step].reshape(-1, 3)
+        sub = np.ascontiguousarray(rgb[::step, ::step])
         for c in range(3):
-            self.hist[c] += np.bincount(sub[:, c], minlength=256)
+            self.hist[c] += cv2.calcHist([sub], [c], None, [256], [0, 256]).reshape(256).astype(np.int64)
 
     def result(self) -> dict[str, list]:
         n = int(self.hist[0].sum())

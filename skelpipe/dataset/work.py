@@ -40,6 +40,7 @@ from .stats import ImageStats, VectorStats
 
 FRAME_BATCH = 256
 IMAGES_IN_FLIGHT = 4        # images queued for the encoder thread (frames)
+BURST_BUFFER_BYTES = 64 << 20  # at most this much of queued images for a caller that emits in bursts
 _PA_TYPES = {"float32": pa.float32(), "float64": pa.float64(), "int64": pa.int64()}
 
 
@@ -364,7 +365,8 @@ class EpisodeWriter:
         self._kp_stats: list[KeypointStats] = []
         self._video = VideoWriter(self.tmp / f"{RGB_FEATURE}.mp4", self.spec.image_width,
                                   self.spec.image_height, self.spec.fps, self.spec.video)
-        self._encoder = Sink(self._encode, IMAGES_IN_FLIGHT, "encode")
+        self._encoder: Sink | None = None       # started by the first image
+        self.images_in_flight = IMAGES_IN_FLIGHT
         self.on_frame = None  # optional progress callback
 
     def set_task(self, task: str) -> None:
@@ -378,10 +380,20 @@ class EpisodeWriter:
         self.add_image(rgb)
         self.add_vectors(values)
 
+    def expect_bursts(self, frames: int) -> None:
+        """Let up to ``frames`` images (at most ``BURST_BUFFER_BYTES``) wait for the encoder, for a
+        caller that hands frames over in bursts (ingest-robot emits a synchronised chunk at a time):
+        with a short queue the caller and the encoder would take turns instead of overlapping.
+        Call before the first image."""
+        frame_bytes = self.spec.image_width * self.spec.image_height * 3
+        self.images_in_flight = max(IMAGES_IN_FLIGHT, min(frames, BURST_BUFFER_BYTES // max(1, frame_bytes)))
+
     def add_image(self, rgb: np.ndarray) -> None:
         """The next frame's RGB image (H, W, 3) uint8 alone. With :meth:`add_vectors` for the same
         frames (in any interleaving, e.g. images from an encoder thread during a first pass and
         vectors after a whole-clip fit), the episode is the same as with :meth:`add_frame`."""
+        if self._encoder is None:
+            self._encoder = Sink(self._encode, self.images_in_flight, "encode")
         self._encoder.put(rgb)
         self.images += 1
 
@@ -399,7 +411,6 @@ class EpisodeWriter:
             if x.shape != f.shape:
                 raise ValueError(f"feature {f.key!r}: shape {x.shape}, expected {f.shape}")
             self._buffer[f.key].append(x)
-            self._vstats[f.key].add(x)
         kp = from_flat(self._buffer[KEYPOINTS_FEATURE][-1])
         self._kp_points.append(valid_points(kp))
         self.length += 1
@@ -413,6 +424,7 @@ class EpisodeWriter:
             return
         arrays = []
         for f in self._features:
+            self._vstats[f.key].add_many(np.stack(self._buffer[f.key]))   # statistics a batch at a time
             flat = pa.array(np.concatenate(self._buffer[f.key]), _PA_TYPES[f.dtype])
             arrays.append(flat if f.shape == (1,) else pa.FixedSizeListArray.from_arrays(flat, f.shape[0]))
             self._buffer[f.key] = []
@@ -430,7 +442,8 @@ class EpisodeWriter:
             self.abort()
             raise ValueError(f"episode {self.key}: {self.images} images but {self.length} vector rows")
         try:
-            self._encoder.close()                  # the last queued images; re-raises an encode error
+            if self._encoder is not None:
+                self._encoder.close()              # the last queued images; re-raises an encode error
         except BaseException:
             self.abort()
             raise
@@ -456,7 +469,8 @@ class EpisodeWriter:
         return record
 
     def abort(self) -> None:
-        self._encoder.cancel()
+        if self._encoder is not None:
+            self._encoder.cancel()
         try:
             self._pq.close()
         except Exception:  # noqa: BLE001

@@ -11,9 +11,11 @@ against the config file's folder, then against each folder of ``$SKELPIPE_URDF_P
 
 from __future__ import annotations
 
+import copy
 import difflib
 import os
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 from typing import Annotated, Any, Literal, Mapping, Optional, Union
 
@@ -218,7 +220,7 @@ def load_embodiment(name_or_path: str | Path, overrides: Mapping[str, Any] | Non
     (e.g. ``{"hands.right.urdf": "/opt/xhand/xhand_right.urdf"}``)."""
     path = resolve_embodiment_path(name_or_path)
     try:
-        raw = yaml.safe_load(path.read_text())
+        raw = copy.deepcopy(_parse_yaml(path.read_text()))    # overrides edit it
     except yaml.YAMLError as exc:
         raise BadConfig(path, f"not valid YAML ({' '.join(str(exc).split())})") from None
     if not isinstance(raw, dict):
@@ -230,6 +232,13 @@ def load_embodiment(name_or_path: str | Path, overrides: Mapping[str, Any] | Non
     except ValidationError as exc:
         raise BadConfig(path, _one_line(exc)) from None
     return _Builder(path).embodiment(model, raw)
+
+
+@lru_cache(maxsize=16)
+def _parse_yaml(text: str) -> Any:
+    """The YAML document (libyaml's parser where PyYAML has it: pure-Python parsing took ~45 ms,
+    paid again for every recording a worker converts); cached per process by text."""
+    return yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
 
 
 def embodiment_json_schema() -> dict[str, Any]:

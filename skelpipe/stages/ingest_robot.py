@@ -123,6 +123,7 @@ def ingest_worker(writer: EpisodeWriter, job: _Job) -> dict:
     emb = load_embodiment(job.embodiment, job.overrides)
     writer.set_task(job.task)
     converter = RecordingConverter(emb, job.chunk_frames, job.allow_damaged)
+    writer.expect_bursts(job.chunk_frames)  # the converter emits one synchronised chunk at a time
     writer.meta.update({"source": job.bag})
     result = converter.run(job.bag, writer.add_frame, probe=job.probe)
     writer.meta.update(result.meta)
