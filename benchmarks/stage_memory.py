@@ -30,14 +30,35 @@ from common import machine, write_section  # noqa: E402  (benchmarks/common.py)
 
 #: runs argv[1:] and prints its peak RSS (MiB) and wall time (s) as JSON
 WRAPPER = """
-import json, resource, subprocess, sys, time
-t0 = time.perf_counter()
-rc = subprocess.run(sys.argv[1:], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+import json, os, resource, subprocess, sys, tempfile, time
+first = tempfile.mktemp(suffix=".first-frame")
+t0, start = time.perf_counter(), time.time()
+rc = subprocess.run(sys.argv[1:], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                    env=dict(os.environ, SKELPIPE_BENCH_FIRST_FRAME=first))
 wall = time.perf_counter() - t0
 if rc.returncode:
     sys.exit(rc.stderr[-2000:])
-print(json.dumps({"peak_mib": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024, "wall_s": wall}))
+first_s = float(open(first).read()) - start if os.path.exists(first) else None
+print(json.dumps({"peak_mib": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024, "wall_s": wall,
+                  "first_frame_s": first_s}))
 """
+#: runs the CLI like ``python -m skelpipe.cli``, noting the wall-clock time the first video frame
+#: reaches a video encoder (every frame-writing stage encodes through ``VideoWriter.write``)
+FIRST_FRAME_CLI = """
+import os, sys, time
+import skelpipe.video as video
+write = video.VideoWriter.write
+def first_write(self, rgb):
+    video.VideoWriter.write = write
+    with open(os.environ["SKELPIPE_BENCH_FIRST_FRAME"], "w") as f:
+        f.write(repr(time.time()))
+    return write(self, rgb)
+video.VideoWriter.write = first_write
+from skelpipe.cli import app
+sys.argv[0] = "skelpipe"
+app()
+"""
+FRAME_STAGES = {"ingest-robot", "lift-human", "render-overlay"}
 #: prints which heavy libraries a stage's entry module imports
 IMPORTS = """
 import importlib, json, sys
@@ -52,7 +73,8 @@ STAGE_MODULES = {"ingest-robot": "skelpipe.stages.ingest_robot", "lift-human": "
 
 def measure(args: list[str]) -> dict:
     env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONPATH=str(ROOT))
-    proc = subprocess.run([sys.executable, "-c", WRAPPER, sys.executable, "-m", "skelpipe.cli", *args],
+    cli = ["-c", FIRST_FRAME_CLI] if args[0] in FRAME_STAGES else ["-m", "skelpipe.cli"]
+    proc = subprocess.run([sys.executable, "-c", WRAPPER, sys.executable, *cli, *args],
                           capture_output=True, text=True, env=env, cwd=ROOT)
     if proc.returncode:
         raise SystemExit(f"skelpipe {args[0]} failed: {proc.stderr[-2000:]}")
@@ -98,12 +120,17 @@ def main() -> None:
              f"Each command in a fresh process, one worker, on the demo's inputs (3 s bimanual MCAP, 90 frames; "
              f"the 202-frame bundled clip); peak RSS of the command's process (`RUSAGE_CHILDREN` of a wrapper). "
              f"Machine: {machine()}; {time.strftime('%Y-%m-%d')}.", "",
-             "| stage | input | wall (s, from process start) | peak RSS (MiB) | heavy libraries imported with the stage module |",
-             "|---|---|---|---|---|"]
+             "| stage | input | wall (s, from process start) | first frame (s, from process start) | peak RSS (MiB) "
+             "| heavy libraries imported with the stage module |",
+             "|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| `{r['stage']}` | {r['input']} | {r['wall_s']:.2f} | {r['peak_mib']:.0f} | "
+        first = f"{r['first_frame_s']:.2f}" if r.get("first_frame_s") is not None else "-"
+        lines.append(f"| `{r['stage']}` | {r['input']} | {r['wall_s']:.2f} | {first} | {r['peak_mib']:.0f} | "
                      f"{', '.join(r['imports']) or 'none'} |")
-    lines += ["", f"`skelpipe --help`: {help_s:.2f} s (best of 3). Run: `.venv/bin/python benchmarks/stage_memory.py`."]
+    lines += ["", "*First frame*: the moment the stage hands its first video frame to the encoder "
+              "(`VideoWriter.write`, patched by the benchmark's launcher; the goal is < 2 s), measured from "
+              "just before the process is started.",
+              "", f"`skelpipe --help`: {help_s:.2f} s (best of 3). Run: `.venv/bin/python benchmarks/stage_memory.py`."]
     text = "\n".join(lines)
     print(text)
     if not args.no_write:

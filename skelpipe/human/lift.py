@@ -18,6 +18,9 @@ estimator (camera-aligned axes, any scale and origin) and the person's hand leng
 
 Residuals are in undistorted pixels (``f * normalised ray``); the reported RMSE is measured with
 the full distortion model against the observed pixels.
+
+scipy is imported where it is first used: lift-human fits after the last frame is estimated, and
+importing scipy's linalg / spatial / optimize up front delayed the stage's first frame by ~0.4 s.
 """
 
 from __future__ import annotations
@@ -25,8 +28,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import solveh_banded
-from scipy.spatial.transform import Rotation
 
 from ..camera import Intrinsics, project_points
 from ..skeleton import NUM_KEYPOINTS, hand_length
@@ -197,6 +198,8 @@ def _rotate(template: np.ndarray, rotvec: np.ndarray) -> np.ndarray:
     """Rotate (N, 21, 3) points by (N, 3) axis-angle vectors about the origin (the wrist)."""
     if len(template) == 0:
         return template.copy()
+    from scipy.spatial.transform import Rotation  # scipy on first use (see the module docstring)
+
     mats = Rotation.from_rotvec(rotvec).as_matrix()  # (N, 3, 3)
     return template @ np.swapaxes(mats, 1, 2)
 
@@ -392,6 +395,8 @@ def _pose_step(problem: _Problem, fit: _Fit, smooth: "_Smoothness | None") -> _F
 
     params = np.concatenate([rotvec, t], axis=1)
     # compose the rotation increment on the left: R <- exp(d) R, expressed as a combined rotvec
+    from scipy.spatial.transform import Rotation
+
     new_rot = (Rotation.from_rotvec(step[:, :3]) * Rotation.from_rotvec(rotvec)).as_rotvec()
     combined = np.concatenate([new_rot - rotvec, step[:, 3:]], axis=1)
     if smooth is None:
@@ -477,5 +482,7 @@ class _Smoothness:
             band[d].reshape(n, 6)[:, :6 - d] += np.diagonal(blocks, offset=-d, axis1=1, axis2=2)
         rhs = np.zeros((n, 6))
         rhs[pos] = -grad
+        from scipy.linalg import solveh_banded
+
         step = solveh_banded(band, rhs.reshape(-1), lower=True, check_finite=False)
         return step.reshape(n, 6)[pos]

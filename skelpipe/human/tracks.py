@@ -15,7 +15,6 @@ from itertools import permutations
 from typing import Sequence
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from .estimators.base import HandDetection
 
@@ -76,6 +75,8 @@ def centres_and_sizes(pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def assign_hands(frames: Sequence[Sequence[HandDetection]],
                  settings: TrackerSettings = TrackerSettings()) -> HandAssignment:
     """Give every frame's detections (at most the 2 best per frame are used) left/right slots."""
+    from scipy.optimize import linear_sum_assignment  # on first use, like lift.py's scipy
+
     num = len(frames)
     det_out = np.full((num, 2), -1, dtype=np.int64)
     trk_out = np.full((num, 2), -1, dtype=np.int64)

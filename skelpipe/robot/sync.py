@@ -14,7 +14,6 @@ from dataclasses import dataclass, field
 from typing import Iterable, Sequence
 
 import numpy as np
-from scipy.spatial.transform import Rotation, Slerp
 
 from ..camera import invert_transform
 
@@ -213,6 +212,8 @@ class TfBuffer:
             return q[j][1]
         if j == 0 or j == len(times):
             return None  # would extrapolate
+        from scipy.spatial.transform import Rotation, Slerp  # only recordings with moving TF need it (0.3 s import)
+
         (t0, A), (t1, B) = q[j - 1], q[j]
         w = (t_ns - t0) / (t1 - t0)
         rots = Rotation.from_matrix(np.stack([A[:3, :3], B[:3, :3]]))
