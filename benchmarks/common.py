@@ -23,6 +23,32 @@ def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
+def cpu_steal_s() -> float:
+    """CPU seconds the hypervisor has taken from this machine's vCPUs since boot, all CPUs together
+    (``steal`` in /proc/stat; 0 where it is unreadable). Differences around a run show how much of
+    the machine the host gave to others meanwhile."""
+    import os
+
+    try:
+        fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return 0.0
+
+
+def warm_imports() -> None:
+    """Import what the stages import on first use (scipy for the lift and TF interpolation; pandas,
+    which pyarrow imports at its first ``pa.array`` where pandas is installed, ~0.35 s), so a timed
+    run excludes one-off library imports, as the floors do. Start-up, imports included, is measured
+    from process start in the stage_memory section."""
+    import pyarrow as pa
+    import scipy.linalg  # noqa: F401
+    import scipy.optimize  # noqa: F401
+    import scipy.spatial.transform  # noqa: F401
+
+    pa.array([0])
+
+
 def machine() -> str:
     import os
 

@@ -32,7 +32,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from common import write_section  # noqa: E402  (benchmarks/common.py)
+from common import cpu_steal_s, warm_imports, write_section  # noqa: E402  (benchmarks/common.py)
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -59,17 +59,19 @@ def _child_ingest(bags: list[str], out: str, width: int, height: int, workers: i
     t_import = time.perf_counter()
     from skelpipe.stages.ingest_robot import IngestRobotConfig, run
 
-    t0 = time.perf_counter()
+    warm_imports()
+    t0, c0 = time.perf_counter(), time.process_time()
     res = run(IngestRobotConfig(bags=tuple(Path(b) for b in bags), embodiment="fr3_xhand", out=Path(out), quiet=True,
                                 workers=workers, overrides=_resize_override(width, height)))
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    cpu += sum(getattr(resource.getrusage(resource.RUSAGE_CHILDREN), f) for f in ("ru_utime", "ru_stime"))
     eps = res.episodes
     timings: dict[str, float] = {}
     for ep in eps:
         for k, v in ep["timings_s"].items():
             timings[k] = timings.get(k, 0.0) + v
     children = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024     # the pool's workers, if any
-    return {"wall_s": wall, "import_s": t0 - t_import, "frames": sum(ep["frames"] for ep in eps),
+    return {"wall_s": wall, "cpu_s": cpu, "import_s": t0 - t_import, "frames": sum(ep["frames"] for ep in eps),
             "timings_s": timings, "peak_rss_mb": max(peak_rss_mb(), children)}
 
 
@@ -81,7 +83,7 @@ def _child_floor(bags: list[str], out: str, width: int, height: int, reduced: bo
     from skelpipe.robot.bags import open_bag
     from skelpipe.video import VideoSettings, VideoWriter
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     n = 0
     Path(out).mkdir(parents=True, exist_ok=True)
     for i, bag in enumerate(bags):
@@ -92,7 +94,7 @@ def _child_floor(bags: list[str], out: str, width: int, height: int, reduced: bo
                 rgb = cv2.cvtColor(cv2.resize(bgr, (width, height), interpolation=cv2.INTER_AREA), cv2.COLOR_BGR2RGB)
                 vw.write(rgb)
                 n += 1
-    return {"wall_s": time.perf_counter() - t0, "frames": n,
+    return {"wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0, "frames": n,
             "peak_rss_mb": peak_rss_mb()}
 
 
@@ -105,6 +107,8 @@ def _child_fixed(short: str, long: str, out: str, width: int, height: int, repea
 
     cv2.setNumThreads(1)
     from skelpipe.stages.ingest_robot import IngestRobotConfig, run
+
+    warm_imports()
 
     def one(bag: str, k: int) -> tuple[int, float]:
         dest = Path(out) / f"d{k}"
@@ -128,10 +132,12 @@ def _run_child(mode: str, bags: list[Path], out: Path, width: int, height: int, 
     env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
     cmd = [sys.executable, __file__, "--child", mode, ",".join(map(str, bags)), str(out), str(width), str(height),
            extra]
+    steal0, t0 = cpu_steal_s(), time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=REPO)
     if proc.returncode != 0:
         raise SystemExit(f"{mode} child failed:\n{proc.stderr[-3000:]}")
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+    return json.loads(proc.stdout.strip().splitlines()[-1]) | {"steal_s": cpu_steal_s() - steal0,
+                                                                "process_wall_s": time.perf_counter() - t0}
 
 
 def _parallel_floor(bags: list[Path], out: Path, width: int, height: int, processes: int) -> dict:
@@ -139,11 +145,13 @@ def _parallel_floor(bags: list[Path], out: Path, width: int, height: int, proces
     from concurrent.futures import ThreadPoolExecutor
 
     shares = [bags[i::processes] for i in range(processes)]
-    t0 = time.perf_counter()
+    t0, steal0 = time.perf_counter(), cpu_steal_s()
     with ThreadPoolExecutor(processes) as pool:
         parts = list(pool.map(lambda k: _run_child("floor_reduced", shares[k], out / f"p{k}", width, height),
                               range(processes)))
-    return {"wall_s": time.perf_counter() - t0, "frames": sum(p["frames"] for p in parts),
+    wall = time.perf_counter() - t0
+    return {"wall_s": wall, "process_wall_s": wall, "frames": sum(p["frames"] for p in parts),
+            "cpu_s": sum(p["cpu_s"] for p in parts), "steal_s": cpu_steal_s() - steal0,
             "peak_rss_mb": max(p["peak_rss_mb"] for p in parts)}
 
 
@@ -208,6 +216,16 @@ def make_bag(work: Path, duration: float) -> Path:
     return next(folder.glob("*.mcap"))
 
 
+def cpu_ms(run: dict) -> float:
+    """CPU time (every thread and worker process) per frame, ms."""
+    return 1e3 * run["cpu_s"] / run["frames"]
+
+
+def steal_pct(run: dict) -> float:
+    """CPU time the host took while the run's process lived, % of the machine's CPU time."""
+    return 100 * run["steal_s"] / (run["process_wall_s"] * (os.cpu_count() or 1))
+
+
 def table(rows: list[dict], size: tuple[int, int]) -> str:
     lines = [
         f"Generated ROS 2 MCAP bags, 30 fps 640x480 JPEG + 100 Hz joint states (2 topics, 38 joints), "
@@ -216,8 +234,9 @@ def table(rows: list[dict], size: tuple[int, int]) -> str:
         f"(fastest of {rows[0].get('repeats', 1)} alternating runs each).",
         "",
         "| bag | frames | ingest frames/s | floor frames/s (full / reduced decode) | ratio to floor (full / reduced) "
+        "| CPU ms/frame ingest / reduced floor | host steal during ingest / reduced floor "
         "| peak RSS ingest / floor (MB, VmHWM) | FK + projection share | decode / resize / write (encode+parquet) share |",
-        "|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         ing, flo = r["ingest"], r["floor"]
@@ -228,6 +247,8 @@ def table(rows: list[dict], size: tuple[int, int]) -> str:
             f"| {r['duration']:.0f} s | {ing['frames']} | {fps['ingest']:.1f} | "
             f"{fps['floor']:.1f} / {fps['floor_reduced']:.1f} | "
             f"{fps['ingest'] / fps['floor']:.2f} / {fps['ingest'] / fps['floor_reduced']:.2f} | "
+            f"{cpu_ms(ing):.2f} / {cpu_ms(r['floor_reduced']):.2f} | "
+            f"{steal_pct(ing):.0f} / {steal_pct(r['floor_reduced']):.0f} % | "
             f"{ing['peak_rss_mb']:.0f} / {flo['peak_rss_mb']:.0f} | {100 * t.get('fk_project', 0) / total:.1f} % | "
             f"{100 * t.get('decode', 0) / total:.0f} / {100 * t.get('resize', 0) / total:.0f} / "
             f"{100 * t.get('write', 0) / total:.0f} % |")
@@ -240,17 +261,20 @@ def table(rows: list[dict], size: tuple[int, int]) -> str:
                   "hashing, streaming sync, batched FK, "
                   "projection, decode, resize, encode, parquet and pack.",
               "",
-              "Where ingest spends time beyond the floor (cProfile of the 60 s bag, per frame): rosbags "
-              "deserialising the 2 x 100 Hz JointState messages (about 0.7 ms: 6.7 pure-Python CDR "
-              "messages per camera frame), the dataset writer's per-frame statistics and parquet rows (about "
-              "0.4 ms), synchronisation bookkeeping (about 0.2 ms) and FK + projection (0.05 ms, numpy, "
-              "batched over 64 frames). The H.264 encode runs in the writer's thread, but overlaps the main "
-              "thread only partly: the main thread spends about two thirds of the stream waiting for room in "
-              "the encoder's queue, so the encoder thread runs at about 3.3 ms/frame beside it, against "
-              "2.6 ms/frame for the floor's decode + resize + encode in one thread. Why it runs slower there "
-              "is not established (GIL hand-offs between the threads are the likely cause; a 0.5 ms switch "
-              "interval did not help in a test on a loaded machine). Peak RSS is about 300 MB without torch "
-              "and does not grow with bag length: buffers hold a bounded time window and frames are streamed.",
+              "How the time splits (profiles of the 60 s bag, one worker): the converter's thread reads and "
+              "deserialises the messages (rosbags' pure-Python CDR: about 0.6 ms per camera frame for its 6.7 "
+              "JointState messages), decodes the JPEG at reduced size (0.6 ms), synchronises and runs FK + "
+              "projection (0.05 ms, numpy, batched over 64 frames); the writer's encoder thread encodes and "
+              "histograms each frame (about 2.8 ms of CPU). The converter emits 64 synchronised frames at a "
+              "time, and the encoder's queue holds a whole chunk (`EpisodeWriter.expect_bursts`), so the two "
+              "threads overlap; with the earlier 4-frame queue they took turns (wall time equalled CPU time). "
+              "With one worker the encoder thread is the critical path. *CPU ms/frame* counts every thread "
+              "(and worker process): it is what a second worker competes for, and the difference to the floor "
+              "is the joint-state deserialisation, sync and the threads' hand-offs, which the floor (image "
+              "messages only) does not do. *Host steal*: CPU time the hypervisor took from this VM while the "
+              "run's process lived (/proc/stat), % of the machine's CPU time; it grows when both vCPUs are "
+              "busy, so a two-thread stage loses more of it than a one-thread floor. Peak RSS does not grow "
+              "with bag length: buffers hold a bounded time window and frames are streamed.",
               f"Command: `python benchmarks/ingest_robot.py --durations {' '.join(str(int(r['duration'])) for r in rows)}"
               f" --repeats {rows[0].get('repeats', 1)}`."]
     return "\n".join(lines)
@@ -300,12 +324,14 @@ def collection_table(rows: list[dict], fixed: dict, startup: dict, size: tuple[i
              f"{r0['count']} copies of one generated {r0['duration']:.0f} s bag (as above), one `ingest-robot` command "
              f"(stored at {size[0]}x{size[1]}), against the reduced-decode floor over the same files in the same run "
              "(with 2 workers: two floor processes, each on half of the files).", "",
-             "| workers | frames | ingest frames/s | floor frames/s | ratio to floor | peak RSS per process ingest / floor (MB) |",
-             "|---|---|---|---|---|---|"]
+             "| workers | frames | ingest frames/s | floor frames/s | ratio to floor | CPU ms/frame ingest / floor "
+             "| host steal during ingest / floor | peak RSS per process ingest / floor (MB) |",
+             "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         a, b = r["ingest"], r["floor"]
         fa, fb = a["frames"] / a["wall_s"], b["frames"] / b["wall_s"]
         lines.append(f"| {r['workers']} | {a['frames']} | {fa:.1f} | {fb:.1f} | {fa / fb:.2f} | "
+                     f"{cpu_ms(a):.2f} / {cpu_ms(b):.2f} | {steal_pct(a):.0f} / {steal_pct(b):.0f} % | "
                      f"{a['peak_rss_mb']:.0f} / {b['peak_rss_mb']:.0f} |")
     lines += ["", f"Per-recording fixed cost in a warm worker (everything but per-frame work, including the run's "
                   f"probe, hashing, commit and pack): **{fixed['fixed_s']:.3f} s**; per-frame cost "

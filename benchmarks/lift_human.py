@@ -34,7 +34,7 @@ import numpy as np  # noqa: E402
 from skelpipe.stages.lift_human import HandSize, LiftHumanConfig, demo_clip, run  # noqa: E402
 from skelpipe.video import VideoWriter, iter_frames, probe  # noqa: E402
 
-from common import machine, write_section  # noqa: E402  (benchmarks/common.py)
+from common import cpu_steal_s, machine, warm_imports, write_section  # noqa: E402  (benchmarks/common.py)
 MAX_OPTIMISATION_SHARE = 0.05
 
 
@@ -69,12 +69,16 @@ def estimator_only(clip: Path) -> tuple[int, float]:
 
 
 def bench_clip(name: str, clip: Path, workdir: Path) -> dict:
+    warm_imports()
     info = probe(clip)
     out = workdir / f"ds-{name}"
+    steal0, t0 = cpu_steal_s(), time.perf_counter()
     est_frames, est_s = estimator_only(clip)
-    t0 = time.perf_counter()
+    est_steal = (cpu_steal_s() - steal0) / (time.perf_counter() - t0)
+    steal0, c0, t0 = cpu_steal_s(), time.process_time(), time.perf_counter()
     result = run(LiftHumanConfig(clips=(clip,), out=out, hand_size=HandSize(0.18, 0.18), quiet=True))
-    total = time.perf_counter() - t0
+    total, cpu = time.perf_counter() - t0, time.process_time() - c0
+    stage_steal = (cpu_steal_s() - steal0) / total
     rep = result.episodes[0].report
     t = rep["timing_s"]
     frames = rep["frames"]
@@ -82,7 +86,8 @@ def bench_clip(name: str, clip: Path, workdir: Path) -> dict:
             "hands": sum(rep["detected_fraction"].values()),
             "decode_wait": t["decode_wait_s"], "encode_wait": t["encode_wait_s"], "estimator": t["estimator_s"],
             "lift": t["lift_s"], "write": t["write_vectors_s"], "total": total,
-            "estimator_alone": est_s, "estimator_alone_frames": est_frames}
+            "estimator_alone": est_s, "estimator_alone_frames": est_frames, "stage_cpu": cpu,
+            "steal_pct": (100 * est_steal / (os.cpu_count() or 1), 100 * stage_steal / (os.cpu_count() or 1))}
 
 
 PEAK_RUN = """
@@ -125,8 +130,9 @@ def fps(frames: int, seconds: float) -> str:
 def table(rows: list[dict]) -> str:
     lines = ["| clip | size | frames | hands/frame | estimator alone (fps) | whole stage (fps) | stage / estimator "
              "| estimator in the stage (fps) | waits for decode / encode (ms/frame) | fit (ms/frame) "
-             "| fit / estimator | vector rows (ms/frame) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| fit / estimator | vector rows (ms/frame) | stage CPU, all threads (ms/frame) "
+             "| host steal during estimator alone / stage |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         n = r["frames"]
         alone = r["estimator_alone_frames"] / r["estimator_alone"]
@@ -134,7 +140,8 @@ def table(rows: list[dict]) -> str:
                      f"| {n / r['total'] / alone:.2f} | {fps(n, r['estimator'])} "
                      f"| {1e3 * r['decode_wait'] / n:.2f} / {1e3 * r['encode_wait'] / n:.2f} "
                      f"| {1e3 * r['lift'] / n:.3f} | {100 * r['lift'] / r['estimator_alone']:.2f} % "
-                     f"| {1e3 * r['write'] / n:.3f} |")
+                     f"| {1e3 * r['write'] / n:.3f} | {1e3 * r['stage_cpu'] / n:.1f} "
+                     f"| {r['steal_pct'][0]:.0f} / {r['steal_pct'][1]:.0f} % |")
     return "\n".join(lines)
 
 
@@ -183,7 +190,10 @@ def main() -> int:
         "command's work from start to the packed dataset (decoder thread, estimator, the writer's H.264 "
         "encoder thread, tracking + fit, parquet rows, pack), one decode. The waits are the time the "
         "estimator thread spent waiting for a decoded frame or for room in the encoder's queue; "
-        "*estimator in the stage* is its rate while the other threads share the two cores.",
+        "*estimator in the stage* is its rate while the other threads share the two cores. *Stage CPU*: "
+        "every thread's CPU time per frame. *Host steal*: CPU time the hypervisor took from this VM while "
+        "the run lasted (/proc/stat), % of the machine's CPU time: the estimator alone keeps one vCPU busy, "
+        "the stage both, and this host takes more when both are busy.",
         "",
         table(rows),
         "",
