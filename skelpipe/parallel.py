@@ -47,6 +47,7 @@ def default_workers() -> int:
 
 
 def _run_one(root: str, key: str, identity: str, fn: WorkerFn, payload: Any) -> dict:
+    pin_malloc_mmap_threshold()  # also when one worker runs inline (no pool initializer): skelpipe.memory
     ds = Dataset.open(root)
     writer = ds.writer(key, identity)
     try:

@@ -133,3 +133,11 @@ def test_bad_embodiment_is_one_line_with_key_path_exit_2(tmp_path):
     assert "arms.left.jiont_names: unknown key (did you mean 'joint_names'?)" in lines[0]
     assert "arms.left.joint_names: missing required key" in lines[0]
     assert not (tmp_path / "o").exists()
+
+
+def test_overrides_do_not_leak_into_the_next_load(urdf_path):
+    """The parsed YAML is cached per process; each load gets its own copy to override."""
+    base = load_embodiment("fr3_xhand")
+    changed = load_embodiment("fr3_xhand", {"sync.max_gap_periods": base.sync.max_gap_periods + 7})
+    assert changed.sync.max_gap_periods == base.sync.max_gap_periods + 7
+    assert load_embodiment("fr3_xhand").sync.max_gap_periods == base.sync.max_gap_periods
