@@ -33,6 +33,7 @@ from ..camera import Intrinsics, project_points
 from ..skeleton import NUM_KEYPOINTS, hand_length
 
 MIN_DEPTH_M = 0.02  # points closer than this to the camera plane are clamped inside the solver
+JACOBIAN_CHUNK = 1024  # hand-frames whose (21, 2, 6) Jacobians exist at once (2 kB each)
 
 
 @dataclass(frozen=True)
@@ -278,6 +279,19 @@ def _normal_equations(jac: np.ndarray, res: np.ndarray, w: np.ndarray) -> tuple[
     return jt_w @ j2, (jt_w @ res.reshape(n, 2 * k, 1))[..., 0]
 
 
+def _gauss_newton_terms(jacobian, fit: "_Fit", w: np.ndarray, params: int) -> tuple[np.ndarray, np.ndarray]:
+    """J^T W J (N, P, P) and J^T W r (N, P) of every hand-frame, ``jacobian(rows)`` building the
+    (n, 21, 2, P) Jacobians of a slice of rows: in chunks of ``JACOBIAN_CHUNK``, so the Jacobians
+    (the solver's largest arrays) stay bounded in clip length. Each hand-frame's terms are its own
+    rows only, so chunking changes no bit of them."""
+    n = len(fit.t)
+    h, g = np.empty((n, params, params)), np.empty((n, params))
+    for start in range(0, n, JACOBIAN_CHUNK):
+        rows = slice(start, start + JACOBIAN_CHUNK)
+        h[rows], g[rows] = _normal_equations(jacobian(rows), fit.res[rows], w[rows])
+    return h, g
+
+
 def _residual_norm(residual: np.ndarray) -> np.ndarray:
     """(N, 21, 2) px -> (N, 21) each keypoint's 2-D residual length, px."""
     sq = residual * residual
@@ -351,8 +365,8 @@ class _Problem:
 
 def _translation_step(problem: _Problem, fit: _Fit) -> _Fit:
     """One robust Gauss-Newton step on the translation only (the rotation stays fixed)."""
-    h, g = _normal_equations(_translation_jacobian(fit.points, fit.inv_z, problem.focal), fit.res,
-                             _robust_weights(fit.norm, problem.conf, problem.settings))
+    h, g = _gauss_newton_terms(lambda r: _translation_jacobian(fit.points[r], fit.inv_z[r], problem.focal), fit,
+                               _robust_weights(fit.norm, problem.conf, problem.settings), 3)
     step = -np.linalg.solve(h + 1e-9 * np.eye(3), g[..., None])[..., 0]
     return _accept(lambda tt: problem.evaluate(None, tt), fit, fit.t, step)
 
@@ -379,8 +393,8 @@ def _pose_step(problem: _Problem, fit: _Fit, smooth: "_Smoothness | None") -> _F
     rotvec, t = fit.rotvec, fit.t
     if len(t) == 0:
         return fit
-    h, g = _normal_equations(_pose_jacobian(fit.rotated, fit.points, fit.inv_z, problem.focal), fit.res,
-                             _robust_weights(fit.norm, problem.conf, problem.settings))
+    h, g = _gauss_newton_terms(lambda r: _pose_jacobian(fit.rotated[r], fit.points[r], fit.inv_z[r], problem.focal),
+                               fit, _robust_weights(fit.norm, problem.conf, problem.settings), 6)
     inv_var_rot = problem.inv_var_rot
     h[:, :3, :3] += inv_var_rot * np.eye(3)
     g[:, :3] += inv_var_rot * rotvec

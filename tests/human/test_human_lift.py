@@ -120,3 +120,19 @@ def test_missing_keypoints_as_nan_are_ignored(hands):
     assert res.ok.all()
     _, err3d = errors(res.points_cam, hands.points_cam[:50])
     assert np.median(err3d) <= 0.004 and np.isfinite(res.rmse_px).all()
+
+
+@pytest.mark.parametrize("settings", [NO_SMOOTHING, LiftSettings()])
+def test_jacobian_chunking_changes_no_bit(hands, settings, monkeypatch):
+    """The solver builds its Jacobians a chunk of hand-frames at a time (memory bounded in clip
+    length); every hand-frame's terms are its own, so any chunk size gives the same bits."""
+    import skelpipe.human.lift as lift
+
+    n = len(hands.pixels)
+    obs = HandObservations(hands.pixels, np.ones((n, 21)), hands.joints_rel, hands.hand_size_m,
+                           np.arange(n) // 100, np.arange(n) % 100)          # 5 tracks of 100 frames
+    whole = lift_hands(obs, INTR, settings)
+    monkeypatch.setattr(lift, "JACOBIAN_CHUNK", 7)
+    chunked = lift_hands(obs, INTR, settings)
+    for name in ("points_cam", "stage1_points_cam", "rmse_px", "rotation_correction_rad"):
+        assert np.array_equal(getattr(whole, name), getattr(chunked, name), equal_nan=True), name
