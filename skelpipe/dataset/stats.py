@@ -28,6 +28,8 @@ class VectorStats:
     ``count`` stays the number of frames (LeRobot's shape (1,)).
     """
 
+    BLOCK = 256  # frames per vectorised step of add_many
+
     def __init__(self, dim: int, gate: np.ndarray | None = None):
         self.n = 0
         self.gate = None if gate is None else np.asarray(gate, dtype=np.int64)
@@ -44,9 +46,14 @@ class VectorStats:
         self.add_many(np.asarray(x, dtype=np.float64).reshape(1, -1))
 
     def add_many(self, xs: np.ndarray) -> None:
-        """Add (T, D) frames in order. Vectorised over T, and equal bit for bit to adding them one
-        by one: sums accumulate strictly in frame order (``np.add.accumulate``, not a pairwise sum)."""
-        xs = np.asarray(xs, dtype=np.float64).reshape(-1, len(self.sum))
+        """Add (T, D) frames in order. Vectorised over blocks of ``BLOCK`` frames (so the
+        temporaries stay bounded in T), and equal bit for bit to adding them one by one: sums
+        accumulate strictly in frame order (``np.add.accumulate``, not a pairwise sum)."""
+        xs = np.asarray(xs).reshape(-1, len(self.sum))
+        for start in range(0, len(xs), self.BLOCK):
+            self._add_block(np.asarray(xs[start:start + self.BLOCK], dtype=np.float64))
+
+    def _add_block(self, xs: np.ndarray) -> None:
         if not len(xs):
             return
         if self.gate is not None:

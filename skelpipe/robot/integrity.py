@@ -134,12 +134,26 @@ def _scan_mcap(path: Path, data) -> list[Damage]:
         return [Damage(path, end, size - end, None, "MCAP summary section missing or damaged "
                                                     "(truncated file?); its chunk index is gone")]
     out = []
+    released = 0
     for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
         expected = _mcap_index_entries(data, ci)
         damage = _mcap_chunk_damage(path, data, ci, set(summary.channels), expected)
         if damage is not None:
             out.append(damage)
+        released = _release_pages(data, ci.chunk_start_offset + ci.chunk_length, released)
     return out
+
+
+def _release_pages(data: mmap.mmap, upto: int, released: int) -> int:
+    """Unmap the scanned pages of the file below byte ``upto`` from this process (they stay in the
+    page cache): reading every chunk through the mapping otherwise kept the whole file resident,
+    so the scan's peak RSS grew with the recording's size (+140 MB for a 140 MB bag). Returns the
+    new released offset (page-aligned)."""
+    end = upto // mmap.PAGESIZE * mmap.PAGESIZE
+    if end <= released or not hasattr(mmap, "MADV_DONTNEED"):
+        return released
+    data.madvise(mmap.MADV_DONTNEED, released, end - released)
+    return end
 
 
 def _mcap_readable_prefix(data) -> int:

@@ -43,6 +43,9 @@ def test_batched_vector_stats_equal_frame_by_frame_sums_bit_for_bit(gated):
     single = VectorStats(168, gate)
     for x in frames:
         single.add(x)
+    whole = VectorStats(168, gate)
+    whole.add_many(frames)                                                   # pack's call: one episode at once
+    assert json.dumps(whole.result()) == json.dumps(single.result())
     ref = _one_by_one(168, gate, frames)
     for s in (batched, single):
         assert np.array_equal(s.sum, ref["sum"]) and np.array_equal(s.sumsq, ref["sumsq"])  # same order of adds

@@ -10,6 +10,7 @@ import re
 import shutil
 import struct
 
+import numpy as np
 import pytest
 from mcap.reader import make_reader
 
@@ -103,3 +104,29 @@ def test_damaged_sqlite3_rosbag2(bags, tmp_path):
         assert damage.unreadable_bytes >= page
         assert_one_line_exit_2(skelpipe("ingest-robot", bag, "-e", "fr3_xhand", "-o", tmp_path / "out", "-q"),
                                str(db3), f"byte {damage.offset}", "bytes unreadable", "sqlite3 pages")
+
+
+def test_scanning_a_recording_keeps_its_pages_off_the_resident_set(tmp_path):
+    """The integrity scan reads every chunk through a memory map; the scanned pages are released
+    as it goes, so peak RSS does not grow with the recording's size."""
+    import subprocess
+    import sys
+
+    from mcap.writer import CompressionType, Writer
+
+    bag = tmp_path / "big.mcap"
+    rng = np.random.default_rng(0)
+    with open(bag, "wb") as fh:
+        w = Writer(fh, compression=CompressionType.NONE, chunk_size=1 << 20)
+        w.start()
+        sid = w.register_schema("raw", "jsonschema", b"{}")
+        cid = w.register_channel("/blob", "json", sid)
+        for k in range(60):                                                  # 60 MiB of chunks
+            w.add_message(cid, log_time=k, publish_time=k, data=rng.bytes(1 << 20))
+        w.finish()
+    probe = ("import sys; from skelpipe.robot.integrity import scan_recording\n"
+             "hwm = lambda: int([l for l in open('/proc/self/status') if l.startswith('VmHWM')][0].split()[1])\n"
+             "before = hwm(); assert scan_recording(sys.argv[1]) == []; print((hwm() - before) // 1024)")
+    grown_mib = int(subprocess.run([sys.executable, "-c", probe, str(bag)], capture_output=True, text=True,
+                                   check=True).stdout.strip())
+    assert grown_mib < 20, f"peak RSS grew {grown_mib} MiB while scanning a 60 MiB recording"
