@@ -273,9 +273,9 @@ def table(rows: list[dict], size: tuple[int, int]) -> str:
               "is the joint-state deserialisation, sync and the threads' hand-offs, which the floor (image "
               "messages only) does not do. *Host steal*: CPU time the hypervisor took from this VM while the "
               "run's process lived (/proc/stat), % of the machine's CPU time; it grows when both vCPUs are "
-              "busy, so a two-thread stage loses more of it than a one-thread floor. Frames are streamed and "
-              "buffers hold a bounded time window, yet peak RSS still grows by a few kB per frame (native "
-              "memory; see the goals section below).",
+              "busy, so a two-thread stage loses more of it than a one-thread floor. Frames are streamed, "
+              "buffers hold a bounded time window and the integrity scan releases the pages it has read, so "
+              "peak RSS does not grow with bag length.",
               f"Command: `python benchmarks/ingest_robot.py --durations {' '.join(str(int(r['duration'])) for r in rows)}"
               f" --repeats {rows[0].get('repeats', 1)}`."]
     return "\n".join(lines)
