@@ -47,7 +47,6 @@ def default_workers() -> int:
 
 
 def _run_one(root: str, key: str, identity: str, fn: WorkerFn, payload: Any) -> dict:
-    pin_malloc_mmap_threshold()  # also when one worker runs inline (no pool initializer): skelpipe.memory
     ds = Dataset.open(root)
     writer = ds.writer(key, identity)
     try:
@@ -113,6 +112,7 @@ def pool_map(fn: Callable[..., Any], calls: list[tuple], workers: int | None,
     re-raised."""
     workers = default_workers() if workers is None else max(1, int(workers))
     if workers == 1 or len(calls) <= 1:
+        pin_malloc_mmap_threshold()  # inline runs too, as each pool worker does in _worker_start
         for i, call in enumerate(calls):
             on_result(i, fn(*call))
         return
