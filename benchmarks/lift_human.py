@@ -8,10 +8,11 @@ encoder thread, fit, parquet, pack). Prints a table and writes it into docs/benc
 the ``<!-- lift_human:start -->`` / ``<!-- lift_human:end -->`` markers. Exits 1 if the
 optimisation costs more than 5 % of the estimator's time.
 
-    python benchmarks/lift_human.py [--quick] [--memory 1,4,16]
+    python benchmarks/lift_human.py [--quick] [--memory 1,8,16] [--memory-only]
 
-``--memory`` also runs the stage on the bundled clip looped 1x / 4x / 16x (forwards, backwards,
-...), each in a fresh process, and reports its peak RSS (section ``lift_human_memory``).
+Unless ``--quick``, it also runs the stage on the bundled clip looped 1x / 8x / 16x (``--memory``;
+forwards, backwards, ...), each in a fresh process, and reports its peak RSS (section
+``lift_human_memory``).
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ sys.path.insert(0, str(REPO / "benchmarks"))
 
 import numpy as np  # noqa: E402
 
+from skelpipe.human.stream import FitWindow  # noqa: E402
 from skelpipe.stages.lift_human import HandSize, LiftHumanConfig, demo_clip, run  # noqa: E402
 from skelpipe.video import VideoWriter, iter_frames, probe  # noqa: E402
 
@@ -149,10 +151,11 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="only the bundled clip")
     parser.add_argument("--no-doc", action="store_true", help="do not update docs/benchmarks.md")
-    parser.add_argument("--memory", default="", help="comma-separated loop counts for the peak-RSS table, e.g. 1,4,16")
+    parser.add_argument("--memory", default="1,8,16",
+                        help="comma-separated loop counts for the peak-RSS table ('' or --quick: none)")
     parser.add_argument("--memory-only", action="store_true", help="only the peak-RSS table")
     args = parser.parse_args()
-    if args.memory:
+    if args.memory and not args.quick:
         with tempfile.TemporaryDirectory() as tmp:
             rows = memory_rows([int(x) for x in args.memory.split(",")], Path(tmp))
         base = rows[0]
@@ -164,6 +167,10 @@ def main() -> int:
             per = (r["peak_mb"] - base["peak_mb"]) * 1024 / max(1, r["frames"] - base["frames"])
             lines.append(f"| {r['times']}x | {r['frames']} | {r['peak_mb']:.0f} MiB | "
                          f"{'-' if r is base else f'{per:.1f} kB'} |")
+        lines += ["", "Frames are bounded by the queues (4 in flight per queue). Tracking runs online and the fit "
+                  f"holds at most {FitWindow().frames:,} frames of detections and fit state "
+                  "(`skelpipe.human.stream.FitWindow`); a longer clip is fitted in overlapping windows, so the "
+                  "growth stops once a clip is longer than one window."]
         text = "\n".join(lines)
         print(text)
         if not args.no_doc:

@@ -72,34 +72,44 @@ def centres_and_sizes(pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return centre, size
 
 
-def assign_hands(frames: Sequence[Sequence[HandDetection]],
-                 settings: TrackerSettings = TrackerSettings()) -> HandAssignment:
-    """Give every frame's detections (at most the 2 best per frame are used) left/right slots."""
-    from scipy.optimize import linear_sum_assignment  # on first use, like lift.py's scipy
+class HandTracker:
+    """Online hand identity: feed each frame's detections in order with :meth:`update`; it keeps
+    only the live tracks (those seen within ``max_gap`` frames), so memory is flat in clip length."""
 
-    num = len(frames)
-    det_out = np.full((num, 2), -1, dtype=np.int64)
-    trk_out = np.full((num, 2), -1, dtype=np.int64)
-    tracks: list[_Track] = []
-    swaps: list[int] = []
-    next_id = 0
-    flat = [d for dets in frames for d in dets]
-    centres, sizes = centres_and_sizes(np.array([d.pixels for d in flat], float).reshape(-1, 21, 2))
-    first = np.concatenate([[0], np.cumsum([len(dets) for dets in frames])])
-    for t, dets in enumerate(frames):
+    def __init__(self, settings: TrackerSettings = TrackerSettings()):
+        from scipy.optimize import linear_sum_assignment  # on first use, like lift.py's scipy
+
+        self._match = linear_sum_assignment
+        self.settings = settings
+        self.frame = 0                       # index of the next frame
+        self._tracks: list[_Track] = []
+        self._next_id = 0
+        self._swaps: list[int] = []
+
+    @property
+    def swaps(self) -> tuple[int, ...]:
+        """Frames where a track changed slot, so far."""
+        return tuple(sorted(set(self._swaps)))
+
+    def update(self, dets: Sequence[HandDetection]) -> tuple[np.ndarray, np.ndarray]:
+        """This frame's slots (left, right): ((2,) detection index, (2,) track id), -1 = none.
+        At most the 2 best-scored detections are used."""
+        settings, t = self.settings, self.frame
+        self.frame += 1
+        det_out = np.full(2, -1, dtype=np.int64)
+        trk_out = np.full(2, -1, dtype=np.int64)
         order = sorted(range(len(dets)), key=lambda i: -dets[i].score)[:2]
-        geo = [(centres[first[t] + i], float(sizes[first[t] + i])) for i in order]
-        live = [tr for tr in tracks if t - tr.last_frame <= settings.max_gap]
-        tracks = live
+        centres, sizes = centres_and_sizes(np.array([dets[i].pixels for i in order], float).reshape(-1, 21, 2))
+        live = [tr for tr in self._tracks if t - tr.last_frame <= settings.max_gap]
+        self._tracks = live
         matched: dict[int, _Track] = {}
         if live and order:
-            det_rows = first[t] + np.array(order)
-            diff = centres[det_rows][None, :, :] - np.array([tr.centre for tr in live])[:, None, :]   # (live, dets, 2)
+            diff = centres[None, :, :] - np.array([tr.centre for tr in live])[:, None, :]   # (live, dets, 2)
             sq = diff * diff
             cost = np.sqrt(sq[..., 0] + sq[..., 1]) / np.maximum(np.array([tr.size for tr in live])[:, None],
-                                                                 sizes[det_rows][None, :])
+                                                                 sizes[None, :])
             cost[~np.isfinite(cost)] = 1e9
-            rows, cols = linear_sum_assignment(cost)
+            rows, cols = self._match(cost)
             for r, c in zip(rows, cols):
                 if cost[r, c] <= settings.max_jump * (1 + t - live[r].last_frame):
                     matched[c] = live[r]
@@ -109,12 +119,12 @@ def assign_hands(frames: Sequence[Sequence[HandDetection]],
             sign = 1.0 if det.is_right else -1.0
             tr = matched.get(c)
             if tr is None:
-                tr = _Track(next_id, geo[c][0], geo[c][1], sign * det.score, t)
-                next_id += 1
-                tracks.append(tr)
+                tr = _Track(self._next_id, centres[c], float(sizes[c]), sign * det.score, t)
+                self._next_id += 1
+                self._tracks.append(tr)
             else:
                 tr.vote = (1 - settings.vote_rate) * tr.vote + settings.vote_rate * sign * det.score
-                tr.centre, tr.size, tr.last_frame = geo[c][0], geo[c][1], t
+                tr.centre, tr.size, tr.last_frame = centres[c], float(sizes[c]), t
             visible.append((i, tr))
         best, best_score = None, -np.inf
         for slots in permutations((0, 1), len(visible)):
@@ -124,8 +134,18 @@ def assign_hands(frames: Sequence[Sequence[HandDetection]],
                 best, best_score = slots, score
         for (i, tr), s in zip(visible, best or ()):
             if tr.slot is not None and tr.slot != s:
-                swaps.append(t)
+                self._swaps.append(t)
             tr.slot = s
-            det_out[t, s] = i
-            trk_out[t, s] = tr.ident
-    return HandAssignment(det_out, trk_out, tuple(sorted(set(swaps))))
+            det_out[s] = i
+            trk_out[s] = tr.ident
+        return det_out, trk_out
+
+
+def assign_hands(frames: Sequence[Sequence[HandDetection]],
+                 settings: TrackerSettings = TrackerSettings()) -> HandAssignment:
+    """Give every frame's detections (at most the 2 best per frame are used) left/right slots."""
+    tracker = HandTracker(settings)
+    rows = [tracker.update(dets) for dets in frames]
+    det = np.array([r[0] for r in rows], dtype=np.int64).reshape(-1, 2)
+    trk = np.array([r[1] for r in rows], dtype=np.int64).reshape(-1, 2)
+    return HandAssignment(det, trk, tracker.swaps)

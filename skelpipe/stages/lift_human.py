@@ -2,10 +2,11 @@
 keypoints from a pluggable estimator and the two-stage metric lift.
 
 Per clip (one worker job), one decode: a decoder thread, the estimator and an encoder thread
-(the RGB video) run at once over bounded queues (:mod:`skelpipe.threads`); only the small
-detections are kept. Then hand identities are tracked, the metric lift fits all hand-frames at
-once, and the vector rows (keypoints, fit quality) are written. Memory stays flat in clip length
-except for the detections (about 1.5 kB per hand-frame: the whole-clip fit needs them all).
+(the RGB video) run at once over bounded queues (:mod:`skelpipe.threads`). Each frame's
+detections go to a :class:`~skelpipe.human.stream.StreamingLift`, which tracks hand identities
+online and fits windows of at most ``FitWindow.frames`` frames (a shorter clip in one fit), and
+the vector rows (keypoints, fit quality) are written as windows finish. Memory stays flat in
+clip length.
 
 Per frame the dataset also stores ``hand_fit.rmse_px`` (reprojection RMSE per coordinate, px)
 and ``hand_fit.scale`` (metres per estimator unit), left then right; both 0 where the hand is
@@ -30,9 +31,9 @@ from ..errors import BadConfig, BadInput
 from ..hashing import file_sha256, identity_key
 from ..human.estimators import EstimatorOptions, available_estimators, create_estimator, estimator_resources
 from ..human.estimators.base import HandDetection
-from ..human.lift import HandObservations, LiftResult, LiftSettings, lift_hands
-from ..human.tracks import HandAssignment, assign_hands
-from ..keypoints import KEYPOINTS_FEATURE, empty, from_uvd, to_flat
+from ..human.lift import LiftSettings
+from ..human.stream import FitWindow, LiftedFrames, StreamingLift
+from ..keypoints import KEYPOINTS_FEATURE, to_flat
 from ..memory import pin_malloc_mmap_threshold
 from ..parallel import EpisodeJob, JobResult, run_jobs
 from ..progress import echo, warn
@@ -99,6 +100,7 @@ class LiftHumanConfig:
     replay detections, number of hands. allow_empty: keep a clip without hands as an all-invalid
     episode instead of failing. workers: parallel clips (None = all cores). shard: (i, n) to run
     only clips i, i+n, ... of n machines sharing ``out`` (no pack; run ``skelpipe pack`` after).
+    fit_window: how many frames the lift fits at once (bounds its memory; skelpipe.human.stream).
     executor: where the clips run (None or ``local``: this machine's process pool; datatrove,
     slurm, ray: docs/scaling.md; a GPU estimator gets a GPU per task on slurm and ray).
     """
@@ -118,6 +120,7 @@ class LiftHumanConfig:
     quiet: bool = False
     shard: tuple[int, int] | None = None
     executor: ExecutorOptions | None = None
+    fit_window: FitWindow = field(default_factory=FitWindow)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "clips", tuple(Path(c) for c in self.clips))
@@ -149,6 +152,7 @@ class ClipJob:
     lift: LiftSettings
     task: str
     allow_empty: bool
+    fit_window: FitWindow = FitWindow()
 
 
 @dataclass(frozen=True)
@@ -251,7 +255,7 @@ def _plan(cfg: LiftHumanConfig, indices: list[int]) -> dict[int, ClipJob]:
             intr, source = Intrinsics.from_fov(size[0], size[1], cfg.fov_deg), f"assumed-fov:{cfg.fov_deg:g}"
         jobs.append(ClipJob(clip, file_sha256(clip), fps, size, (info.width, info.height), intr, source,
                             cfg.hand_size, cfg.estimator, cfg.estimator_options, cfg.lift, cfg.task,
-                            cfg.allow_empty))
+                            cfg.allow_empty, cfg.fit_window))
     if calib is None:
         warn(f"no --intrinsics: assuming a pinhole with a {cfg.fov_deg:g} degree horizontal FOV; "
              "metric depth then scales with the FOV error")
@@ -294,6 +298,8 @@ def _identity(job: ClipJob) -> str:
               "hand_size": asdict(job.hand_size), "intrinsics": job.intrinsics.to_json(),
               "intrinsics_source": job.intrinsics_source, "lift": asdict(job.lift), "task": job.task,
               "allow_empty": job.allow_empty, "size": job.size, "fps": job.fps}
+    if job.fit_window != FitWindow():  # the default window keeps the identities of earlier versions
+        config["fit_window"] = job.fit_window.to_json()
     return identity_key(inputs, config, STAGE)
 
 
@@ -308,16 +314,17 @@ def _stored_frames(job: ClipJob):
         yield frame
 
 
-def detect_clip(job: ClipJob, on_frame: Callable[[np.ndarray], None] | None = None
-                ) -> tuple[list[list[HandDetection]], dict[str, Any], dict[str, float]]:
+def detect_clip(job: ClipJob, on_frame: Callable[[np.ndarray], None] | None = None,
+                on_detections: Callable[[list[HandDetection]], None] | None = None
+                ) -> tuple[int, dict[str, Any], dict[str, float]]:
     """Decode (in a prefetch thread) and run the estimator on every frame; each decoded frame is
-    also handed to ``on_frame`` (the encoder thread). Returns (per-frame detections, estimator
-    facts, seconds: decode_wait_s = time the estimator waited for the decoder, estimator_s).
-    Memory: the detections (about 1.5 kB per hand-frame) plus the frames in flight (bounded)."""
+    handed to ``on_frame`` (the encoder thread) and its detections to ``on_detections``. Returns
+    (frames, estimator facts, seconds: decode_wait_s = time the estimator waited for the decoder,
+    encode_wait_s = for room in the encoder's queue, estimator_s). Memory: the frames in flight."""
     pin_malloc_mmap_threshold()
     estimator = create_estimator(job.estimator, job.estimator_options, job.clip)
-    detections: list[list[HandDetection]] = []
     timing = {"decode_wait_s": 0.0, "estimator_s": 0.0, "encode_wait_s": 0.0}
+    frames = 0
     try:
         t0 = time.perf_counter()
         for index, frame in enumerate(prefetch(_stored_frames(job), FRAMES_IN_FLIGHT, "decode")):
@@ -327,78 +334,65 @@ def detect_clip(job: ClipJob, on_frame: Callable[[np.ndarray], None] | None = No
                 on_frame(frame)
             t2 = time.perf_counter()
             timing["encode_wait_s"] += t2 - t1
-            detections.append(list(estimator.detect(frame, index, index / job.fps)))
+            detections = list(estimator.detect(frame, index, index / job.fps))
+            timing["estimator_s"] += time.perf_counter() - t2
+            frames += 1
+            if on_detections is not None:
+                on_detections(detections)
             t0 = time.perf_counter()
-            timing["estimator_s"] += t0 - t2
         facts = estimator.describe()
     finally:
         estimator.close()
-    return detections, facts, timing
-
-
-def lift_detections(detections: list[list[HandDetection]], intr: Intrinsics, hand_size: HandSize,
-                    settings: LiftSettings) -> tuple[np.ndarray, np.ndarray, np.ndarray, HandAssignment, LiftResult]:
-    """Track and lift a clip's detections.
-
-    Returns keypoints (T, 2, 21, 4) (u, v, d metres, valid), rmse_px (T, 2), scale (T, 2) (0 where
-    invalid), the hand assignment and the raw lift result.
-    """
-    num = len(detections)
-    assign = assign_hands(detections)
-    frame_idx, slot_idx = np.nonzero(assign.detection >= 0)
-    chosen = [detections[t][assign.detection[t, s]] for t, s in zip(frame_idx, slot_idx)]
-    obs = HandObservations(
-        pixels=np.array([d.pixels for d in chosen]).reshape(-1, NUM_KEYPOINTS, 2),
-        confidence=np.array([d.confidence for d in chosen]).reshape(-1, NUM_KEYPOINTS),
-        joints_rel=np.array([d.joints_rel for d in chosen]).reshape(-1, NUM_KEYPOINTS, 3),
-        hand_size_m=hand_size.per_slot()[slot_idx],
-        track=assign.track[frame_idx, slot_idx], frame=frame_idx)
-    result = lift_hands(obs, intr, settings)
-    keypoints = empty(num)
-    rmse = np.zeros((num, 2), dtype=np.float32)
-    scale = np.zeros((num, 2), dtype=np.float32)
-    if len(obs):
-        uvd = intr.project_uvd(np.nan_to_num(result.points_cam, nan=-1.0).reshape(-1, 3))
-        uvd = uvd.reshape(len(obs), NUM_KEYPOINTS, 3)
-        valid = np.repeat(result.ok[:, None], NUM_KEYPOINTS, axis=1)
-        keypoints[frame_idx, slot_idx] = from_uvd(uvd, valid)
-        rmse[frame_idx, slot_idx] = np.where(result.ok, result.rmse_px, 0.0)
-        scale[frame_idx, slot_idx] = np.where(result.ok, result.scale, 0.0)
-    return keypoints, rmse, scale, assign, result
+    return frames, facts, timing
 
 
 def lift_clip(writer, job: ClipJob) -> dict[str, Any]:
     """Worker: one clip -> one episode (see the module docstring). Returns a small report.
 
     One decode: decoding, the estimator and the H.264 encode of the RGB frames (the writer's
-    encoder thread) run in three threads over bounded queues; the whole-clip fit (its smoothness prior couples every frame of
-    a track) runs after the last frame, then the vector rows are written."""
+    encoder thread) run in three threads over bounded queues; the estimator's thread also tracks
+    and fits (a window at a time) and writes the vector rows as they become final."""
     writer.set_task(job.task)
-    detections, facts, timing = detect_clip(job, on_frame=writer.add_image)   # the writer's encoder thread
-    num = len(detections)
+    lifter = StreamingLift(job.intrinsics, job.hand_size.per_slot(), job.lift, job.fit_window)
+    valid_count = np.zeros(2, dtype=np.int64)
+    fit_rmse: list[np.ndarray] = []                   # 8 bytes per lifted hand-frame, for the report
+    timing = {"lift_s": 0.0, "write_vectors_s": 0.0}
+
+    def write(batches: list[LiftedFrames]) -> None:
+        t0 = time.perf_counter()
+        for rows in batches:
+            for i in range(len(rows)):
+                writer.add_vectors({KEYPOINTS_FEATURE: to_flat(rows.keypoints[i]), FIT_RMSE_FEATURE: rows.rmse_px[i],
+                                    FIT_SCALE_FEATURE: rows.scale[i]})
+            valid_count[:] += (rows.keypoints[..., 0, 3] > 0.5).sum(0)
+            fit_rmse.append(rows.fit_rmse_px[np.isfinite(rows.fit_rmse_px)])
+        timing["write_vectors_s"] += time.perf_counter() - t0
+
+    def lift(detections: list[HandDetection]) -> None:
+        t0 = time.perf_counter()
+        batches = lifter.add(detections)
+        timing["lift_s"] += time.perf_counter() - t0
+        write(batches)
+
+    num, facts, detect_timing = detect_clip(job, on_frame=writer.add_image, on_detections=lift)
     if num == 0:
         raise BadInput(job.clip, "video has no decodable frames")
     t0 = time.perf_counter()
-    keypoints, rmse, scale, assign, result = lift_detections(detections, job.intrinsics, job.hand_size, job.lift)
-    timing["lift_s"] = time.perf_counter() - t0
-    valid_hands = keypoints[..., 0, 3] > 0.5                                  # (T, 2)
-    if not valid_hands.any() and not job.allow_empty:
+    batches = lifter.finish()
+    timing["lift_s"] += time.perf_counter() - t0
+    write(batches)
+    if not valid_count.any() and not job.allow_empty:
         raise BadInput(job.clip, f"no hands found in any of its {num} frames (pass --allow-empty to keep "
                                  "it as an all-invalid episode)")
-    t0 = time.perf_counter()
-    for index in range(num):
-        writer.add_vectors({KEYPOINTS_FEATURE: to_flat(keypoints[index]), FIT_RMSE_FEATURE: rmse[index],
-                            FIT_SCALE_FEATURE: scale[index]})
-    timing["write_vectors_s"] = time.perf_counter() - t0
-    ok_rmse = result.rmse_px[result.ok]
+    ok_rmse = np.concatenate(fit_rmse)
     report = {
         "frames": num,
-        "detected_fraction": {h: float(valid_hands[:, s].mean()) for s, h in enumerate(HANDS)},
+        "detected_fraction": {h: float(valid_count[s] / num) for s, h in enumerate(HANDS)},
         # rounded to 1e-6 px: the last float64 digits depend on the solver's rounding, not the data
         "rmse_px_median": round(float(np.median(ok_rmse)), 6) if len(ok_rmse) else 0.0,
         "rmse_px_p95": round(float(np.percentile(ok_rmse, 95)), 6) if len(ok_rmse) else 0.0,
-        "hand_swaps": list(assign.swaps),
-        "timing_s": {k: round(v, 4) for k, v in timing.items()},
+        "hand_swaps": list(lifter.tracker.swaps),
+        "timing_s": {k: round(v, 4) for k, v in {**detect_timing, **timing}.items()},
     }
     writer.meta.update({
         "source": str(job.clip), "sha256": job.clip_sha256, "kind": "human",
@@ -413,9 +407,11 @@ def lift_clip(writer, job: ClipJob) -> dict[str, Any]:
         # wall-clock timings stay out of the dataset (they differ run to run): only in the returned report
         "lift_report": {k: v for k, v in report.items() if k != "timing_s"},
     })
+    if lifter.windows > 1:  # a clip longer than the window: fitted in overlapping windows
+        writer.meta["fit_window"] = {**job.fit_window.to_json(), "windows": lifter.windows}
     json.dumps(writer.meta)  # fail here, not at commit, if something is not json-able
     return report
 
 
 __all__ = ["HandSize", "LiftHumanConfig", "LiftHumanResult", "ClipJob", "run", "demo_clip", "lift_demo",
-           "lift_clip", "lift_detections", "detect_clip", "dataset_spec"]
+           "lift_clip", "detect_clip", "dataset_spec"]
