@@ -92,27 +92,23 @@ def lift_frames(detections: Sequence[Sequence[HandDetection]], slots: np.ndarray
 class StreamingLift:
     """Feed each frame's detections with :meth:`add` and call :meth:`finish` after the last; both
     return the frames whose rows are final, in order, each frame exactly once. Holds at most
-    ``window.frames`` frames of detections."""
+    ``window.frames`` frames of detections. Tracking and fitting both run when a window is full
+    (or at :meth:`finish`), so adding a frame costs a list append."""
 
     def __init__(self, intr: Intrinsics, hand_size_per_slot: np.ndarray, settings: LiftSettings,
                  window: FitWindow = FitWindow(), tracker: TrackerSettings = TrackerSettings()):
         self.intr, self.hand_size, self.settings, self.window = intr, np.asarray(hand_size_per_slot), settings, window
         self.tracker = HandTracker(tracker)
-        self._dets: list[Sequence[HandDetection]] = []   # frames [self._start, self.tracker.frame)
-        self._slots: list[np.ndarray] = []
-        self._tracks: list[np.ndarray] = []
+        self._dets: list[Sequence[HandDetection]] = []   # frames [self._start, self._start + len)
+        self._slots = np.zeros((0, 2), dtype=np.int64)   # tracked so far: the first len(_slots) of _dets
+        self._tracks = np.zeros((0, 2), dtype=np.int64)
         self._start = 0       # first buffered frame
         self._emitted = 0     # first frame not yet returned
         self.windows = 0      # fits made so far
 
     def add(self, detections: Sequence[HandDetection]) -> list[LiftedFrames]:
-        out = []
-        if len(self._dets) == self.window.frames:        # a full window and the clip goes on
-            out.append(self._fit(final=False))
-        slots, tracks = self.tracker.update(detections)
+        out = [self._fit(final=False)] if len(self._dets) == self.window.frames else []   # the clip goes on
         self._dets.append(detections)
-        self._slots.append(slots)
-        self._tracks.append(tracks)
         return out
 
     def finish(self) -> list[LiftedFrames]:
@@ -120,8 +116,10 @@ class StreamingLift:
 
     def _fit(self, final: bool) -> LiftedFrames:
         self.windows += 1
-        fitted = lift_frames(self._dets, np.array(self._slots).reshape(-1, 2), np.array(self._tracks).reshape(-1, 2),
-                             self._start, self.intr, self.hand_size, self.settings)
+        slots, tracks = self.tracker.update(self._dets[len(self._slots):])
+        self._slots, self._tracks = np.concatenate([self._slots, slots]), np.concatenate([self._tracks, tracks])
+        fitted = lift_frames(self._dets, self._slots, self._tracks, self._start, self.intr, self.hand_size,
+                             self.settings)
         end = self.tracker.frame if final else self.tracker.frame - self.window.context
         keep = slice(self._emitted - self._start, end - self._start)
         rows = LiftedFrames(self._emitted, fitted.keypoints[keep], fitted.rmse_px[keep], fitted.scale[keep],
@@ -129,6 +127,7 @@ class StreamingLift:
         self._emitted = end
         if not final:                                      # the next window starts `context` before `end`
             drop = end - self.window.context - self._start
-            del self._dets[:drop], self._slots[:drop], self._tracks[:drop]
+            del self._dets[:drop]
+            self._slots, self._tracks = self._slots[drop:], self._tracks[drop:]
             self._start += drop
         return rows

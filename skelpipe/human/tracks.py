@@ -73,8 +73,8 @@ def centres_and_sizes(pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 class HandTracker:
-    """Online hand identity: feed each frame's detections in order with :meth:`update`; it keeps
-    only the live tracks (those seen within ``max_gap`` frames), so memory is flat in clip length."""
+    """Online hand identity: feed the frames' detections in order with :meth:`update`, any number
+    of frames per call; it keeps only the live tracks (those seen within ``max_gap`` frames), so memory is flat in clip length."""
 
     def __init__(self, settings: TrackerSettings = TrackerSettings()):
         from scipy.optimize import linear_sum_assignment  # on first use, like lift.py's scipy
@@ -91,15 +91,26 @@ class HandTracker:
         """Frames where a track changed slot, so far."""
         return tuple(sorted(set(self._swaps)))
 
-    def update(self, dets: Sequence[HandDetection]) -> tuple[np.ndarray, np.ndarray]:
-        """This frame's slots (left, right): ((2,) detection index, (2,) track id), -1 = none.
-        At most the 2 best-scored detections are used."""
+    def update(self, frames: Sequence[Sequence[HandDetection]]) -> tuple[np.ndarray, np.ndarray]:
+        """Slots (left, right) of the next frames' detections, in order: ((T, 2) detection index,
+        (T, 2) track id), -1 = none. At most the 2 best-scored detections of a frame are used."""
+        orders = [sorted(range(len(dets)), key=lambda i: -dets[i].score)[:2] for dets in frames]
+        pixels = np.array([dets[i].pixels for dets, order in zip(frames, orders) for i in order], float)
+        centres, sizes = centres_and_sizes(pixels.reshape(-1, 21, 2))   # one call for all frames' hands
+        first = np.concatenate([[0], np.cumsum([len(order) for order in orders])]).astype(int)
+        det_out = np.full((len(frames), 2), -1, dtype=np.int64)
+        trk_out = np.full((len(frames), 2), -1, dtype=np.int64)
+        for k, (dets, order) in enumerate(zip(frames, orders)):
+            hands = slice(first[k], first[k + 1])
+            self._step(dets, order, centres[hands], sizes[hands], det_out[k], trk_out[k])
+        return det_out, trk_out
+
+    def _step(self, dets: Sequence[HandDetection], order: list[int], centres: np.ndarray, sizes: np.ndarray,
+              det_out: np.ndarray, trk_out: np.ndarray) -> None:
+        """One frame: match its hands (``order``: detection indices, best first; their centres
+        (n, 2) px and sizes (n,) px) to the live tracks and fill det_out / trk_out (2,)."""
         settings, t = self.settings, self.frame
         self.frame += 1
-        det_out = np.full(2, -1, dtype=np.int64)
-        trk_out = np.full(2, -1, dtype=np.int64)
-        order = sorted(range(len(dets)), key=lambda i: -dets[i].score)[:2]
-        centres, sizes = centres_and_sizes(np.array([dets[i].pixels for i in order], float).reshape(-1, 21, 2))
         live = [tr for tr in self._tracks if t - tr.last_frame <= settings.max_gap]
         self._tracks = live
         matched: dict[int, _Track] = {}
@@ -138,14 +149,11 @@ class HandTracker:
             tr.slot = s
             det_out[s] = i
             trk_out[s] = tr.ident
-        return det_out, trk_out
 
 
 def assign_hands(frames: Sequence[Sequence[HandDetection]],
                  settings: TrackerSettings = TrackerSettings()) -> HandAssignment:
     """Give every frame's detections (at most the 2 best per frame are used) left/right slots."""
     tracker = HandTracker(settings)
-    rows = [tracker.update(dets) for dets in frames]
-    det = np.array([r[0] for r in rows], dtype=np.int64).reshape(-1, 2)
-    trk = np.array([r[1] for r in rows], dtype=np.int64).reshape(-1, 2)
+    det, trk = tracker.update(frames)
     return HandAssignment(det, trk, tracker.swaps)
