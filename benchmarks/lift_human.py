@@ -8,9 +8,9 @@ encoder thread, fit, parquet, pack). Prints a table and writes it into docs/benc
 the ``<!-- lift_human:start -->`` / ``<!-- lift_human:end -->`` markers. Exits 1 if the
 optimisation costs more than 5 % of the estimator's time.
 
-    python benchmarks/lift_human.py [--quick] [--memory 1,8,16] [--memory-only]
+    python benchmarks/lift_human.py [--quick] [--memory 1,8,16,32] [--memory-only]
 
-Unless ``--quick``, it also runs the stage on the bundled clip looped 1x / 8x / 16x (``--memory``;
+Unless ``--quick``, it also runs the stage on the bundled clip looped 1x / 8x / 16x / 32x (``--memory``;
 forwards, backwards, ...), each in a fresh process, and reports its peak RSS (section
 ``lift_human_memory``).
 """
@@ -147,31 +147,34 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def memory_text(rows: list[dict]) -> str:
+    """The peak-RSS section: one row per clip length, the growth per frame against the row before."""
+    lines = ["## lift-human peak memory", "",
+             f"Peak RSS of the whole stage (MediaPipe, one worker, fresh process) on the bundled clip looped "
+             f"forwards and backwards. Machine: {machine()}; {time.strftime('%Y-%m-%d')}.", "",
+             "| clip | frames | peak RSS | growth per frame over the row before |", "|---|---|---|---|"]
+    for prev, r in zip([None] + rows[:-1], rows):
+        per = None if prev is None else (r["peak_mb"] - prev["peak_mb"]) * 1024 / max(1, r["frames"] - prev["frames"])
+        lines.append(f"| {r['times']}x | {r['frames']} | {r['peak_mb']:.0f} MiB | {'-' if per is None else f'{per:.1f} kB'} |")
+    lines += ["", "Frames are bounded by the queues (4 in flight per queue). Tracking and the fit hold at most "
+              f"{FitWindow().frames:,} frames of detections and fit state (`skelpipe.human.stream.FitWindow`); a "
+              "longer clip is fitted in overlapping windows, so the peak stops growing once a clip spans a few "
+              "windows."]
+    return "\n".join(lines)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="only the bundled clip")
     parser.add_argument("--no-doc", action="store_true", help="do not update docs/benchmarks.md")
-    parser.add_argument("--memory", default="1,8,16",
+    parser.add_argument("--memory", default="1,8,16,32",
                         help="comma-separated loop counts for the peak-RSS table ('' or --quick: none)")
     parser.add_argument("--memory-only", action="store_true", help="only the peak-RSS table")
     args = parser.parse_args()
     if args.memory and not args.quick:
         with tempfile.TemporaryDirectory() as tmp:
             rows = memory_rows([int(x) for x in args.memory.split(",")], Path(tmp))
-        base = rows[0]
-        lines = ["## lift-human peak memory", "",
-                 f"Peak RSS of the whole stage (MediaPipe, one worker, fresh process) on the bundled clip looped "
-                 f"forwards and backwards. Machine: {machine()}; {time.strftime('%Y-%m-%d')}.", "",
-                 "| clip | frames | peak RSS | growth per frame over the 1x clip |", "|---|---|---|---|"]
-        for r in rows:
-            per = (r["peak_mb"] - base["peak_mb"]) * 1024 / max(1, r["frames"] - base["frames"])
-            lines.append(f"| {r['times']}x | {r['frames']} | {r['peak_mb']:.0f} MiB | "
-                         f"{'-' if r is base else f'{per:.1f} kB'} |")
-        lines += ["", "Frames are bounded by the queues (4 in flight per queue). Tracking runs online and the fit "
-                  f"holds at most {FitWindow().frames:,} frames of detections and fit state "
-                  "(`skelpipe.human.stream.FitWindow`); a longer clip is fitted in overlapping windows, so the "
-                  "growth stops once a clip is longer than one window."]
-        text = "\n".join(lines)
+        text = memory_text(rows)
         print(text)
         if not args.no_doc:
             write_section("lift_human_memory", text)
