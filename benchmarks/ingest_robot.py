@@ -231,7 +231,8 @@ def table(rows: list[dict], size: tuple[int, int]) -> str:
         f"Generated ROS 2 MCAP bags, 30 fps 640x480 JPEG + 100 Hz joint states (2 topics, 38 joints), "
         f"`fr3_xhand`, stored at {size[0]}x{size[1]}; one worker (its encoder thread included); "
         f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs shared with other jobs "
-        f"(fastest of {rows[0].get('repeats', 1)} alternating runs each).",
+        + (f"(fastest of {rows[0]['repeats']} alternating runs each)." if rows[0].get("repeats", 1) > 1
+           else "(one run each, alternating)."),
         "",
         "| bag | frames | ingest frames/s | floor frames/s (full / reduced decode) | ratio to floor (full / reduced) "
         "| CPU ms/frame ingest / reduced floor | host steal during ingest / reduced floor "
