@@ -38,9 +38,6 @@ class FitWindow:
         if self.context < 1 or 4 * self.context >= self.frames:
             raise ValueError(f"fit window: need 1 <= context < frames / 4, got {self.context} / {self.frames}")
 
-    def to_json(self) -> dict:
-        return {"frames": self.frames, "context": self.context}
-
 
 @dataclass(frozen=True)
 class LiftedFrames:

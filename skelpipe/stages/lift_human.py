@@ -299,7 +299,7 @@ def _identity(job: ClipJob) -> str:
               "intrinsics_source": job.intrinsics_source, "lift": asdict(job.lift), "task": job.task,
               "allow_empty": job.allow_empty, "size": job.size, "fps": job.fps}
     if job.fit_window != FitWindow():  # the default window keeps the identities of earlier versions
-        config["fit_window"] = job.fit_window.to_json()
+        config["fit_window"] = asdict(job.fit_window)
     return identity_key(inputs, config, STAGE)
 
 
@@ -408,7 +408,7 @@ def lift_clip(writer, job: ClipJob) -> dict[str, Any]:
         "lift_report": {k: v for k, v in report.items() if k != "timing_s"},
     })
     if lifter.windows > 1:  # a clip longer than the window: fitted in overlapping windows
-        writer.meta["fit_window"] = {**job.fit_window.to_json(), "windows": lifter.windows}
+        writer.meta["fit_window"] = {**asdict(job.fit_window), "windows": lifter.windows}
     json.dumps(writer.meta)  # fail here, not at commit, if something is not json-able
     return report
 
