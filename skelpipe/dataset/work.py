@@ -367,6 +367,7 @@ class EpisodeWriter:
                                   self.spec.image_height, self.spec.fps, self.spec.video)
         self._encoder: Sink | None = None       # started by the first image
         self.images_in_flight = IMAGES_IN_FLIGHT
+        self._stats_in_caller = False  # image statistics in the encoder thread (see expect_bursts)
         self.on_frame = None  # optional progress callback
 
     def set_task(self, task: str) -> None:
@@ -384,9 +385,12 @@ class EpisodeWriter:
         """Let up to ``frames`` images (at most ``BURST_BUFFER_BYTES``) wait for the encoder, for a
         caller that hands frames over in bursts (ingest-robot emits a synchronised chunk at a time):
         with a short queue the caller and the encoder would take turns instead of overlapping.
-        Call before the first image."""
+        Such a caller waits for room between bursts, so the image statistics move to its thread:
+        the encoder thread, the critical path, then only encodes (same statistics: the histogram
+        counts are order-free integers). Call before the first image."""
         frame_bytes = self.spec.image_width * self.spec.image_height * 3
         self.images_in_flight = max(IMAGES_IN_FLIGHT, min(frames, BURST_BUFFER_BYTES // max(1, frame_bytes)))
+        self._stats_in_caller = True
 
     def add_image(self, rgb: np.ndarray) -> None:
         """The next frame's RGB image (H, W, 3) uint8 alone. With :meth:`add_vectors` for the same
@@ -394,13 +398,17 @@ class EpisodeWriter:
         vectors after a whole-clip fit), the episode is the same as with :meth:`add_frame`."""
         if self._encoder is None:
             self._encoder = Sink(self._encode, self.images_in_flight, "encode")
+        if self._stats_in_caller:
+            self._istats.add(rgb)
         self._encoder.put(rgb)
         self.images += 1
 
     def _encode(self, rgb: np.ndarray) -> None:
-        """Encoder thread: one image into the video and the image statistics."""
+        """Encoder thread: one image into the video (and the image statistics, unless the caller
+        takes them: :meth:`expect_bursts`)."""
         self._video.write(rgb)
-        self._istats.add(rgb)
+        if not self._stats_in_caller:
+            self._istats.add(rgb)
 
     def add_vectors(self, values: dict[str, np.ndarray]) -> None:
         """The next frame's vector features (every one of the spec); extra keys are ignored."""
