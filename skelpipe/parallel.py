@@ -20,7 +20,6 @@ from typing import Any, Callable
 
 from .dataset.work import Dataset, EpisodeWriter
 from .errors import SkelpipeError
-from .memory import pin_malloc_mmap_threshold
 from .progress import progress_bar
 
 WorkerFn = Callable[[EpisodeWriter, Any], dict]
@@ -92,7 +91,6 @@ def _worker_start(parent_pid: int, worker_lock: str | None, initializer: Callabl
         ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
     if os.getppid() != parent_pid:
         os._exit(1)
-    pin_malloc_mmap_threshold()  # per-frame buffers must not fragment the heap (skelpipe.memory)
     if worker_lock is not None:
         import fcntl
 
@@ -112,7 +110,6 @@ def pool_map(fn: Callable[..., Any], calls: list[tuple], workers: int | None,
     re-raised."""
     workers = default_workers() if workers is None else max(1, int(workers))
     if workers == 1 or len(calls) <= 1:
-        pin_malloc_mmap_threshold()  # inline runs too, as each pool worker does in _worker_start
         for i, call in enumerate(calls):
             on_result(i, fn(*call))
         return

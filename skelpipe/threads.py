@@ -103,13 +103,20 @@ class Sink:
     def close(self) -> None:
         """Wait until every item is consumed; re-raise the consumer's exception."""
         _put(self._q, _END, self._stop)
-        self._thread.join()
+        self._join()
         if self._error is not None:
             raise self._error
 
     def cancel(self) -> None:
         self._stop.set()
+        self._join()
+
+    def _join(self) -> None:
+        """Wait for the thread, then drop ``fn``: an owner's bound method (``Sink(self._encode)``)
+        would otherwise tie the owner and this Sink in a reference cycle, and the owner's native
+        buffers (an encoder's, 1.3 MB per episode) would wait for a full garbage collection."""
         self._thread.join()
+        self._fn = None
 
     def __enter__(self) -> "Sink":
         return self

@@ -99,3 +99,35 @@ def test_an_encode_error_in_the_writer_thread_fails_the_commit_and_leaves_nothin
             for _ in range(2):
                 writer.add_vectors(vectors)
     assert not writer.tmp.exists() and ds.record("ep") is None
+
+
+@pytest.mark.parametrize("commit", [True, False])
+def test_a_finished_episode_writer_is_freed_without_the_garbage_collector(tmp_path, commit):
+    """A writer's encoder thread runs the writer's own bound method; once the episode is committed
+    or aborted nothing may tie the two in a cycle, or the video encoder's native buffers (1.3 MB
+    per episode) wait for a full collection and a worker's RSS climbs with every recording."""
+    import gc
+    import weakref
+
+    import numpy as np
+
+    from skelpipe.dataset.synthetic import HEIGHT, STATE_NAMES, WIDTH, synthetic_spec
+    from skelpipe.dataset.work import Dataset
+    from skelpipe.keypoints import empty, to_flat
+
+    ds = Dataset.create_or_open(tmp_path / "ds", synthetic_spec())
+    writer = ds.writer("ep", "id")
+    for _ in range(3):
+        writer.add_frame({"observation.images.rgb": np.zeros((HEIGHT, WIDTH, 3), np.uint8),
+                          "observation.keypoints": to_flat(empty(1)[0]),
+                          "observation.state": np.zeros(len(STATE_NAMES))})
+    writer.commit() if commit else writer.abort()
+    refs = [weakref.ref(writer), weakref.ref(writer._video)]
+    gc.disable()
+    try:
+        del writer
+        assert [r() for r in refs] == [None, None]
+    finally:
+        gc.enable()
+    assert (ds.record("ep") is not None) == commit
+

@@ -34,7 +34,6 @@ from ..human.estimators.base import HandDetection
 from ..human.lift import LiftSettings
 from ..human.stream import FitWindow, LiftedFrames, StreamingLift
 from ..keypoints import KEYPOINTS_FEATURE, to_flat
-from ..memory import pin_malloc_mmap_threshold
 from ..parallel import EpisodeJob, JobResult, run_jobs
 from ..progress import echo, warn
 from ..skeleton import HANDS, NUM_KEYPOINTS
@@ -321,7 +320,6 @@ def detect_clip(job: ClipJob, on_frame: Callable[[np.ndarray], None] | None = No
     handed to ``on_frame`` (the encoder thread) and its detections to ``on_detections``. Returns
     (frames, estimator facts, seconds: decode_wait_s = time the estimator waited for the decoder,
     encode_wait_s = for room in the encoder's queue, estimator_s). Memory: the frames in flight."""
-    pin_malloc_mmap_threshold()
     estimator = create_estimator(job.estimator, job.estimator_options, job.clip)
     timing = {"decode_wait_s": 0.0, "estimator_s": 0.0, "encode_wait_s": 0.0}
     frames = 0
