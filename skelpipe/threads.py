@@ -9,8 +9,10 @@ the threads.
 from __future__ import annotations
 
 import queue
+import sys
 import threading
 from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from typing import Any
 
 _END = object()
@@ -128,4 +130,19 @@ class Sink:
             self.cancel()
 
 
-__all__ = ["prefetch", "Sink"]
+@contextmanager
+def gil_switch_interval(seconds: float) -> Iterator[None]:
+    """Run the block with Python's GIL switch interval at ``seconds`` (default 5 ms), then restore it.
+
+    A thread coming back from GIL-free native code (an encoder between PyAV calls) waits until the
+    thread holding the GIL in pure-Python code is asked to drop it, up to one interval. Where such
+    a thread is a stage's critical path a shorter interval caps that wait."""
+    before = sys.getswitchinterval()
+    sys.setswitchinterval(seconds)
+    try:
+        yield
+    finally:
+        sys.setswitchinterval(before)
+
+
+__all__ = ["gil_switch_interval", "prefetch", "Sink"]

@@ -131,3 +131,15 @@ def test_a_finished_episode_writer_is_freed_without_the_garbage_collector(tmp_pa
         gc.enable()
     assert (ds.record("ep") is not None) == commit
 
+
+def test_gil_switch_interval_applies_inside_and_is_restored_even_on_error():
+    import sys
+
+    from skelpipe.threads import gil_switch_interval
+
+    before = sys.getswitchinterval()
+    with pytest.raises(RuntimeError):
+        with gil_switch_interval(0.0005):
+            assert sys.getswitchinterval() == pytest.approx(0.0005)
+            raise RuntimeError("stage failed")
+    assert sys.getswitchinterval() == before

@@ -9,8 +9,10 @@ bytes + embodiment config + task + skelpipe version).
 
 from __future__ import annotations
 
+import multiprocessing
 import re
 import shutil
+import sys
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -25,9 +27,16 @@ from ..robot.actions import action_names
 from ..robot.convert import SOURCE_TIME_FEATURE, RecordingConverter, RecordingProbe, dataset_fps, probe_recording
 from ..robot.embodiment import Embodiment, load_embodiment
 from ..robot.rig import RigModel
+from ..threads import gil_switch_interval
 from ..video import VideoSettings
 
 STAGE = "ingest_robot"
+#: GIL switch interval while a recording converts in the command's own process (s; Python's default
+#: is 5 ms). There, with one worker, the encoder thread is the critical path and waits for the GIL
+#: that the converter's pure-Python deserialisation holds: 0.5 ms cut the 60 s bag's wall time by
+#: 5-10 %. Pool workers keep the default: beside a second worker the waits are hidden and the extra
+#: switches cost CPU (docs/benchmarks.md).
+GIL_SWITCH_INTERVAL_S = 0.0005
 
 
 @dataclass(frozen=True)
@@ -125,7 +134,9 @@ def ingest_worker(writer: EpisodeWriter, job: _Job) -> dict:
     converter = RecordingConverter(emb, job.chunk_frames, job.allow_damaged)
     writer.expect_bursts(job.chunk_frames)  # the converter emits one synchronised chunk at a time
     writer.meta.update({"source": job.bag})
-    result = converter.run(job.bag, writer.add_frame, probe=job.probe)
+    in_pool_worker = multiprocessing.parent_process() is not None
+    with gil_switch_interval(sys.getswitchinterval() if in_pool_worker else GIL_SWITCH_INTERVAL_S):
+        result = converter.run(job.bag, writer.add_frame, probe=job.probe)
     writer.meta.update(result.meta)
     writer.meta["sha256"] = job.sha256
     if result.frames == 0:
