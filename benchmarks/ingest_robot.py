@@ -262,21 +262,23 @@ def table(rows: list[dict], size: tuple[int, int]) -> str:
                   "hashing, streaming sync, batched FK, "
                   "projection, decode, resize, encode, parquet and pack.",
               "",
-              "How the time splits (profiles of the 60 s bag, one worker): the converter's thread reads and "
-              "deserialises the messages (rosbags' pure-Python CDR: about 0.6 ms per camera frame for its 6.7 "
-              "JointState messages), decodes the JPEG at reduced size (0.6 ms), synchronises and runs FK + "
-              "projection (0.05 ms, numpy, batched over 64 frames); the writer's encoder thread encodes and "
-              "histograms each frame (about 2.8 ms of CPU). The converter emits 64 synchronised frames at a "
-              "time, and the encoder's queue holds a whole chunk (`EpisodeWriter.expect_bursts`), so the two "
-              "threads overlap; with the earlier 4-frame queue they took turns (wall time equalled CPU time). "
-              "With one worker the encoder thread is the critical path. *CPU ms/frame* counts every thread "
-              "(and worker process): it is what a second worker competes for, and the difference to the floor "
-              "is the joint-state deserialisation, sync and the threads' hand-offs, which the floor (image "
-              "messages only) does not do. *Host steal*: CPU time the hypervisor took from this VM while the "
-              "run's process lived (/proc/stat), % of the machine's CPU time; it grows when both vCPUs are "
-              "busy, so a two-thread stage loses more of it than a one-thread floor. Frames are streamed, "
-              "buffers hold a bounded time window and the integrity scan releases the pages it has read, so "
-              "peak RSS does not grow with bag length.",
+              "How the time splits (thread CPU time on the 60 s bag, one worker, 2026-12-19): the converter "
+              "(the worker's main thread) reads and deserialises the messages (rosbags' pure-Python CDR: about "
+              "0.6 ms per camera frame for its 6.7 JointState messages), decodes the JPEG at reduced size "
+              "(0.55-0.75 ms), synchronises, runs FK + projection (0.05-0.13 ms, numpy, batched over 64 "
+              "frames) and takes the image statistics (0.3 ms): 1.4-2.1 ms in all. The writer's encoder thread "
+              "only encodes (RGB -> YUV, x264, mux: 1.7-2.3 ms). The converter emits 64 synchronised frames at "
+              "a time and the encoder's queue holds a whole chunk (`EpisodeWriter.expect_bursts`), so the two "
+              "threads overlap. With one worker the encoder thread is the critical path: it is busy for the "
+              "whole conversion, but 0.4-0.7 ms of each frame's wall time was spent waiting for the GIL, which "
+              "the converter's pure-Python deserialisation holds (a 0.5 ms switch interval now shortens those "
+              "waits: `GIL_SWITCH_INTERVAL_S`). *CPU ms/frame* counts every thread (and "
+              "worker process): it is what a second worker competes for, and the difference to the floor is "
+              "the joint-state deserialisation, sync, FK, statistics, parquet and the threads' hand-offs, which "
+              "the floor (image messages only, one thread) does not do. *Host steal*: CPU time the hypervisor "
+              "took from this VM while the run's process lived (/proc/stat), % of the machine's CPU time. "
+              "Frames are streamed, buffers hold a bounded time window and the integrity scan releases the "
+              "pages it has read, so peak RSS does not grow with bag length.",
               f"Command: `python benchmarks/ingest_robot.py --durations {' '.join(str(int(r['duration'])) for r in rows)}"
               f" --repeats {rows[0].get('repeats', 1)}`."]
     return "\n".join(lines)
