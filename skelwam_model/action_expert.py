@@ -94,8 +94,10 @@ class ActionExpert(nn.Module):
 
     @torch.no_grad()
     def copy_video_projection(self, patch_embedding: nn.Conv3d) -> None:
-        """Refresh the frozen P_v copy (stage 2: copy from the co-trained MoT)."""
-        self.video_patch_embedding.load_state_dict(patch_embedding.state_dict())
+        """Refresh the frozen P_v copy from the MoT's: before the action stage of cotraining (the
+        co-trained P_v) and after every joint step (so it follows the P_v the MoT is learning)."""
+        for dst, src in zip(self.video_patch_embedding.parameters(), patch_embedding.parameters()):
+            dst.copy_(src)
 
     def trainable_parameters(self) -> list[nn.Parameter]:
         return [p for p in self.parameters() if p.requires_grad]

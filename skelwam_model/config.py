@@ -7,12 +7,19 @@ joint sequence length S, latent frame time stamps) is a property.
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass, field, replace
 
 from skelpipe.keypoints import CHANNELS
+
+from .flow import LossWeighting
 from skelpipe.skeleton import NUM_HANDS, NUM_KEYPOINTS
 
 KEYPOINT_VALUES_PER_HAND = NUM_KEYPOINTS * len(CHANNELS)  # 84 = 21 joints x (u, v, d, m)
+#: Degrees of freedom a velocity head's input loses to its (non-affine) LayerNorm: the mean and
+#: the scale. A head of width D can therefore reach at most D - 2 output directions at a given flow
+#: time, so a stream needs D >= values + 2 for its velocity to span every output direction.
+HEAD_NORM_DOF = 2
 
 
 class VideoTimeAnchor(enum.Enum):
@@ -151,6 +158,13 @@ class FlowConfig:
     weight_keypoint: float = 2.0
     weight_action: float = 2.0
     action_video_from_condition: bool = True  # V_t for L_a: the noise-augmented v^c latents
+    weighting_video: LossWeighting = LossWeighting.BUMP      # omega(tau) per flow (flow.LossWeighting)
+    weighting_keypoint: LossWeighting = LossWeighting.BUMP
+    weighting_action: LossWeighting = LossWeighting.BUMP
+
+    def __post_init__(self) -> None:
+        for key in ("weighting_video", "weighting_keypoint", "weighting_action"):
+            object.__setattr__(self, key, LossWeighting(getattr(self, key)))
 
 
 @dataclass(frozen=True)
@@ -180,6 +194,23 @@ class SkelWAMConfig:
             raise ValueError("video.head_dim must be even and >= 6 (3-D RoPE split)")
         if self.action.dim % self.action.num_heads:
             raise ValueError("action.dim must be a multiple of action.num_heads")
+        for stream, width, values in self.head_widths():
+            if width < values + HEAD_NORM_DOF:
+                raise ValueError(f"{stream} is {width} wide but its velocity head predicts {values} values per "
+                                 f"token; the width must be >= {values + HEAD_NORM_DOF} (values + "
+                                 f"{HEAD_NORM_DOF} for the head's LayerNorm), or the head cannot represent "
+                                 "every velocity and the sampler's noise survives in the missing directions")
+
+    def head_widths(self) -> tuple[tuple[str, int, int], ...]:
+        """(stream, token width, values its velocity head predicts per token) of every stream
+        that exists under ``condition``: the Video Expert's patch, the keypoint hand token, the
+        action step."""
+        v = self.video
+        out = [("video.dim", v.dim, v.latent_channels * math.prod(v.patch)),
+               ("action.dim", self.action.dim, self.action.action_dim)]
+        if self.condition.has_keypoints:
+            out.insert(1, ("keypoint.dim", self.keypoint.dim, KEYPOINT_VALUES_PER_HAND))
+        return tuple(out)
 
     # ---- derived sizes -------------------------------------------------------------------
     @property
@@ -242,10 +273,18 @@ class SkelWAMConfig:
             clip=ClipConfig(image_size=(64, 64)),
             video=VideoExpertConfig(latent_channels=4, dim=64, ffn_dim=256, num_heads=2, head_dim=32,
                                     num_layers=2, text_dim=32, text_len=8, freq_dim=32),
-            keypoint=KeypointExpertConfig(dim=32, ffn_dim=128),
+            keypoint=KeypointExpertConfig(dim=96, ffn_dim=384),
             action=ActionExpertConfig(dim=64, ffn_dim=256, num_blocks=2, num_heads=2, freq_dim=32),
             flow=FlowConfig(steps_video=2, steps_keypoint=2, steps_action=2),
         )
+
+    @staticmethod
+    def tiny128() -> "SkelWAMConfig":
+        """The tiny model at 128 px frames with 8-channel 8x8 latents (S = 160): the transfer
+        benchmark's preset, where a 4.5 cm block must be found to about a centimetre."""
+        base = SkelWAMConfig.tiny()
+        return base.with_(clip=replace(base.clip, image_size=(128, 128)),
+                          video=replace(base.video, latent_channels=8))
 
     @staticmethod
     def small() -> "SkelWAMConfig":
@@ -275,8 +314,8 @@ class SkelWAMConfig:
 
     @staticmethod
     def preset(name: str) -> "SkelWAMConfig":
-        """Look a preset up by name (``tiny``, ``small``, ``paper_real``, ``paper_sim``)."""
-        presets = {"tiny": SkelWAMConfig.tiny, "small": SkelWAMConfig.small,
+        """Look a preset up by name (``tiny``, ``tiny128``, ``small``, ``paper_real``, ``paper_sim``)."""
+        presets = {"tiny": SkelWAMConfig.tiny, "tiny128": SkelWAMConfig.tiny128, "small": SkelWAMConfig.small,
                    "paper_real": SkelWAMConfig.paper_real, "paper_sim": SkelWAMConfig.paper_sim}
         if name not in presets:
             raise KeyError(f"unknown preset {name!r}; choose one of {sorted(presets)}")

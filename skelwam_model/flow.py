@@ -1,15 +1,24 @@
 """Flow matching (Wan / Fast-WAM convention): tau = 0 is data, tau = 1 is noise, t = 1000 * tau.
 
 ``x_tau = (1 - tau) x + tau eps``, target velocity ``eps - x``. Training draws ``u ~ U(0, 1)``
-and shifts it, ``tau = phi(u) = shift u / (1 + (shift - 1) u)``. The loss weight ``omega`` is a
-Gaussian bump in t normalised on the scheduler's own shifted 1000-point grid.
+and shifts it, ``tau = phi(u) = shift u / (1 + (shift - 1) u)``. The loss weight ``omega`` is
+either Fast-WAM's Gaussian bump in t normalised on the scheduler's own shifted 1000-point grid
+(0 at tau = 0 and tau = 1) or uniform (1 everywhere; :class:`LossWeighting`).
 """
 
 from __future__ import annotations
 
+import enum
 from dataclasses import dataclass
 
 import torch
+
+
+class LossWeighting(enum.Enum):
+    """omega(tau) of one flow."""
+
+    BUMP = "bump"        # Fast-WAM / Wan: exp(-2 ((t - 500) / 1000)^2), shifted to 0 at both ends, mean 1
+    UNIFORM = "uniform"  # 1 at every tau, so the sampler's first step (tau = 1) is trained as much as any
 
 
 def shift_time(u: torch.Tensor, shift: float) -> torch.Tensor:
@@ -25,9 +34,11 @@ def _bump(t: torch.Tensor, num_train_timesteps: int) -> torch.Tensor:
 class FlowScheduler:
     """Shifted time sampling, loss weight omega(tau) and Euler sigmas for one shift."""
 
-    def __init__(self, shift: float, num_train_timesteps: int = 1000):
+    def __init__(self, shift: float, num_train_timesteps: int = 1000,
+                 weighting: LossWeighting = LossWeighting.BUMP):
         self.shift = float(shift)
         self.num_train_timesteps = num_train_timesteps
+        self.weighting = LossWeighting(weighting)
         grid = num_train_timesteps * shift_time(
             torch.linspace(1, 0, num_train_timesteps + 1, dtype=torch.float64, device="cpu")[:-1], self.shift)
         y = _bump(grid, num_train_timesteps)
@@ -46,6 +57,8 @@ class FlowScheduler:
 
     def loss_weight(self, tau: torch.Tensor) -> torch.Tensor:
         """omega(tau), same shape as tau; E[omega] = 1 under this scheduler's sampling."""
+        if self.weighting is LossWeighting.UNIFORM:
+            return torch.ones_like(tau)
         y = _bump(self.timestep(tau.to(torch.float64)), self.num_train_timesteps)
         return ((y - self.weight_min) / self.weight_norm).to(tau.dtype)
 

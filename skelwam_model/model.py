@@ -45,9 +45,9 @@ class SkelWAM(nn.Module):
         self.mot = MoT(cfg)
         self.action_expert = ActionExpert(cfg, self.mot.video.patch_embedding)
         f = cfg.flow
-        self.video_flow = FlowScheduler(f.shift_video, f.num_train_timesteps)
-        self.keypoint_flow = FlowScheduler(f.shift_keypoint, f.num_train_timesteps)
-        self.action_flow = FlowScheduler(f.shift_action, f.num_train_timesteps)
+        self.video_flow = FlowScheduler(f.shift_video, f.num_train_timesteps, f.weighting_video)
+        self.keypoint_flow = FlowScheduler(f.shift_keypoint, f.num_train_timesteps, f.weighting_keypoint)
+        self.action_flow = FlowScheduler(f.shift_action, f.num_train_timesteps, f.weighting_action)
 
     def check_batch(self, batch: dict[str, torch.Tensor]) -> None:
         """Raise ValueError naming the first key whose shape does not fit the config."""

@@ -65,7 +65,10 @@ class EvaluateConfig:
     batch_size: anchors sampled together; seed: sampler noise and bootstrap; out: output folder
     (default RUN/eval/<names>); rrd: write .rrd files of the ``worst`` anchors; steps: (V, K, A)
     Euler steps (default: the preset's); cache_dir: latent caches (default DATASET/.skelpipe/cache);
-    threads: torch intra-op threads (set before any torch work)."""
+    threads: torch intra-op threads (set before any torch work); recorded_keypoints: the Action
+    Expert acts on the recorded future keypoints instead of the Keypoint Expert's (it measures the
+    Action Expert alone; needs keypoint streams); recorded_video: likewise the recorded future
+    latents instead of the Video Expert's."""
 
     run: Path
     datasets: tuple[Path, ...]
@@ -79,6 +82,8 @@ class EvaluateConfig:
     steps: tuple[int, int, int] | None = None
     cache_dir: Path | None = None
     threads: int = DEFAULT_THREADS
+    recorded_keypoints: bool = False
+    recorded_video: bool = False
     quiet: bool = False
 
     def __post_init__(self) -> None:
@@ -254,10 +259,33 @@ def summarise(per_anchor: list[dict], seed: int) -> tuple[dict, dict, list[dict]
     return metrics, per_step, per_episode
 
 
+@dataclass(frozen=True)
+class AnchorPrediction:
+    """One evaluated anchor, for callers that score predictions their own way. dataset_index,
+    episode, anchor: where (anchor in control steps); actions (L_a, D) and keypoints
+    (T, 2, 21, 4) predicted in dataset units (keypoints: u, v fractions, d metres, valid 0/1;
+    None where not predicted); latents / true_latents (C, F', H', W') predicted and encoded;
+    latent_valid (F',); raw_keypoints (N, 2, 21, 4) / raw_actions (N, D) the episode's recorded
+    columns at the control rate."""
+
+    dataset_index: int
+    episode: int
+    anchor: int
+    actions: np.ndarray | None
+    keypoints: np.ndarray | None
+    latents: np.ndarray
+    true_latents: np.ndarray
+    latent_valid: np.ndarray
+    raw_keypoints: np.ndarray
+    raw_actions: np.ndarray | None
+
+
 @torch.no_grad()
-def evaluate(cfg: EvaluateConfig, progress: Callable[[str, int, int], None] | None = None) -> EvalResult:
+def evaluate(cfg: EvaluateConfig, progress: Callable[[str, int, int], None] | None = None,
+             on_anchor: Callable[[AnchorPrediction], None] | None = None) -> EvalResult:
     """Evaluate, write the files; ``progress(phase, done, total)`` is called after every episode
-    encoded (phase "encode", only where the latent cache lacks it) and every batch ("evaluate")."""
+    encoded (phase "encode", only where the latent cache lacks it) and every batch ("evaluate");
+    ``on_anchor`` gets every anchor's :class:`AnchorPrediction`."""
     torch.set_num_threads(cfg.threads)
     model, info = load_model(cfg.run)
     mcfg = model.cfg
@@ -309,8 +337,14 @@ def evaluate(cfg: EvaluateConfig, progress: Callable[[str, int, int], None] | No
                           keypoints=torch.from_numpy(np.stack([c.keypoints[0] for c in clips])) if with_kp else None,
                           history=torch.from_numpy(np.stack([c.keypoint_history for c in clips])) if with_kp else None,
                           text=torch.stack(texts))
+        recorded = None
+        if cfg.recorded_keypoints:
+            if not with_kp:
+                raise BadConfig(cfg.run, f"recorded keypoints: condition {condition.value} has no keypoint streams")
+            recorded = torch.from_numpy(np.stack([c.keypoints for c in clips]))
         t0 = time.perf_counter()
-        pred = sample(model, obs, steps, generator=gens)
+        pred = sample(model, obs, steps, generator=gens, keypoints=recorded,
+                      video_latents=latents if cfg.recorded_video else None)
         seconds += time.perf_counter() - t0
         for i, (src, ep, a) in enumerate(batch):
             episode = loaded[(src.index, ep)]
@@ -318,6 +352,9 @@ def evaluate(cfg: EvaluateConfig, progress: Callable[[str, int, int], None] | No
             keypoints = None if pred.keypoints is None else keypoints_in_units(pred.keypoints[i].numpy(), kp_stats)
             errors = clip_errors(actions, keypoints, pred.video_latents[i].numpy(), episode.raw_actions,
                                  episode.raw_keypoints, a, clip, src.parts, src.frame_size, lats[i][0], lats[i][1])
+            if on_anchor is not None:
+                on_anchor(AnchorPrediction(src.index, ep, a, actions, keypoints, pred.video_latents[i].numpy(),
+                                           lats[i][0], lats[i][1], episode.raw_keypoints, episode.raw_actions))
             per_anchor.append({"dataset": str(src.root), "dataset_index": src.index, "episode": ep, "anchor": a,
                                "errors": errors})
         if progress is not None:

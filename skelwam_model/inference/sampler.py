@@ -65,11 +65,16 @@ def _randn(shape, generator, device, dtype) -> torch.Tensor:
 
 @torch.no_grad()
 def sample(model: SkelWAM, obs: Observation, steps: Steps | None = None, use_cache: bool = True,
-           generator: torch.Generator | list[torch.Generator] | None = None) -> Prediction:
+           generator: torch.Generator | list[torch.Generator] | None = None,
+           keypoints: torch.Tensor | None = None, video_latents: torch.Tensor | None = None) -> Prediction:
     """Sample an action chunk with the intermediate video latents and keypoints.
 
     generator: one for the batch, or one per batch row (then each row's noise is independent of
-    the batch it is in: the same observation gives the same sample at any batch size)."""
+    the batch it is in: the same observation gives the same sample at any batch size).
+    keypoints: (B, T, 2, 21, 4) normalised future keypoints that replace the Keypoint Expert's
+    (an oracle: the Action Expert acts on them; frame 0 is the observed ``obs.keypoints``);
+    video_latents: (B, C, F', H', W') future latents that replace the Video Expert's (latent 0 is
+    the observed ``obs.anchor_latent``)."""
     cfg, mot = model.cfg, model.mot
     steps = steps or Steps(cfg.flow.steps_video, cfg.flow.steps_keypoint, cfg.flow.steps_action)
     with_kp = cfg.condition.has_keypoints
@@ -84,9 +89,9 @@ def sample(model: SkelWAM, obs: Observation, steps: Steps | None = None, use_cac
         history_kv = mot.run(None, history, None, record_kv=True)[2] if use_cache else None
 
     # V: G1 = {v^n, k^h}
-    latents = randn((b, *cfg.latent_shape))
+    latents = randn((b, *cfg.latent_shape)) if video_latents is None else video_latents.to(dtype).clone()
     latents[:, :, :1] = obs.anchor_latent
-    sigmas = model.video_flow.sigmas(steps.video).tolist()
+    sigmas = model.video_flow.sigmas(steps.video).tolist() if video_latents is None else []
     for sigma, sigma_next in zip(sigmas[:-1], sigmas[1:]):
         tokens = mot.video_tokens(latents, _frame_t(sigma, b, latents.shape[2], device), Stream.VIDEO_NOISY)
         if use_cache and with_kp:
@@ -98,8 +103,12 @@ def sample(model: SkelWAM, obs: Observation, steps: Steps | None = None, use_cac
 
     expert = model.action_expert
     video_tokens = expert.encode_video(latents)
-    keypoints = None
-    if with_kp:
+    if keypoints is not None:
+        if not with_kp:
+            raise ValueError(f"condition {cfg.condition.value} has no keypoint streams to override")
+        keypoints = keypoints.to(dtype).clone()
+        keypoints[:, 0] = obs.keypoints
+    elif with_kp:
         keypoints = _sample_keypoints(model, latents, obs, context, steps.keypoint, use_cache, randn)
 
     # A: the Action Expert on (V, [K_h; K]); conditions encoded once

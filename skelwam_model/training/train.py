@@ -58,6 +58,7 @@ from skelpipe.progress import echo, progress_bar
 from .cache import (DatasetCache, EncodeReport, EncoderSpec, build_text_encoder, build_vae, cache_dir_for,
                     encode_datasets)
 from ..config import Condition, SkelWAMConfig
+from ..flow import LossWeighting
 from .data import (ActionNorm, BatchSource, ClipSampler, DatasetSource, Domain, batches, clip_refs,
                    invalid_keypoints, load_episodes)
 from .checkpoints import (latest_checkpoint, load_optimizer, load_weights, model_config_from_json,
@@ -68,7 +69,7 @@ from .distributed import Dist, all_mean, barrier, init_distributed
 from .metrics import log_row, plot_losses, read_metrics, truncate_metrics
 from ..model import SkelWAM, TrainMode
 
-PRESETS = ("tiny", "small", "paper_real", "paper_sim")
+PRESETS = ("tiny", "tiny128", "small", "paper_real", "paper_sim")
 
 #: Default torch intra-op threads. On the 2-core CI machine one thread is fastest (a tiny step:
 #: 0.037 s with one thread, 0.33 s with torch's default of two; docs/benchmarks.md, train_step).
@@ -97,7 +98,8 @@ class TrainConfig:
     condition: skeleton | keypoints | overlay | rgb; init: ``wan2.2=DIR`` or a run folder;
     stats: a ``skelpipe stats`` JSON fixing the keypoint statistics; action_stats: an
     ``action_stats.json`` (names, mean, std, unit) fixing the action statistics; threads: torch
-    intra-op threads (not part of the run's identity)."""
+    intra-op threads (not part of the run's identity); flow_weighting: omega(tau) of the keypoint
+    and action flows (default: the preset's)."""
 
     robot: tuple[Path, ...]
     out: Path
@@ -127,6 +129,7 @@ class TrainConfig:
     stats: Path | None = None
     action_stats: Path | None = None
     threads: int = DEFAULT_THREADS
+    flow_weighting: LossWeighting | None = None
     quiet: bool = False
 
     def __post_init__(self) -> None:
@@ -135,7 +138,9 @@ class TrainConfig:
         for key in ("stats", "action_stats"):
             if getattr(self, key) is not None:
                 object.__setattr__(self, key, Path(getattr(self, key)))
-        for key, kind in (("mode", TrainingMode), ("parallel", Parallel), ("condition", Condition)):
+        keys = (("mode", TrainingMode), ("parallel", Parallel), ("condition", Condition)) + \
+            ((("flow_weighting", LossWeighting),) if self.flow_weighting is not None else ())
+        for key, kind in keys:
             try:
                 object.__setattr__(self, key, kind(getattr(self, key)))
             except ValueError:
@@ -288,9 +293,14 @@ def keypoint_stats_over(roots: list[Path]) -> KeypointStats:
     return KeypointStats.combine([keypoint_stats_of(Path(r)) for r in roots])
 
 
-def build_model_config(preset: str, action_dim: int, condition: Condition = Condition.SKELETON) -> SkelWAMConfig:
+def build_model_config(preset: str, action_dim: int, condition: Condition = Condition.SKELETON,
+                       flow_weighting: LossWeighting | None = None) -> SkelWAMConfig:
+    """The preset with the datasets' action dimension, the condition and (if given) the loss
+    weighting of the keypoint and action flows."""
     base = SkelWAMConfig.preset(preset)
-    return base.with_(action=dataclasses.replace(base.action, action_dim=action_dim), condition=condition)
+    flow = base.flow if flow_weighting is None else dataclasses.replace(
+        base.flow, weighting_keypoint=flow_weighting, weighting_action=flow_weighting)
+    return base.with_(action=dataclasses.replace(base.action, action_dim=action_dim), condition=condition, flow=flow)
 
 
 def stats_sha256(obj: dict) -> str:
@@ -396,7 +406,7 @@ def _to(batch: dict[str, torch.Tensor], device) -> dict[str, torch.Tensor]:
 
 def _prepare_stage(model: SkelWAM, stage: Stage, cfg: TrainConfig, d: Dist, sharded: nn.Module | None):
     """Freeze what the stage does not train; returns (wrapped module, optimizer, scheduler)."""
-    if stage.mode is TrainMode.ACTION:
+    if stage.mode is not TrainMode.MOT:   # joint steps copy it again after every update
         model.action_expert.copy_video_projection(model.mot.video.patch_embedding)
     model.mot.requires_grad_(stage.mode is not TrainMode.ACTION)
     model.action_expert.requires_grad_(stage.mode is not TrainMode.MOT)
@@ -449,7 +459,7 @@ def prepare_run(cfg: TrainConfig, d: Dist) -> dict:
             init = InitSource.parse(cfg.init) if cfg.init else None
             action_norm, action_source = run_action_norm(cfg)
             kp_stats, kp_source = run_keypoint_stats(cfg, init)
-            model_cfg = build_model_config(cfg.preset, len(action_norm.names), cfg.condition)
+            model_cfg = build_model_config(cfg.preset, len(action_norm.names), cfg.condition, cfg.flow_weighting)
             init_info = check_init(init, model_cfg) if init is not None else None
             vae, vae_id = build_vae(cfg.encoders, model_cfg.video.latent_channels)
             _, text_id = build_text_encoder(cfg.encoders, model_cfg.video.text_dim, model_cfg.video.text_len)
@@ -560,6 +570,8 @@ def train(cfg: TrainConfig) -> TrainResult:
                     optimizer.step()
                     scheduler.step()
                     optimizer.zero_grad(set_to_none=True)
+                    if stage.mode is TrainMode.JOINT:          # the Action Expert's frozen P_v follows the MoT's
+                        model.action_expert.copy_video_projection(model.mot.video.patch_embedding)
                     vals = all_mean([float(t.detach()) for t in terms], d)
                     counts = all_mean([float((domain == 0).sum()), float((domain == 1).sum())], d)
                     last_terms = dict(zip(("loss", "video", "keypoint", "action"), vals))

@@ -31,4 +31,7 @@ def test_paper_parameter_counts_on_meta_device():
 
 def test_tiny_parameter_counts():
     model = SkelWAM(SkelWAMConfig.tiny())
-    assert param_count(model.mot) == pytest.approx(222e3, rel=0.02)
+    # the Keypoint Expert is 96 wide (>= the 84 values of a hand token, config.HEAD_NORM_DOF), so it
+    # outweighs the 64-wide video stream
+    assert param_count(model.mot.video) == pytest.approx(174e3, rel=0.02)
+    assert param_count(model.mot.keypoint) == pytest.approx(285e3, rel=0.02)

@@ -47,8 +47,8 @@ def test_variance_preserving_scale_on_a_matmul():
 
 
 def test_identity_at_equal_width_and_report():
-    cfg = SkelWAMConfig.tiny()
-    same = cfg.with_(keypoint=replace(cfg.keypoint, dim=cfg.video.dim, ffn_dim=cfg.video.ffn_dim))
+    cfg = SkelWAMConfig.tiny()      # keypoint 96 wide (>= 84 + 2); the video stream widened to match
+    same = cfg.with_(video=replace(cfg.video, dim=cfg.keypoint.dim, ffn_dim=cfg.keypoint.ffn_dim, num_heads=3))
     mot = MoT(same)
     src = mot.video.state_dict()
     sd, report = interpolate_state_dict(src, mot.keypoint)
@@ -63,13 +63,13 @@ def test_identity_at_equal_width_and_report():
 
 
 def test_in_place_init_resamples_and_keeps_the_keypoint_head_zero():
-    mot = MoT(SkelWAMConfig.tiny())                          # video 64 wide, keypoint 32 wide
+    mot = MoT(SkelWAMConfig.tiny())                          # video 64 wide, keypoint 96 wide
     before = {k: v.clone() for k, v in mot.video.state_dict().items()}
     report = init_keypoint_expert(mot)
     assert all(torch.equal(v, before[k]) for k, v in mot.video.state_dict().items())   # source untouched
     q = report.resampled["blocks.0.self_attn.q.weight"]
-    assert q == {"src": [64, 64], "dst": [64, 32], "alpha": pytest.approx(math.sqrt(2))}
-    assert report.resampled["blocks.1.ffn.2.weight"]["dst"] == [32, 128]
+    assert q == {"src": [64, 64], "dst": [64, 96], "alpha": pytest.approx(math.sqrt(64 / 96))}
+    assert report.resampled["blocks.1.ffn.2.weight"]["dst"] == [96, 384]
     assert "blocks.0.self_attn.norm_q.weight" in report.copied   # 2 x 32 across heads, unchanged
     assert torch.equal(mot.keypoint.head.head.weight, torch.zeros_like(mot.keypoint.head.head.weight))
     assert "copied" in report.summary()

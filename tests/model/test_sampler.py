@@ -40,3 +40,21 @@ def test_keypoints_depend_on_the_sampled_video_and_video_on_history(cfg, model64
     moved = sample(model64, Observation(obs.anchor_latent, obs.keypoints, obs.history + 1.0, obs.text),
                    generator=torch.Generator().manual_seed(2))
     assert (base.video_latents[:, :, 1:] - moved.video_latents[:, :, 1:]).abs().max() > 1e-3
+
+
+def test_given_keypoints_and_video_replace_the_experts_and_reach_the_action_expert(cfg, model64):
+    obs = _observation(cfg)
+    g = lambda: torch.Generator().manual_seed(4)  # noqa: E731
+    base = sample(model64, obs, generator=g())
+    plan = make_batch(cfg, batch=2, dtype=torch.float64, seed=9)["keypoints"]
+    given = sample(model64, obs, generator=g(), keypoints=plan)
+    assert torch.equal(given.keypoints[:, 1:], plan[:, 1:])              # the oracle's future, unchanged
+    assert torch.equal(given.keypoints[:, 0], obs.keypoints)              # on the observed anchor
+    assert torch.equal(given.video_latents, base.video_latents)           # V is sampled as before
+    other = sample(model64, obs, generator=g(), keypoints=plan + 0.5)
+    assert (given.actions - other.actions).abs().max() > 1e-3             # A acts on the given keypoints
+    video = make_batch(cfg, batch=2, dtype=torch.float64, seed=10)["video_latents"]
+    forced = sample(model64, obs, generator=g(), keypoints=plan, video_latents=video)
+    assert torch.equal(forced.video_latents[:, :, 1:], video[:, :, 1:])
+    assert torch.equal(forced.video_latents[:, :, :1], obs.anchor_latent)
+    assert (forced.actions - given.actions).abs().max() > 1e-3            # and on the given video

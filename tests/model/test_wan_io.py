@@ -85,6 +85,6 @@ def test_model_load_wan_fills_all_three_experts(tmp_path, cfg):
     loaded = sd["patch_embedding.weight"].float()
     assert torch.equal(model.mot.video.patch_embedding.weight, loaded)
     assert torch.equal(model.action_expert.video_patch_embedding.weight, loaded)   # frozen copy refreshed
-    q = model.mot.keypoint.blocks[0].self_attn.q.weight                            # (64, 32) from (64, 64)
+    q = model.mot.keypoint.blocks[0].self_attn.q.weight                            # (64, 96) from (64, 64)
     assert "blocks.0.self_attn.q.weight" in reports["interpolation"].resampled
-    torch.testing.assert_close(q[:, 0], sd["blocks.0.self_attn.q.weight"].float()[:, 0] * 2 ** 0.5)
+    torch.testing.assert_close(q[:, 0], sd["blocks.0.self_attn.q.weight"].float()[:, 0] * (64 / 96) ** 0.5)
