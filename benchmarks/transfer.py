@@ -1,11 +1,13 @@
 """The human-to-robot transfer benchmark (``skelpipe bench transfer``), timed, into docs/benchmarks.md.
 
-Runs the protocol (or, with ``--from OUT``, reads a finished or partial ``OUT``), then replaces the
-``transfer`` section of docs/benchmarks.md with the machine, seeds, settings, wall time per step,
-the paper-shaped table, the plot (copied to docs/img/transfer.png) and a reading computed from the
-numbers (which differences have non-overlapping 95 % intervals).
+Runs the protocol (or, with ``--from OUT``, reads a finished ``OUT``), then replaces the
+``transfer`` section of docs/benchmarks.md (``transfer_quick`` with ``--quick``) with the machine,
+the settings, the wall time per step, the tables of ``table.md`` (preconditions, the claim table,
+paired differences, open-loop rows beside their baselines, goal errors, the block probe), the
+plot (copied to docs/img/) and a reading computed from the numbers.
 
-Usage: ``python benchmarks/transfer.py [--out DIR] [--seeds 3] [--smoke] [--from OUT] [--no-write]``
+Usage: ``python benchmarks/transfer.py [--out DIR] [--quick | --smoke] [--from OUT] [--no-write]`` (give
+``--quick`` with ``--from`` for a quick folder)
 """
 
 from __future__ import annotations
@@ -24,71 +26,75 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from common import machine, write_section  # noqa: E402  (benchmarks/common.py)
 from skelpipe.bench.protocol import TransferConfig, run  # noqa: E402
-from skelpipe.bench.report import LABELS, markdown_table  # noqa: E402
+from skelpipe.bench.report import groups, label, markdown_table  # noqa: E402
 
 
-def _overlap(a: dict, b: dict) -> bool:
-    return not (a["ci95"][1] < b["ci95"][0] or b["ci95"][1] < a["ci95"][0])
+def _ci(cell: dict) -> str:
+    return f"{cell['mean']:.0f} % [{cell['ci95'][0]:.0f}, {cell['ci95'][1]:.0f}]"
 
 
-def reading(cfg: TransferConfig, table: dict) -> list[str]:
-    """Plain statements derived from the table (no interpretation beyond the intervals)."""
-    lines = []
-    g = lambda p, grp, m: table[p][grp][m]  # noqa: E731
-    if "oracle" in table:
-        ok = all(g("oracle", grp, "sr")["mean"] >= 95 for grp in ("seen", "missing"))
-        lines.append(f"- Scripted oracle: SR {g('oracle', 'seen', 'sr')['mean']:.0f} % seen / "
-                     f"{g('oracle', 'missing', 'sr')['mean']:.0f} % robot-missing: "
-                     + ("the task is solvable in the simulator." if ok else "**below 95 %: the task is broken.**"))
-    if "replay" in table:
-        lines.append(f"- Trajectory replay (ignores the observation): {g('replay', 'seen', 'sr')['mean']:.0f} % seen, "
-                     f"{g('replay', 'missing', 'sr')['mean']:.0f} % robot-missing.")
-    if "joint" in table:
-        sr = g("joint", "seen", "sr")
-        lines.append(f"- Robot only on the robot-covered variations: SR {sr['mean']:.0f} % "
-                     f"[{sr['ci95'][0]:.0f}, {sr['ci95'][1]:.0f}] "
-                     + ("(meets the >= 50 % bar)." if sr["mean"] >= 50 else
-                        "(**below the 50 % bar: the models are too small or trained too briefly for the "
-                        "comparison below to mean much**)."))
-    if "joint" in table and "cotrain" in table:
-        a, b = g("joint", "missing", "sr"), g("cotrain", "missing", "sr")
-        verdict = "intervals overlap: no difference shown" if _overlap(a, b) else (
-            "cotraining is higher" if b["mean"] > a["mean"] else "cotraining is lower")
-        lines.append(f"- Robot-missing variations, robot only vs cotrain: SR {a['mean']:.0f} % vs {b['mean']:.0f} % "
-                     f"({verdict}).")
-    for p in ("cotrain_keypoints", "cotrain_overlay", "cotrain_rgb"):
-        if p in table and "cotrain" in table:
-            a, b = g("cotrain", "missing", "sr"), g(p, "missing", "sr")
-            lines.append(f"- {LABELS[p]}: robot-missing SR {b['mean']:.0f} % vs cotrain {a['mean']:.0f} % "
-                         f"({'overlapping intervals' if _overlap(a, b) else 'intervals apart'}).")
+def reading(cfg: TransferConfig, results: dict) -> list[str]:
+    """Plain statements derived from the results (no interpretation beyond the intervals)."""
+    table, diffs, ol = results["table"], results["differences"], results["open_loop_table"]
+    failed = [p["check"] for p in results["preconditions"] if not p["ok"]]
+    lines = [f"- Preconditions: {len(results['preconditions']) - len(failed)} of {len(results['preconditions'])} "
+             "hold" + (f"; **failing: {'; '.join(failed)}**." if failed else ".")]
+    missing = groups(cfg)["missing"]
+    for var in missing:
+        parts = []
+        for p in ("joint", "cotrain"):
+            if p in table and var in table[p]:
+                parts.append(f"{label(p)} {_ci(table[p][var]['sr'])}")
+        d = diffs.get("cotrain", {}).get(var)
+        if d and d["mean"] is not None:
+            lo, hi = d["ci95"]
+            verdict = ("no difference shown (the interval contains 0)" if lo <= 0 <= hi else
+                       "cotraining is higher" if lo > 0 else "cotraining is lower")
+            parts.append(f"difference {d['mean']:+.0f} points [{lo:+.0f}, {hi:+.0f}]: {verdict}")
+        okp = [f"{label(p + '_oracle_kp')} {_ci(table[p + '_oracle_kp'][var]['sr'])}"
+               for p in ("joint", "cotrain") if p + "_oracle_kp" in table]
+        lines.append(f"- `{var}`: " + "; ".join(parts + okp) + ".")
+        for event in ("grasp", "place"):
+            key = f"goal.{event}"
+            rows = {p: ol.get(p, {}).get(var, {}) for p in ("joint", "cotrain")}
+            if all(f"{key}.true" in r for r in rows.values()):
+                t = {p: 100 * r[f"{key}.true"]["mean"] for p, r in rows.items()}
+                d_ = {p: 100 * r[f"{key}.demo"]["mean"] for p, r in rows.items()}
+                if abs(ol["truth"][var][f"{key}.demo"]["mean"] - ol["truth"][var][f"{key}.true"]["mean"]) > 0.05:
+                    lines.append(f"  - predicted {event} point: robot only {t['joint']:.1f} cm from the true goal / "
+                                 f"{d_['joint']:.1f} cm from the robot demos' goal; cotrain {t['cotrain']:.1f} / "
+                                 f"{d_['cotrain']:.1f} cm.")
+    for var in groups(cfg)["extrapolation"]:
+        cells = [f"{label(p)} {_ci(table[p][var]['sr'])}" for p in ("joint", "cotrain", "joint_oracle_kp")
+                 if p in table and var in table[p]]
+        lines.append(f"- `{var}` (extrapolation): " + "; ".join(cells) + ".")
     return lines
 
 
-def section(cfg: TransferConfig, results: dict, out: Path, wall_s: float, complete: bool) -> str:
+def section(cfg: TransferConfig, results: dict, out: Path, wall_s: float, name: str) -> str:
     t = results["timings_s"]
-    tasks = (f"tasks {', '.join(f'`{t}`' for t in cfg.tasks)} (one multi-task model per run)" if len(cfg.tasks) > 1
-             else f"task `{cfg.tasks[0]}`")
-    settings = (f"{tasks}; robot demos "
-                f"{cfg.robot_episodes} per task and seen variation ({', '.join(cfg.seen)}); human demos "
-                f"{cfg.human_episodes} per task and variation ({', '.join(cfg.variations)}); held-out robot demos "
-                f"{cfg.heldout_episodes} per task and variation (world seed {cfg.world_seed}, held-out and rollout seeds derived); "
-                f"preset `{cfg.preset}`, VAE {cfg.vae_steps} steps, train {cfg.steps} steps"
-                f"{'' if not cfg.action_steps else f' (+{cfg.action_steps} Action-Expert steps)'}, batch {cfg.batch_size}, "
-                f"lr {cfg.lr:g}; seeds 0-{cfg.seeds - 1}; {cfg.rollouts} rollouts per task, variation, policy and seed, time "
-                f"limit {cfg.time_limit:g} x the scripted demo length, {cfg.execute_s:g} s executed per sampled chunk; "
+    settings = (f"task {', '.join(f'`{x}`' for x in cfg.tasks)}; embodiment `{cfg.embodiment}`; robot demos "
+                f"{cfg.robot_episodes} per seen variation ({', '.join(cfg.seen)}); human demos {cfg.human_episodes} "
+                f"per variation ({', '.join(cfg.variations)}); held-out robot demos {cfg.heldout_episodes} per "
+                f"variation (world seed {cfg.world_seed}, held-out and rollout seeds derived); preset `{cfg.preset}`, "
+                f"VAE {cfg.vae_steps} steps, train {cfg.steps} steps (cotrain: {cfg.steps} MoT + "
+                f"{cfg.action_steps or cfg.steps} Action-Expert steps), batch {cfg.batch_size}, lr {cfg.lr:g}; seeds "
+                f"0-{cfg.seeds - 1}; {cfg.rollouts} rollouts per variation, policy and seed, time limit "
+                f"{cfg.time_limit:g} x the scripted plan's length, {cfg.execute_s:g} s executed per sampled chunk; "
                 f"{cfg.workers} parallel processes, 1 torch thread each")
     timing = ", ".join(f"{k} {v / 60:.1f} min" for k, v in t.items())
-    lines = [f"## transfer benchmark (`skelpipe bench transfer`{' --smoke' if cfg.smoke else ''})", "",
-             f"Measured {dt.date.today().isoformat()} on {machine()} (shared with other jobs while it ran)."
-             + ("" if complete else " **Partial run: see the note below.**"), "",
+    flag = " --quick" if name.endswith("quick") else " --smoke" if cfg.smoke else ""
+    lines = [f"## transfer benchmark (`skelpipe bench transfer{flag}`)", "",
+             f"Measured {dt.date.today().isoformat()} on {machine()}.", "",
              f"Settings: {settings}.", "", f"Wall time: {timing} (this script: {wall_s / 60:.1f} min).", "",
-             markdown_table(cfg, results["table"]).rstrip(), "",
+             markdown_table(cfg, results).rstrip(), "",
              "SR / PSR: % of rollouts, pooled over seeds and rollouts, 95 % two-level bootstrap interval "
-             "(seeds, then rollouts). Action error: open-loop `skelpipe evaluate` end-effector position error "
-             "on the held-out robot demos (mm), mean over seeds [bootstrap interval over seeds].", "",
-             "![transfer benchmark](img/transfer.png)", "", "Reading (computed from the table):", ""]
-    lines += reading(cfg, results["table"])
-    lines += ["", f"Every rollout: `{out}/results.json`; rerun with `python benchmarks/transfer.py --from {out}`."]
+             "(seeds, then rollouts); differences are paired (same seeds and initial states). Open-loop rows: "
+             "held-out robot demos, mean over episodes and seeds; the baselines are computed at the same cells.", "",
+             f"![transfer benchmark](img/{name}.png)", "", "Reading (computed from the numbers):", ""]
+    lines += reading(cfg, results)
+    lines += ["", f"Every rollout and open-loop cell: `{out}/results.json`; rewrite this section with "
+              f"`python benchmarks/transfer.py --from {out}`."]
     return "\n".join(lines) + "\n"
 
 
@@ -96,28 +102,28 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("transfer_out"))
     ap.add_argument("--from", dest="existing", type=Path, help="report an existing OUT without running")
-    ap.add_argument("--seeds", type=int, default=3)
-    ap.add_argument("--smoke", action="store_true")
+    mode = ap.add_mutually_exclusive_group()
+    mode.add_argument("--quick", action="store_true")
+    mode.add_argument("--smoke", action="store_true")
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args()
     out = args.existing or args.out
-    cfg = TransferConfig.smoke_config(out) if args.smoke else TransferConfig(out=out, seeds=args.seeds)
+    make = TransferConfig.smoke_config if args.smoke else TransferConfig.quick_config if args.quick else TransferConfig
     t0 = time.perf_counter()
     if args.existing:
         saved = json.loads((out / "results.json").read_text())
-        cfg = TransferConfig.from_json(saved["config"], out)
-        results = saved
+        cfg, results = TransferConfig.from_json(saved["config"], out), saved
     else:
+        cfg = make(out=out)
         results = run(cfg)
-    n_expected = (3 + len(cfg.variants)) * cfg.seeds * len(cfg.tasks) * len(cfg.variations)
-    complete = len(results["rollouts"]) == n_expected
-    text = section(cfg, results, out, time.perf_counter() - t0, complete)
+    name = "transfer_quick" if args.quick else "transfer"
+    text = section(cfg, results, out, time.perf_counter() - t0, name)
     print(text)
     if not args.no_write:
         img = ROOT / "docs" / "img"
         img.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(out / "transfer.png", img / "transfer.png")
-        write_section("transfer", text)
+        shutil.copyfile(out / "transfer.png", img / f"{name}.png")
+        write_section(name, text)
 
 
 if __name__ == "__main__":

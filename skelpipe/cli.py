@@ -286,8 +286,8 @@ def synth_world_cmd(
         embodiment: Annotated[str, typer.Option("--embodiment", "-e", help="Bundled config or YAML path; its right arm acts.")] = "fr3_xhand",
         world_seed: Annotated[int, typer.Option("--world-seed", help="Seed of every random choice (scenes, starts, noise).")] = 0,
         task: Annotated[Optional[list[str]], typer.Option("--task", help="reach_grasp or pick_place (repeatable; default pick_place).")] = None,
-        robot_variations: Annotated[str, typer.Option("--robot-variations", help="Comma-separated variations the robot demos cover.")] = "centre",
-        human_variations: Annotated[str, typer.Option("--human-variations", help="Comma-separated variations the human demos cover.")] = "centre,left,right,rotated,pad_moved,distractor",
+        robot_variations: Annotated[str, typer.Option("--robot-variations", help="Comma-separated variations the robot demos cover (workspace, pad_moved, platform, swapped, beyond: docs/benchmark-transfer.md).")] = "workspace",
+        human_variations: Annotated[str, typer.Option("--human-variations", help="Comma-separated variations the human demos cover.")] = "workspace,pad_moved,platform,swapped,beyond",
         episodes: Annotated[int, typer.Option("--episodes", min=0, help="Robot demos per task and robot variation (count).")] = 4,
         human_episodes: Annotated[Optional[int], typer.Option("--human-episodes", min=0, help="Human demos per task and human variation (default: --episodes).")] = None,
         hand_size: Annotated[float, typer.Option("--hand-size", help="Human hand length in metres (bone chain wrist -> middle tip).")] = 0.18,
@@ -310,7 +310,7 @@ def synth_world_cmd(
 @app.command("encode")
 @user_errors
 def encode_cmd(datasets: Annotated[list[Path], typer.Argument(help="Dataset folders with an overlay video.")],
-               preset: Annotated[str, typer.Option("--preset", help="Model preset whose clip geometry is encoded: tiny, small, paper_real, paper_sim.")] = "tiny",
+               preset: Annotated[str, typer.Option("--preset", help="Model preset whose clip geometry is encoded: tiny, tiny128, small, paper_real, paper_sim.")] = "tiny",
                vae: Annotated[str, typer.Option("--vae", help="'tiny' (built-in conv VAE, seeded), a `skelpipe train-vae` folder (the trained tiny VAE) or a local Wan2.2 VAE folder (needs the 'wan' extra).")] = "tiny",
                text_embeddings: Annotated[Optional[Path], typer.Option("--text-embeddings", help="Precomputed umT5 embeddings (.safetensors); default: deterministic hash encoder.")] = None,
                latent_dtype: Annotated[str, typer.Option("--latent-dtype", help="Storage dtype of cached latents: float32, bfloat16, float16.")] = "float32",
@@ -361,7 +361,7 @@ def _ratio(text: str) -> tuple[int, int]:
 def train_cmd(robot: Annotated[list[Path], typer.Option("--robot", help="Robot dataset (repeat for several).")],
               out: Annotated[Path, typer.Option("--out", "-o", help="Run folder (checkpoints, metrics.jsonl, loss_curves.png).")],
               human: Annotated[Optional[list[Path]], typer.Option("--human", help="Human dataset (repeat; cotrain only).")] = None,
-              preset: Annotated[str, typer.Option("--preset", help="tiny, small, paper_real or paper_sim.")] = "tiny",
+              preset: Annotated[str, typer.Option("--preset", help="tiny, tiny128, small, paper_real or paper_sim.")] = "tiny",
               mode: Annotated[Optional[str], typer.Option("--mode", help="joint (robot only: L_V + 2 L_K + 2 L_a), cotrain (MoT on robot+human, then the Action Expert on robot) or action (the Action Expert alone on the MoT of --init RUN_DIR); default: cotrain when --human is given, else joint.")] = None,
               steps: Annotated[int, typer.Option("--steps", min=1, help="Optimiser steps of the joint / MoT stage (count).")] = 1000,
               action_steps: Annotated[Optional[int], typer.Option("--action-steps", min=1, help="Action-Expert steps of cotrain (count; default: --steps).")] = None,
@@ -386,6 +386,7 @@ def train_cmd(robot: Annotated[list[Path], typer.Option("--robot", help="Robot d
               stats: Annotated[Optional[Path], typer.Option("--stats", help="Keypoint statistics JSON from `skelpipe stats` (default: computed over every dataset given).")] = None,
               action_stats: Annotated[Optional[Path], typer.Option("--action-stats", help="Action statistics JSON (a run's action_stats.json; default: computed over the robot datasets).")] = None,
               threads: Annotated[Optional[int], typer.Option("--threads", min=1, help="Torch intra-op threads (default 1: fastest on a 2-core machine, see docs/benchmarks.md).")] = None,
+              flow_weighting: Annotated[Optional[str], typer.Option("--flow-weighting", help="Loss weight omega(tau) of the keypoint and action flows: bump (Fast-WAM's, 0 at tau = 0 and 1) or uniform (default: the preset's).")] = None,
               quiet: Quiet = False) -> None:
     """Train Skel-WAM on skelpipe datasets (one CPU process by default; several GPUs under torchrun)."""
     from .stages.train import DEFAULT_THREADS, EncoderSpec, TrainConfig, run
@@ -398,7 +399,7 @@ def train_cmd(robot: Annotated[list[Path], typer.Option("--robot", help="Robot d
                     workers=loader_workers, encoders=EncoderSpec(vae, 0, text_embeddings, latent_dtype),
                     cache_dir=cache_dir, parallel=parallel, gradient_checkpointing=gradient_checkpointing,
                     condition=condition, init=init, stats=stats, action_stats=action_stats,
-                    threads=threads or DEFAULT_THREADS, quiet=quiet))
+                    threads=threads or DEFAULT_THREADS, flow_weighting=flow_weighting, quiet=quiet))
 
 
 @app.command("predict")
@@ -443,50 +444,50 @@ app.add_typer(bench_app, name="bench")
 @bench_app.command("transfer")
 @user_errors
 def bench_transfer_cmd(
-        out: Annotated[Path, typer.Option("--out", "-o", help="Output folder: world/, heldout/, stats.json, vae/, runs/, eval/, rollouts/, results.json, table.md, transfer.png.")],
-        seeds: Annotated[int, typer.Option("--seeds", min=1, help="Training and sampling seeds per variant (count).")] = 3,
-        rig: Annotated[Optional[Path], typer.Option("--rig", help="Rig file (as synth-world); default: the bundled front camera.")] = None,
-        embodiment: Annotated[str, typer.Option("--embodiment", "-e", help="Bundled config or YAML path; its right arm acts.")] = "fr3_xhand",
+        out: Annotated[Path, typer.Option("--out", "-o", help="Output folder: world/, heldout/, stats.json, vae/, probe.json, runs/, eval/, rollouts/, results.json, table.md, transfer.png.")],
+        seeds: Annotated[Optional[int], typer.Option("--seeds", min=1, help="Training and sampling seeds per variant (count; default 3).")] = None,
+        rig: Annotated[Optional[Path], typer.Option("--rig", help="Rig file (as synth-world); default: the bundled camera framing the workspace.")] = None,
+        embodiment: Annotated[str, typer.Option("--embodiment", "-e", help="Bundled config or YAML path; its right arm acts (default fr3_xhand_right: one FR3 + XHand).")] = "fr3_xhand_right",
         world_seed: Annotated[int, typer.Option("--world-seed", help="Seed of the world (held-out demos and rollout starts derive from it).")] = 0,
-        task: Annotated[Optional[list[str]], typer.Option("--task", help="reach_grasp (default) or pick_place; repeat it to train one multi-task model per run over several.")] = None,
-        seen: Annotated[str, typer.Option("--seen", help="Comma-separated variations the robot demos cover.")] = "centre",
-        missing: Annotated[str, typer.Option("--missing", help="Comma-separated robot-missing variations (human demos and evaluation only).")] = "left,right,rotated,pad_moved,distractor",
-        steps: Annotated[Optional[int], typer.Option("--steps", min=1, help="Training steps of every run (count; default 3000, smoke 20).")] = None,
-        rollouts: Annotated[Optional[int], typer.Option("--rollouts", min=1, help="Closed-loop rollouts per task, variation, policy and seed (default 8, smoke 2).")] = None,
+        task: Annotated[Optional[list[str]], typer.Option("--task", help="pick_place (default) or reach_grasp; repeat it to train one multi-task model per run over several.")] = None,
+        seen: Annotated[Optional[str], typer.Option("--seen", help="Comma-separated variations the robot demos cover (default workspace).")] = None,
+        missing: Annotated[Optional[str], typer.Option("--missing", help="Comma-separated robot-missing variations, human demos and evaluation only (default pad_moved,platform,swapped,beyond; beyond is reported as extrapolation).")] = None,
+        robot_episodes: Annotated[Optional[int], typer.Option("--robot-episodes", min=1, help="Robot demos per task and seen variation (count).")] = None,
+        human_episodes: Annotated[Optional[int], typer.Option("--human-episodes", min=1, help="Human demos per task and variation (count).")] = None,
+        preset: Annotated[Optional[str], typer.Option("--preset", help="Model preset of every run (default tiny128: 128 px frames, 8x8 latents).")] = None,
+        steps: Annotated[Optional[int], typer.Option("--steps", min=1, help="Training steps of every run, and of the cotrained Action Expert's stage (count).")] = None,
+        rollouts: Annotated[Optional[int], typer.Option("--rollouts", min=1, help="Closed-loop rollouts per task, variation, policy and seed (count).")] = None,
         variants: Annotated[Optional[str], typer.Option("--variants", help="Comma-separated subset of joint,cotrain,cotrain_keypoints,cotrain_overlay,cotrain_rgb.")] = None,
-        smoke: Annotated[bool, typer.Option("--smoke", help="One task, one seen + one missing variation, tiny steps, 1 seed, joint and cotrain.")] = False,
+        quick: Annotated[bool, typer.Option("--quick", help="The shorter protocol: 1 seed, robot only and cotrain, fewer demos and steps (docs/benchmark-transfer.md).")] = False,
+        smoke: Annotated[bool, typer.Option("--smoke", help="The machinery only: the workspace and pad_moved, tiny steps, 1 seed, robot only and cotrain.")] = False,
         workers: Annotated[int, typer.Option("--workers", "-j", min=1, help="Parallel processes, one torch thread each.")] = 2,
         quiet: Quiet = False) -> None:
-    """The human-to-robot transfer benchmark: world, one stats file and VAE, every variant x seed trained, open-loop evaluate, closed-loop SR / PSR with the sanity rows."""
+    """The human-to-robot transfer benchmark: world, one stats file and VAE, the block probe, every variant x seed trained, open-loop rows with baselines, closed-loop SR / PSR with the sanity and oracle-keypoint rows, preconditions and the claim table."""
     from .bench.protocol import TransferConfig, run
 
     def names(text: str) -> tuple[str, ...]:
         return tuple(n.strip() for n in text.split(",") if n.strip())
 
-    kw = dict(out=out, rig=rig, embodiment=embodiment, world_seed=world_seed, workers=workers, quiet=quiet)
-    if task:
-        kw["tasks"] = tuple(task)
-    if steps is not None:
-        kw["steps"] = steps
-    if rollouts is not None:
-        kw["rollouts"] = rollouts
-    if variants is not None:
-        kw["variants"] = names(variants)
-    if smoke:
-        cfg = TransferConfig.smoke_config(**kw)
-    else:
-        cfg = TransferConfig(seeds=seeds, seen=names(seen), missing=names(missing), **kw)
-    run(cfg)
+    given = dict(seeds=seeds, rig=rig, embodiment=embodiment, world_seed=world_seed,
+                 tasks=tuple(task) if task else None, seen=names(seen) if seen else None,
+                 missing=names(missing) if missing else None, robot_episodes=robot_episodes,
+                 human_episodes=human_episodes, preset=preset, steps=steps, rollouts=rollouts,
+                 variants=names(variants) if variants else None, workers=workers, quiet=quiet)
+    kw = {k: v for k, v in given.items() if v is not None}
+    if smoke and quick:
+        raise typer.BadParameter("give --smoke or --quick, not both")
+    make = TransferConfig.smoke_config if smoke else TransferConfig.quick_config if quick else TransferConfig
+    run(make(out=out, **kw))
 
 
 @bench_app.command("view-rollout")
 @user_errors
 def bench_view_rollout_cmd(
         out: Annotated[Path, typer.Argument(help="A `skelpipe bench transfer` output folder.")],
-        policy: Annotated[str, typer.Option("--policy", help="A variant (joint, cotrain, ...) or oracle / replay / random.")] = "cotrain",
+        policy: Annotated[str, typer.Option("--policy", help="A variant (joint, cotrain, ...), <variant>_oracle_kp, or oracle / wrong_goal / replay / random.")] = "cotrain",
         seed: Annotated[int, typer.Option("--seed", help="Training seed of the run.")] = 0,
         task: Annotated[Optional[str], typer.Option("--task", help="The task (default: the protocol's first).")] = None,
-        variation: Annotated[str, typer.Option("--variation", help="The variation (e.g. a robot-missing one).")] = "left",
+        variation: Annotated[str, typer.Option("--variation", help="The variation (e.g. a robot-missing one).")] = "pad_moved",
         index: Annotated[int, typer.Option("--index", min=0, help="Rollout index (initial state) within the variation.")] = 0,
         rrd: Annotated[Optional[Path], typer.Option("-o", "--rrd", help="Output .rrd (default OUT/rrd/<policy>-s<seed>-<task>-<variation>-<index>.rrd).")] = None) -> None:
     """Rerun one closed-loop rollout of the transfer benchmark into a Rerun recording: camera frames, observed and predicted keypoints, block height."""

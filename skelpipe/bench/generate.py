@@ -52,7 +52,7 @@ class SynthWorldConfig:
     embodiment: str = "fr3_xhand"
     world_seed: int = 0
     tasks: tuple[str, ...] = ("pick_place",)
-    robot_variations: tuple[str, ...] = ("centre",)
+    robot_variations: tuple[str, ...] = ("workspace",)
     human_variations: tuple[str, ...] = tuple(VARIATIONS)
     episodes: int = 4
     human_episodes: int | None = None
@@ -124,7 +124,8 @@ def run(cfg: SynthWorldConfig) -> SynthWorldResult:
                                     "success": demo.trace.success, "stages": demo.trace.stages,
                                     "frames": len(demo.rows), "ik_reached": demo.ik_reached,
                                     "ik_max_pos_err_m": demo.ik_max_pos_err_m,
-                                    "ik_max_rot_err_rad": demo.ik_max_rot_err_rad}
+                                    "ik_max_rot_err_rad": demo.ik_max_rot_err_rad,
+                                    "events": plan_events(demo.trace.plan)}
             bar.advance(task_id)
         timings["robot_demos"] = time.perf_counter() - t0
         t0 = time.perf_counter()
@@ -153,6 +154,18 @@ def run(cfg: SynthWorldConfig) -> SynthWorldResult:
     echo(f"{out}: {len(bags)} robot demos, {len(clips)} human demos "
          f"({', '.join(f'{k} {v:.1f} s' for k, v in timings.items())})", cfg.quiet)
     return SynthWorldResult(out, bags, clips, robot_ds, human_ds, timings)
+
+
+def plan_events(plan) -> dict[str, int]:
+    """Frame indices of a scripted plan's goal moments: ``grasp`` (the last frame of the close
+    phase: the hand closed on the block, its grasp point at the block's centre) and, for
+    pick_place, ``place`` (the last frame of the place phase: the block at its place pose just
+    before release)."""
+    phases = np.asarray(plan.phase)
+    events = {"grasp": int(np.flatnonzero(phases == "close")[-1])}
+    if (phases == "place").any():
+        events["place"] = int(np.flatnonzero(phases == "place")[-1])
+    return events
 
 
 def _build_datasets(cfg, out, bags, clips, calibration, timings):
@@ -215,4 +228,4 @@ def _json_default(v):
     raise TypeError(type(v))
 
 
-__all__ = ["SynthWorldConfig", "SynthWorldResult", "run", "INSTRUCTIONS", "episode_keys"]
+__all__ = ["SynthWorldConfig", "SynthWorldResult", "run", "INSTRUCTIONS", "episode_keys", "plan_events"]

@@ -50,10 +50,12 @@ def chunk_rows(action_len: int, control_hz: float, world_fps: float, execute_s: 
 class RunPolicy:
     """A training run folder as a policy. env: the :class:`rollout.RobotWorldEnv` (its overlay
     size must be the datasets' overlay size); seed: sampler noise; execute_s: seconds executed per
-    chunk; steps: (V, K, A) Euler steps (default: the preset's)."""
+    chunk; steps: (V, K, A) Euler steps (default: the preset's); oracle_keypoints: a planner
+    whose scripted plan (made at reset from the privileged scene) gives the future keypoints the
+    Action Expert acts on instead of the Keypoint Expert's (the oracle-keypoint row)."""
 
     def __init__(self, run_dir: str | Path, env, seed: int = 0, execute_s: float = 0.8,
-                 steps: tuple[int, int, int] | None = None):
+                 steps: tuple[int, int, int] | None = None, oracle_keypoints=None):
         import torch
 
         from skelwam_model.inference.predict import load_vae
@@ -81,13 +83,50 @@ class RunPolicy:
         # history offsets in world steps, oldest first, ending at 0 (the current frame)
         stride_steps = self.clip.stride * env.fps / self.clip.control_hz
         self.history_offsets = np.round(stride_steps * np.arange(self.clip.history - 1, -1, -1)).astype(np.int64)
+        self.future_offsets = np.round(stride_steps * np.arange(self.clip.num_frames)).astype(np.int64)
         self.predicted: list[tuple[int, np.ndarray]] = []   # (world step, (T, 2, 21, 4) keypoints in units)
+        self.oracle_keypoints = oracle_keypoints
+        if oracle_keypoints is not None and not self.condition.has_keypoints:
+            raise ValueError(f"{run_dir}: condition {self.condition.value} has no keypoints to replace")
 
     def reset(self, info: EpisodeInfo) -> None:
+        from .rollout import scripted_rows
+
         self.text = self.text_encoder.encode([info.instruction])                 # (1, L, text_dim)
         self.episode_seed, self.calls = info.seed, 0
         self.start_state = info.state.copy()
         self.predicted = []
+        self.plan_keypoints = None
+        if self.oracle_keypoints is not None:                                     # (T_plan, 2, 21, 4) units
+            rows = scripted_rows(self.env, self.oracle_keypoints, info.scene, info.state)
+            self.plan_keypoints = fk_keypoints(self.env.rig_model, self.env.rig, rows)
+            robot = self.env.robot
+            self.plan_pose = robot.acting_pose(rows)[:, :3, 3]                    # (T_plan, 3) m
+            self.plan_closure = self.env.closure(rows[:, robot.cols[robot.acting][1]])
+            self.plan_step = -1                                                   # the start state
+
+    def plan_progress(self, state: np.ndarray) -> int:
+        """The plan step the robot is at: the nearest plan state to ``state`` (hand-root position,
+        plus 5 cm per unit of closure) among the next 2 s of the plan, never going back (-1: the
+        start). The oracle keypoints continue the plan from there, so a robot that lags behind
+        the plan is not handed keypoints it has not reached yet."""
+        robot = self.env.robot
+        pos = robot.acting_pose(state[None])[0, :3, 3]
+        closure = float(self.env.closure(state[None, robot.cols[robot.acting][1]])[0])
+        lo = max(0, self.plan_step)
+        hi = min(len(self.plan_pose), lo + 2 * self.env.fps + 1)
+        cost = (np.linalg.norm(self.plan_pose[lo:hi] - pos, axis=1)
+                + 0.05 * np.abs(self.plan_closure[lo:hi] - closure))
+        self.plan_step = max(self.plan_step, lo + int(np.argmin(cost)))
+        return self.plan_step
+
+    def planned_future(self, obs: Observation) -> np.ndarray:
+        """(T, 2, 21, 4) normalised keypoints of the scripted plan at the clip frames after the
+        plan step the robot is at (plan row j is the state after step j; the plan holds its last
+        state after it ends)."""
+        j = self.plan_progress(obs.state)
+        steps = np.clip(j + self.future_offsets, 0, len(self.plan_keypoints) - 1)
+        return normalise(self.plan_keypoints[steps], self.kp_stats).astype(np.float32)
 
     def frame(self, obs: Observation) -> np.ndarray:
         """The run condition's video frame at the preset size, (h, w, 3) uint8."""
@@ -131,27 +170,11 @@ class RunPolicy:
                 history = torch.from_numpy(self.history(obs)[None])
             gen = torch.Generator().manual_seed(int(np.random.SeedSequence(
                 [self.seed, self.episode_seed, self.calls]).generate_state(1)[0]))
+            future = None if self.plan_keypoints is None else torch.from_numpy(self.planned_future(obs)[None])
             pred = sample(self.model, ModelObservation(anchor, keypoints, history, self.text), self.steps,
-                          generator=gen)
+                          generator=gen, keypoints=future)
         self.calls += 1
         if pred.keypoints is not None:
             self.predicted.append((obs.t, denormalise(pred.keypoints[0].numpy(), self.kp_stats)))
         actions = self.action_norm.denormalise(pred.actions[0].numpy())          # (L_a, D) dataset units
         return actions[self.rows]
-
-
-
-def predicted_reach(keypoints: np.ndarray, hand: int, rig, points_base: dict[str, np.ndarray]) -> dict[str, float]:
-    """Where the predicted keypoints send the hand: the closest the predicted grasp centre (mean of
-    the thumb, index and middle tips of ``hand``, unprojected with its predicted depth into the
-    base frame) comes to each named base-frame point, over the predicted frames, in metres.
-    keypoints: (T, 2, 21, 4) u, v fractions of the frame, d metres."""
-    from ..camera import transform_points
-    from .hands import INDEX_TIP, MIDDLE_TIP, THUMB_TIP
-
-    intr = rig.intrinsics
-    tips = keypoints[:, hand, [THUMB_TIP, INDEX_TIP, MIDDLE_TIP], :3].astype(np.float64)       # (T, 3, 3)
-    px = tips[..., :2] * [intr.width, intr.height]
-    cam = intr.unproject(px.reshape(-1, 2), tips[..., 2].reshape(-1))
-    centre = transform_points(rig.T_base_camera, cam).reshape(-1, 3, 3).mean(1)             # (T, 3) base frame
-    return {name: float(np.linalg.norm(centre - np.asarray(p, float), axis=1).min()) for name, p in points_base.items()}

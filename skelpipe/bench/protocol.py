@@ -3,18 +3,18 @@
 Steps (each writes its outputs under ``OUT`` and is skipped when they exist, so an interrupted run
 resumes):
 
-1. ``world/``: one ``synth-world`` generation: robot demos of the *seen* variations only, human
-   demos of every variation (seen and robot-missing).
+1. ``world/``: one ``synth-world`` generation: robot demos of the *seen* variations only (scenes
+   over the whole workspace), human demos of every variation (seen and robot-missing).
 2. ``heldout/``: robot demos of every variation from a fresh world seed (never trained on).
 3. ``stats.json`` (``skelpipe stats`` over both datasets) and ``vae/`` (``skelpipe train-vae``):
-   one of each for every run.
+   one of each for every run; ``probe.json``: is the block localisable in that VAE's latents.
 4. ``runs/<variant>-s<seed>``: ``skelpipe train`` for every variant and seed with the same steps,
    stats, VAE and seeds, in ``workers`` parallel processes with one torch thread each.
-5. ``eval/<run>/eval.json``: open-loop ``skelpipe evaluate`` on every held-out demo (the report
-   splits its per-episode rows by task and variation).
+5. ``eval/<run>/open_loop.json``: the open-loop rows on every held-out demo (:mod:`.open_loop`:
+   acting-hand keypoint, action, latent and goal errors beside the copy and mean-demo baselines).
 6. ``rollouts/<policy>-s<seed>-<task>-<variation>.json``: closed-loop rollouts of every policy (the
-   learned runs and the sanity rows: scripted oracle, trajectory replay, random actions) from the
-   same randomised initial states.
+   learned runs, their Action Experts on oracle keypoints, and the sanity rows: scripted oracle,
+   wrong-goal oracle, trajectory replay, random actions) from the same randomised initial states.
 7. ``results.json``, ``table.md``, ``transfer.png``: :mod:`.report`.
 """
 
@@ -47,38 +47,42 @@ VARIANTS: dict[str, tuple[str, str]] = {
 #: steps between training checkpoints (an interrupted protocol resumes its runs from them)
 CHECKPOINT_EVERY = 1000
 #: non-learned sanity policies (rows of the same table)
-SANITY = ("oracle", "replay", "random")
+SANITY = ("oracle", "wrong_goal", "replay", "random")
+#: suffix of the rows whose run's Action Expert acts on the scripted plan's keypoints
+ORACLE_KP = "_oracle_kp"
 
 
 @dataclass(frozen=True)
 class TransferConfig:
     """out: output folder. seeds: training / sampling seeds 0..seeds-1. rig / embodiment /
-    world_seed: as ``synth-world``. tasks: the tasks (default one; several train one multi-task
-    model per run, told apart by the instruction, which the tiny preset does not manage in 3000
-    steps: docs/benchmarks.md). seen: variations the robot demos cover; missing: robot-missing variations
-    (human demos and evaluation only), the same for every task. robot_episodes: robot demos per
-    task and seen variation; human_episodes: human demos per task and variation;
-    heldout_episodes: held-out robot demos per task and variation. vae_steps / steps / action_steps / batch_size / lr / preset: training
-    (``train-vae`` / ``train``; action_steps: the cotrain Action-Expert stage, default ``steps``, so
-    the cotrained Action Expert trains as many steps as the joint one). rollouts: closed-loop
-    rollouts per task, variation, policy and seed;
-    time_limit: rollout length as a multiple of the scripted demo length; execute_s: seconds
-    executed per sampled chunk. workers: parallel processes (one torch thread each)."""
+    world_seed: as ``synth-world``. tasks: the tasks (several train one multi-task model per run,
+    told apart by the instruction). seen: variations the robot demos cover (``workspace``: the
+    block anywhere in the workspace); missing: robot-missing variations (human demos and
+    evaluation only), the same for every task; those in ``world.EXTRAPOLATION`` are reported
+    apart. robot_episodes: robot demos per task and seen variation; human_episodes: human demos
+    per task and variation; heldout_episodes: held-out robot demos per task and variation.
+    preset / vae_steps / steps / action_steps / batch_size / lr: training (``train-vae`` /
+    ``train``; action_steps: the cotrain Action-Expert stage, default ``steps``, so the cotrained
+    Action Expert trains as many steps as the joint one). rollouts: closed-loop rollouts per task,
+    variation, policy and seed; time_limit: rollout length as a multiple of the scripted demo
+    length; execute_s: seconds executed per sampled chunk. oracle_keypoints: also roll out every
+    keypoint variant's Action Expert on the scripted plan's keypoints. probe_scenes: scenes of
+    the block-position probe (0: none). workers: parallel processes (one torch thread each)."""
 
     out: Path
     seeds: int = 3
     rig: Path | None = None
-    embodiment: str = "fr3_xhand"
+    embodiment: str = "fr3_xhand_right"
     world_seed: int = 0
-    tasks: tuple[str, ...] = ("reach_grasp",)
-    seen: tuple[str, ...] = ("centre",)
-    missing: tuple[str, ...] = ("left", "right", "rotated", "pad_moved", "distractor")
-    robot_episodes: int = 8
-    human_episodes: int = 4
-    heldout_episodes: int = 2
-    preset: str = "tiny"
+    tasks: tuple[str, ...] = ("pick_place",)
+    seen: tuple[str, ...] = ("workspace",)
+    missing: tuple[str, ...] = ("pad_moved", "platform", "swapped", "beyond")
+    robot_episodes: int = 48
+    human_episodes: int = 8
+    heldout_episodes: int = 4
+    preset: str = "tiny128"
     vae_steps: int = 400
-    steps: int = 3000
+    steps: int = 12000
     action_steps: int | None = None
     batch_size: int = 8
     lr: float = 1e-3
@@ -86,6 +90,8 @@ class TransferConfig:
     time_limit: float = 1.5
     execute_s: float = 0.8
     variants: tuple[str, ...] = tuple(VARIANTS)
+    oracle_keypoints: bool = True
+    probe_scenes: int = 600
     workers: int = 2
     smoke: bool = False
     quiet: bool = False
@@ -104,12 +110,28 @@ class TransferConfig:
 
     @staticmethod
     def smoke_config(out: Path, **kw) -> "TransferConfig":
-        """One task, one seen and one missing variation, tiny steps, 1 seed, two variants."""
-        base = dict(out=out, seeds=1, tasks=("reach_grasp",), seen=("centre",), missing=("left",), robot_episodes=2,
-                    human_episodes=1, heldout_episodes=1, vae_steps=20, steps=20, batch_size=4,
-                    rollouts=2, variants=("joint", "cotrain"), smoke=True)
+        """One task, the workspace and one task-level missing variation, tiny steps, 1 seed, two
+        variants: the machinery, not a result."""
+        base = dict(out=out, seeds=1, tasks=("pick_place",), seen=("workspace",), missing=("pad_moved",),
+                    robot_episodes=2, human_episodes=1, heldout_episodes=1, preset="tiny", vae_steps=20, steps=20,
+                    batch_size=4, rollouts=2, variants=("joint", "cotrain"), probe_scenes=16, smoke=True)
         base.update(kw)
         return TransferConfig(**base)
+
+    @staticmethod
+    def quick_config(out: Path, **kw) -> "TransferConfig":
+        """The shorter protocol (docs/benchmarks.md gives its wall time): one seed, robot only and
+        cotrain, half the robot demos and training steps, fewer human and held-out demos."""
+        base = dict(out=out, seeds=1, robot_episodes=24, human_episodes=4, heldout_episodes=2, steps=6000,
+                    variants=("joint", "cotrain"), probe_scenes=200)
+        base.update(kw)
+        return TransferConfig(**base)
+
+    @property
+    def policies(self) -> tuple[str, ...]:
+        """Every row: the sanity policies, the variants, and the oracle-keypoint rows."""
+        okp = tuple(v + ORACLE_KP for v in self.variants if self.oracle_keypoints and has_keypoints(v))
+        return tuple(SANITY) + tuple(self.variants) + okp
 
     @property
     def variations(self) -> tuple[str, ...]:
@@ -180,6 +202,11 @@ def generate_worlds(cfg: TransferConfig, timings: dict) -> tuple[Path, Path]:
                                human_variations=cfg.seen, episodes=cfg.heldout_episodes, human_episodes=0, **common))
     timings["world"] = time.perf_counter() - t0
     return world, heldout
+
+
+def has_keypoints(variant: str) -> bool:
+    """Whether a variant's runs have keypoint streams (conditions skeleton / keypoints)."""
+    return VARIANTS[variant][1] in ("skeleton", "keypoints")
 
 
 def heldout_seed(cfg: TransferConfig) -> int:
@@ -270,24 +297,65 @@ def heldout_episodes(heldout_dataset: Path) -> dict[tuple[str, str], list[int]]:
     return out
 
 
-def open_loop(cfg: TransferConfig, heldout: Path, timings: dict) -> None:
-    """``skelpipe evaluate`` of every run on every held-out demo, one process per run (the report
-    splits the per-episode rows by task and variation; anchor noise is seeded per episode, so an
-    episode's numbers do not depend on which others are evaluated with it)."""
-    dataset = heldout / "datasets" / "robot"
-    jobs = []
-    for seed in range(cfg.seeds):
-        for variant in cfg.variants:
-            run = run_dir(cfg, variant, seed)
-            out = Path(cfg.out) / "eval" / run.name
-            if (out / "eval.json").is_file():
-                continue
-            jobs.append((skelpipe_cmd("evaluate", str(run), "-d", str(dataset), "-o", str(out),
-                                      "--seed", str(seed), "--threads", "1", "-q"),
-                         Path(cfg.out) / "logs" / f"eval-{run.name}.log"))
+def open_loop_path(cfg: TransferConfig, run: str) -> Path:
+    return Path(cfg.out) / "eval" / run / "open_loop.json"
+
+
+def run_open_loop_job(cfg: TransferConfig, run: str, seed: int) -> None:
+    """One run's open-loop rows on every held-out demo (:func:`open_loop.run_open_loop`)."""
+    import torch
+
+    from .open_loop import run_open_loop
+
+    torch.set_num_threads(1)
+    robot, rig, _ = world_objects(cfg, world_settings(cfg)[0])
+    out = Path(cfg.out)
+    run_open_loop(out / "runs" / run, out / "heldout", out / "world" / "datasets" / "robot", rig, robot.acting,
+                  seed, open_loop_path(cfg, run))
+
+
+def open_loop(cfg: TransferConfig, timings: dict) -> None:
+    """Every run's open-loop rows, ``workers`` processes (finished runs are skipped). Anchor noise
+    is seeded per (seed, episode, anchor), so an episode's numbers do not depend on the others."""
+    todo = [(run_dir(cfg, v, s).name, s) for s in range(cfg.seeds) for v in cfg.variants
+            if not open_loop_path(cfg, run_dir(cfg, v, s).name).is_file()]
     t0 = time.perf_counter()
-    _parallel_cmds(jobs, cfg.workers, "evaluate", cfg.quiet)
-    timings["evaluate"] = time.perf_counter() - t0
+    _pool(run_open_loop_job, [(cfg, run, seed) for run, seed in todo], cfg.workers, "open loop", cfg.quiet)
+    timings["open_loop"] = time.perf_counter() - t0
+
+
+def probe(cfg: TransferConfig, timings: dict) -> None:
+    """``probe.json``: the block-position probe of the benchmark's VAE (:mod:`.probe`)."""
+    path = Path(cfg.out) / "probe.json"
+    if cfg.probe_scenes <= 0 or path.is_file():
+        return
+    t0 = time.perf_counter()
+    _pool(run_probe_job, [(cfg,)], 1, "probe", cfg.quiet)
+    timings["probe"] = time.perf_counter() - t0
+
+
+def run_probe_job(cfg: TransferConfig) -> None:
+    import torch
+
+    from ..dataset.work import atomic_write_text
+    from .probe import probe_block_position
+
+    torch.set_num_threads(1)
+    fps, overlay_size = world_settings(cfg)
+    _, rig, _ = world_objects(cfg, fps)
+    result = probe_block_position(Path(cfg.out) / "vae", cfg.preset, cfg.embodiment, rig, overlay_size,
+                                  scenes=cfg.probe_scenes)
+    atomic_write_text(Path(cfg.out) / "probe.json", json.dumps(result, indent=1) + "\n")
+
+
+def _pool(fn, arg_tuples: list[tuple], workers: int, label: str, quiet: bool) -> None:
+    """``fn(*args)`` for every tuple, ``workers`` processes, with a progress bar."""
+    if not arg_tuples:
+        return
+    with progress_bar(quiet) as bar, ProcessPoolExecutor(max(1, min(workers, len(arg_tuples)))) as pool:
+        task = bar.add_task(label, total=len(arg_tuples))
+        for _ in pool.map(fn, *zip(*arg_tuples)):
+            bar.advance(task)
 
 
 # ---- closed loop -------------------------------------------------------------------------------
@@ -347,16 +415,22 @@ def replay_trajectories(world_dataset: Path) -> list[np.ndarray]:
 
 
 def make_policy(cfg: TransferConfig, name: str, seed: int, index: int, env, planner, demos):
-    """The policy ``name`` (a variant or one of SANITY) for rollout ``index`` of training seed ``seed``."""
+    """The policy ``name`` (a variant, ``<variant>_oracle_kp`` or one of SANITY) for rollout
+    ``index`` of training seed ``seed``."""
     from .learned_policy import RunPolicy
-    from .rollout import OraclePolicy, RandomPolicy, ReplayPolicy
+    from .rollout import OraclePolicy, RandomPolicy, ReplayPolicy, WrongGoalPolicy
 
     if name == "oracle":
         return OraclePolicy(env, planner)
+    if name == "wrong_goal":
+        return WrongGoalPolicy(env, planner)
     if name == "replay":
         return ReplayPolicy(demos[(index + seed) % len(demos)])
     if name == "random":
         return RandomPolicy(env, seed=seed)
+    if name.endswith(ORACLE_KP):
+        return RunPolicy(run_dir(cfg, name[:-len(ORACLE_KP)], seed), env, seed=seed, execute_s=cfg.execute_s,
+                         oracle_keypoints=planner)
     return RunPolicy(run_dir(cfg, name, seed), env, seed=seed, execute_s=cfg.execute_s)
 
 
@@ -409,29 +483,29 @@ def run_rollout_job(cfg: TransferConfig, job: RolloutJob) -> dict:
 
 def approach(robot, states: np.ndarray, scene) -> dict:
     """Where the hand went: the closest the hand root came (in x, y, metres) to the block and to
-    where the block sits in the centre region (the robot demos' place). A policy that ignores the
-    block's position comes close to the second, not the first."""
-    from .world import BLOCK_X, REGION_Y
+    the block the robot demos would pick (:func:`world.robot_goal_scene`)."""
+    from .world import robot_goal_scene
 
     xy = robot.acting_pose(states)[:, :2, 3]
     block = np.asarray(scene.block.centre[:2])
-    centre = np.array([BLOCK_X, REGION_Y["centre"]])
+    demo_block = np.asarray(robot_goal_scene(scene).block.centre[:2])
     return {"closest_to_block_m": float(np.linalg.norm(xy - block, axis=1).min()),
-            "closest_to_centre_region_m": float(np.linalg.norm(xy - centre, axis=1).min())}
+            "closest_to_demo_block_m": float(np.linalg.norm(xy - demo_block, axis=1).min())}
 
 
 def prediction_reach(policy, robot, rig, scene) -> dict:
     """Over every sampled chunk of a rollout: the closest the predicted grasp centre comes to the
-    block and to the centre-region block place (the robot demos' place), in metres (3-D, base frame)."""
+    block and to the robot demos' block, in metres (3-D, base frame)."""
     from ..skeleton import HANDS
-    from .learned_policy import predicted_reach
-    from .world import BLOCK_X, REGION_Y
+    from .open_loop import grasp_points
+    from .world import robot_goal_scene
 
     block = np.asarray(scene.block.centre, float)
-    points = {"block": block, "centre": np.array([BLOCK_X, REGION_Y["centre"], block[2]])}
-    reach = [predicted_reach(kp, HANDS.index(robot.acting), rig, points) for _, kp in policy.predicted]
-    return {"predicted_closest_to_block_m": min(r["block"] for r in reach),
-            "predicted_closest_to_centre_region_m": min(r["centre"] for r in reach)}
+    demo_block = np.asarray(robot_goal_scene(scene).block.centre, float)
+    hand = HANDS.index(robot.acting)
+    points = np.concatenate([grasp_points(kp[:, hand], rig) for _, kp in policy.predicted])   # (calls * T, 3)
+    return {"predicted_closest_to_block_m": float(np.linalg.norm(points - block, axis=1).min()),
+            "predicted_closest_to_demo_block_m": float(np.linalg.norm(points - demo_block, axis=1).min())}
 
 
 def actions_digest(a: np.ndarray) -> str:
@@ -442,16 +516,11 @@ def actions_digest(a: np.ndarray) -> str:
 
 def closed_loop(cfg: TransferConfig, timings: dict) -> None:
     """Every (policy, seed, task, variation) job, ``workers`` processes (finished jobs are skipped)."""
-    policies = list(SANITY) + list(cfg.variants)
-    jobs = [RolloutJob(p, s, t, v, Path(cfg.out)) for s in range(cfg.seeds) for p in policies for t in cfg.tasks
-            for v in cfg.variations]
+    jobs = [RolloutJob(p, s, t, v, Path(cfg.out)) for s in range(cfg.seeds) for p in cfg.policies
+            for t in cfg.tasks for v in cfg.variations]
     todo = [j for j in jobs if not j.path.is_file()]
     t0 = time.perf_counter()
-    if todo:
-        with progress_bar(cfg.quiet) as bar, ProcessPoolExecutor(max(1, cfg.workers)) as pool:
-            task = bar.add_task("rollouts", total=len(todo))
-            for _ in pool.map(run_rollout_job, [cfg] * len(todo), todo):
-                bar.advance(task)
+    _pool(run_rollout_job, [(cfg, j) for j in todo], cfg.workers, "rollouts", cfg.quiet)
     timings["rollouts"] = time.perf_counter() - t0
 
 
@@ -469,10 +538,11 @@ def run(cfg: TransferConfig) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    world, heldout = generate_worlds(cfg, timings)
+    world, _ = generate_worlds(cfg, timings)
     stats, vae = shared_inputs(cfg, world, timings)
+    probe(cfg, timings)
     train_runs(cfg, world, stats, vae, timings)
-    open_loop(cfg, heldout, timings)
+    open_loop(cfg, timings)
     closed_loop(cfg, timings)
     timings["total"] = time.perf_counter() - t0
     results = write_report(cfg, timings)
@@ -480,4 +550,5 @@ def run(cfg: TransferConfig) -> dict:
     return results
 
 
-__all__ = ["TransferConfig", "VARIANTS", "SANITY", "run", "run_rollout_job", "RolloutJob", "rollout_states"]
+__all__ = ["TransferConfig", "VARIANTS", "SANITY", "ORACLE_KP", "run", "run_rollout_job", "RolloutJob",
+           "rollout_states", "has_keypoints"]

@@ -135,10 +135,12 @@ def render_scene(rig: Rig, scene: Scene, block: Box, capsules: list[Capsule] = (
     y = np.linspace(0, 1, H, dtype=np.float32)[:, None, None]
     img = np.broadcast_to((np.array([205, 210, 216], np.float32) * (1 - 0.25 * y)), (H, W, 3)).astype(np.uint8).copy()
     _draw_table(img, rig, scene.table_seed)
-    boxes = [scene.pad] + list(scene.distractors) + [block]
+    boxes = list(scene.platforms) + [scene.pad] + list(scene.distractors) + [block]
     # shadows on the table (pad is flat and casts none): objects dark, limbs lighter
     objects, limbs = np.zeros((H, W), np.uint8), np.zeros((H, W), np.uint8)
-    for b in boxes[1:]:
+    for b in boxes:
+        if b is scene.pad:
+            continue
         _shadow_hull(objects, rig, np.concatenate([f[0] for f in _box_faces(b)]), light, 0.0)
     for c in capsules:
         _shadow_hull(limbs, rig, np.stack([c.a, c.b]), light, 0.0)

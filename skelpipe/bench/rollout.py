@@ -9,15 +9,15 @@ success or the time limit.
   (``ee_pose``) or takes the joints (``joints``), and steps the simulator.
 - :class:`Policy`: ``reset(info)`` then ``act(obs) -> (k, D)`` float32 actions.
 - Non-learned policies: :class:`OraclePolicy` (the scripted plan, privileged scene),
-  :class:`ReplayPolicy` (a recorded action trajectory, ignores observations), :class:`RandomPolicy`.
-- :class:`SkelWamPolicy` is the hook for a trained run (not implemented yet, see its docstring).
+  :class:`WrongGoalPolicy` (the scripted plan of the robot demos' goals), :class:`ReplayPolicy`
+  (a recorded action trajectory, ignores observations), :class:`RandomPolicy`. A trained run is
+  :class:`learned_policy.RunPolicy`.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
-from pathlib import Path
 from typing import Protocol
 
 import numpy as np
@@ -31,7 +31,7 @@ from . import sim
 from .render import render_scene
 from .robot import WorldRobot
 from .script import Planner
-from .world import Rig, Scene
+from .world import Rig, Scene, robot_goal_scene
 
 
 @dataclass(frozen=True)
@@ -243,6 +243,16 @@ def start_pose(planner: Planner, scene: Scene, rng: np.random.Generator, jitter_
 
 # ---- non-learned policies --------------------------------------------------------------------
 
+def scripted_rows(env: RobotWorldEnv, planner: Planner, scene: Scene, state: np.ndarray) -> np.ndarray:
+    """(T, n_state) state rows of the scripted plan for ``scene`` from the state ``state``
+    (n_state,): the plan's hand poses solved by IK warm-started at the current arm joints."""
+    robot = env.robot
+    start = robot.acting_pose(state[None])[0]
+    plan = planner.plan(scene, start)
+    rows, _ = robot.states_for(plan.poses, robot.hand.closure_joints(plan.closure), state[robot.cols[robot.acting][0]])
+    return rows
+
+
 class OraclePolicy:
     """The scripted plan from the initial state, using the privileged scene; emits ``chunk``
     steps per call and holds the last action when the plan is exhausted."""
@@ -250,11 +260,12 @@ class OraclePolicy:
     def __init__(self, env: RobotWorldEnv, planner: Planner, chunk: int = 8):
         self.env, self.planner, self.chunk = env, planner, chunk
 
+    def plan_scene(self, scene: Scene) -> Scene:
+        """The scene the plan is made for (the true one)."""
+        return scene
+
     def reset(self, info: EpisodeInfo) -> None:
-        start = self.env.robot.acting_pose(info.state[None])[0]
-        plan = self.planner.plan(info.scene, start)
-        rows, _ = self.env.robot.states_for(plan.poses, self.env.robot.hand.closure_joints(plan.closure),
-                                            info.state[self.env.robot.cols[self.env.robot.acting][0]])
+        rows = scripted_rows(self.env, self.planner, self.plan_scene(info.scene), info.state)
         self.actions = self.env.codec.encode(rows, self.env.rig_model)
         self.i = 0
 
@@ -264,6 +275,15 @@ class OraclePolicy:
         out = self.actions[self.i:self.i + self.chunk]
         self.i += len(out)
         return out
+
+
+class WrongGoalPolicy(OraclePolicy):
+    """The scripted plan of what the robot demos do (:func:`world.robot_goal_scene`: their pad
+    place, their block side) in the true scene: a policy that has learned the robot demos' goals
+    and nothing else. A variation is robot-missing only where this fails."""
+
+    def plan_scene(self, scene: Scene) -> Scene:
+        return robot_goal_scene(scene)
 
 
 class ReplayPolicy:
@@ -311,21 +331,3 @@ class RandomPolicy:
         solved, _ = env.robot.states_for(np.stack(poses), q_hand, obs.state[arm_cols])
         rows[:, arm_cols], rows[:, hand_cols] = solved[:, arm_cols], q_hand
         return env.codec.encode(rows, env.rig_model)
-
-
-class SkelWamPolicy:
-    """The hook where a trained Skel-WAM run plugs in (needs issue 10's ``evaluate`` sampler).
-
-    Contract, once implemented: ``SkelWamPolicy(run_dir, stats, seed)`` loads the run's
-    checkpoint, preset, VAE and keypoint statistics; ``reset(info)`` encodes ``info.instruction``
-    with the run's text encoder and clears the context; ``act(obs)`` appends ``obs.overlay``
-    (S x S RGB, the run's overlay size) and ``obs.keypoints`` (2, 21, 4) to the context clip,
-    calls the run's V -> K -> A sampler at this anchor frame with the seeded noise and returns
-    the sampled action chunk (k, D) in dataset units (denormalised), exactly the rows
-    ``skelpipe predict`` writes. The rollout engine executes them unchanged.
-    """
-
-    def __init__(self, run_dir: str | Path, seed: int = 0, **kwargs):
-        raise NotImplementedError(
-            f"{run_dir}: closed-loop Skel-WAM rollouts need the run sampler of `skelpipe evaluate` "
-            "(issue 10); until it lands only the oracle, replay and random policies run in the world")

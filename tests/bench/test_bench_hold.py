@@ -19,7 +19,7 @@ def tips(centre, thumb_dy: float, fingers_dy: float) -> np.ndarray:
 
 
 def test_squeezing_keeps_the_block_opening_drops_it():
-    scene = sample_scene("reach_grasp", "centre", episode_rng(0, "hold"))
+    scene = sample_scene("reach_grasp", "workspace", episode_rng(0, "hold"))
     block = scene.block
     c = np.array(block.centre)
     hand = np.eye(4)
@@ -28,7 +28,7 @@ def test_squeezing_keeps_the_block_opening_drops_it():
     state = sim.step(state, scene, hand, np.zeros(1), 0.8, tips(c, -0.026, 0.026))
     assert state.held
     crossed = tips(c, 0.004, 0.008)               # both tips inside, past the centre: not opposed
-    assert not sim.is_grasping(crossed, 0.95, block)  # never a new grasp
+    assert sim.closing_grasp(crossed, 0.95, block) is None   # never a new grasp
     state = sim.step(state, scene, hand, np.zeros(1), 0.95, crossed)
     assert state.held                              # but a held block is not dropped by squeezing
     state = sim.step(state, scene, hand, np.zeros(1), 0.1, tips(c, -0.03, 0.03))

@@ -29,7 +29,7 @@ def skelpipe(*args):
 def world(tmp_path_factory):
     out = tmp_path_factory.mktemp("world") / "w"
     r = skelpipe("synth-world", "--out", str(out), "--task", "reach_grasp", "--episodes", "1",
-                 "--robot-variations", "centre", "--human-variations", "left", "--world-seed", "3", "-q")
+                 "--robot-variations", "workspace", "--human-variations", "swapped", "--world-seed", "3", "-q")
     assert r.returncode == 0, r.stderr
     return out
 
@@ -40,7 +40,8 @@ def test_robot_dataset_validates_and_matches_the_world(world):
     assert r.returncode == 0, r.stdout
     record = json.loads((world / "world.json").read_text())
     (key, ep), = record["robot"].items()
-    assert key == "reach_grasp-centre-000" and ep["success"] and ep["ik_reached"]
+    assert key == "reach_grasp-workspace-000" and ep["success"] and ep["ik_reached"]
+    assert set(ep["events"]) == {"grasp"} and 0 < ep["events"]["grasp"] < ep["frames"]   # the goal moments
     reader = DatasetReader(robot)
     assert reader.num_episodes == 1 and reader.tasks() == ["pick up the red block"]
     kp = reader.keypoints(0)
@@ -57,14 +58,14 @@ def test_human_episode_lifts_to_the_renderer_joints(world):
     assert skelpipe("validate", str(human)).returncode == 0
     reader = DatasetReader(human)
     kp = reader.keypoints(0)[:, 1]  # right hand
-    truth = np.load(world / "raw" / "human" / "reach_grasp-left-000.truth.npz")["points_cam"]
+    truth = np.load(world / "raw" / "human" / "reach_grasp-swapped-000.truth.npz")["points_cam"]
     assert kp[:, :, 3].all() and not reader.keypoints(0)[:, 0, :, 3].any()
     intr = reader.intrinsics(0)
     u, v, d = kp[..., 0] * intr.width, kp[..., 1] * intr.height, kp[..., 2]
     depth_err = np.abs(d - truth[..., 2]) / truth[..., 2]
     px_true = truth[..., :2] / truth[..., 2:] * [intr.fx, intr.fy] + [intr.cx, intr.cy]
     px_err = np.hypot(u - px_true[..., 0], v - px_true[..., 1])
-    # the thresholds of tests/human/test_human_stage.py (1 px noise, hand ~1.2 m from the camera)
+    # the thresholds of tests/human/test_human_stage.py (1 px noise, hand ~1 m from the camera)
     assert np.median(depth_err) < 0.01 and np.median(px_err) < 1.0
     pts = np.stack([(u - intr.cx) / intr.fx * d, (v - intr.cy) / intr.fy * d, d], -1)
     assert np.median(np.linalg.norm(pts - truth, axis=-1)) < 0.01
@@ -74,7 +75,7 @@ def test_human_episode_lifts_to_the_renderer_joints(world):
 def test_regenerating_gives_identical_bytes(world, tmp_path):
     again = tmp_path / "again"
     r = skelpipe("synth-world", "--out", str(again), "--task", "reach_grasp", "--episodes", "1",
-                 "--robot-variations", "centre", "--human-variations", "left", "--world-seed", "3", "-q",
+                 "--robot-variations", "workspace", "--human-variations", "swapped", "--world-seed", "3", "-q",
                  "--no-datasets")
     assert r.returncode == 0, r.stderr
     files = sorted(p.relative_to(again) for p in (again / "raw").rglob("*") if p.is_file())

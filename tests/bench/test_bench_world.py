@@ -9,7 +9,8 @@ from skelpipe.bench.episode import human_frames, robot_frames
 from skelpipe.bench.human_demo import plan_human_demo
 from skelpipe.bench.render import render_scene
 from skelpipe.bench.robot_demo import plan_robot_demo
-from skelpipe.bench.world import VARIATIONS, episode_rng, load_rig, sample_scene, save_rig
+from skelpipe.bench.world import (PAD_XY, PLATFORM_HEIGHT_M, VARIATIONS, WORKSPACE_X, WORKSPACE_Y, episode_rng,
+                                  load_rig, robot_goal_scene, sample_scene, save_rig)
 from skelpipe.errors import BadConfig, BadInput
 
 
@@ -29,30 +30,63 @@ def test_rig_file_round_trip_and_errors(tmp_path, rig):
 
 
 def test_world_seed_fixes_every_choice():
-    a = sample_scene("pick_place", "rotated", episode_rng(7, "robot-scene", "k"))
-    b = sample_scene("pick_place", "rotated", episode_rng(7, "robot-scene", "k"))
-    c = sample_scene("pick_place", "rotated", episode_rng(8, "robot-scene", "k"))
+    a = sample_scene("pick_place", "swapped", episode_rng(7, "robot-scene", "k"))
+    b = sample_scene("pick_place", "swapped", episode_rng(7, "robot-scene", "k"))
+    c = sample_scene("pick_place", "swapped", episode_rng(8, "robot-scene", "k"))
     assert a == b and a != c
-    assert 30 <= abs(np.degrees(a.block.yaw)) <= 60
 
 
-def test_variations_place_the_objects():
-    ys = {v: sample_scene("pick_place", v, episode_rng(0, v)).block.centre[1] for v in ("left", "centre", "right")}
-    assert ys["left"] > ys["centre"] + 0.1 > ys["right"] + 0.2
-    moved = sample_scene("pick_place", "pad_moved", episode_rng(0, "x")).pad.centre
-    default = sample_scene("pick_place", "centre", episode_rng(0, "x")).pad.centre
-    assert np.hypot(moved[0] - default[0], moved[1] - default[1]) > 0.15
-    assert len(sample_scene("reach_grasp", "distractor", episode_rng(0, "d")).distractors) == 1
-    assert set(VARIATIONS) >= {"left", "centre", "right", "rotated", "pad_moved", "distractor"}
+def _scenes(variation, n=200):
+    return [sample_scene("pick_place", variation, episode_rng(0, variation, i)) for i in range(n)]
+
+
+def test_the_robot_workspace_covers_every_task_level_goal():
+    seen = _scenes("workspace")
+    xy = np.array([s.block.centre[:2] for s in seen])
+    assert (xy.min(0) >= [WORKSPACE_X[0], WORKSPACE_Y[0]]).all() and (xy.max(0) <= [WORKSPACE_X[1], WORKSPACE_Y[1]]).all()
+    assert np.ptp(xy[:, 1]) > 0.2 and np.ptp(xy[:, 0]) > 0.12          # spread over the whole region
+    green = np.array([s.distractors[0].centre[:2] for s in seen])
+    assert (green[:, 1] < xy[:, 1] - 0.07).all()                         # the green block on the red one's right
+    pads = np.array([s.pad.centre[:2] for s in seen])
+    assert np.abs(pads - PAD_XY["default"]).max() <= 0.01
+    # pad_moved: the pad inside the workspace, where the robot's hand grasped but never placed
+    moved = _scenes("pad_moved")
+    pad = np.array([s.pad.centre[:2] for s in moved])
+    assert ((pad >= [WORKSPACE_X[0], WORKSPACE_Y[0]]) & (pad <= [WORKSPACE_X[1], WORKSPACE_Y[1]])).all()
+    assert min(np.linalg.norm(pad - PAD_XY["default"], axis=1)) > 0.15
+    for s in moved:                                                       # nothing overlaps the pad
+        for box in (s.block,) + s.distractors:
+            assert abs(box.centre[1] - s.pad.centre[1]) > (s.pad.size[1] + box.size[1]) / 2
+    # platform: the same pad place, raised
+    raised = _scenes("platform", 20)
+    assert all(s.pad.centre[2] > PLATFORM_HEIGHT_M and len(s.platforms) == 1 for s in raised)
+    # swapped: the green block on the red one's left
+    swapped = _scenes("swapped", 50)
+    assert all(s.distractors[0].centre[1] > s.block.centre[1] + 0.07 for s in swapped)
+    # beyond: the block outside the workspace (the extrapolation row)
+    assert all(s.block.centre[1] > WORKSPACE_Y[1] + 0.09 for s in _scenes("beyond", 50))
+    assert set(VARIATIONS) == {"workspace", "pad_moved", "platform", "swapped", "beyond"}
+
+
+def test_the_robot_demos_goal_scene():
+    for variation, changed in (("workspace", ()), ("pad_moved", ("pad",)), ("platform", ("pad", "platforms")),
+                               ("swapped", ("block",)), ("beyond", ())):
+        scene = sample_scene("pick_place", variation, episode_rng(1, variation))
+        goal = robot_goal_scene(scene)
+        assert {f for f in ("block", "pad", "platforms") if getattr(goal, f) != getattr(scene, f)} == set(changed)
+        assert np.abs(np.subtract(goal.pad.centre[:2], PAD_XY["default"])).max() <= 0.01
+        assert goal.pad.centre[2] == 0.002 and not goal.platforms
+    swapped = sample_scene("pick_place", "swapped", episode_rng(1, "s"))
+    assert robot_goal_scene(swapped).block.centre[:2] == swapped.distractors[0].centre[:2]
 
 
 def test_identical_states_render_identical_frames(rig):
-    scene = sample_scene("pick_place", "distractor", episode_rng(0, "r"))
+    scene = sample_scene("pick_place", "platform", episode_rng(0, "r"))
     a = render_scene(rig, scene, scene.block)
     b = render_scene(rig, scene, scene.block)
-    assert a.shape == (480, 640, 3) and a.dtype == np.uint8
+    assert a.shape == (480, 480, 3) and a.dtype == np.uint8
     assert np.array_equal(a, b)
-    other = sample_scene("pick_place", "distractor", episode_rng(1, "r"))
+    other = sample_scene("pick_place", "platform", episode_rng(1, "r"))
     assert not np.array_equal(a, render_scene(rig, other, other.block))
 
 
@@ -63,7 +97,7 @@ def _visible(rig, scene, frame) -> float:
 
 
 def test_robot_and_human_hands_are_drawn(rig, robot, robot_planner, human_planner):
-    scene = sample_scene("reach_grasp", "centre", episode_rng(0, "v"))
+    scene = sample_scene("reach_grasp", "workspace", episode_rng(0, "v"))
     demo = plan_robot_demo(robot, robot_planner, scene, episode_rng(0, "s"))
     frame = next(robot_frames(rig, robot, demo.trace, demo.rows))
     assert _visible(rig, scene, frame) > 0.05  # arms and hand

@@ -1,10 +1,12 @@
-"""``skelpipe bench transfer --smoke``: the whole protocol runs (world, stats, trained VAE, joint and
-cotrain runs, open-loop evaluate, closed-loop rollouts, report), the sanity rows tell success from
-failure, learned rollouts are deterministic under a seed, and a rerun resumes to the same table.
+"""``skelpipe bench transfer --smoke``: the whole protocol runs (world, stats, trained VAE, block
+probe, joint and cotrain runs, open-loop rows with baselines, closed-loop rollouts of every policy,
+report), the sanity rows tell success from failure, the wrong-goal oracle fails where the goal
+moved, the oracle-keypoint rows act on the scripted keypoints, learned rollouts are deterministic
+under a seed, and a rerun resumes to the same table.
 
 The world-level properties (oracle succeeds, random fails, identical frames for identical states)
 are asserted on the simulator in test_bench_rollout.py; here they are asserted on what the
-protocol reports."""
+protocol reports. The learned numbers of a 20-step smoke run mean nothing and are not checked."""
 
 from __future__ import annotations
 
@@ -17,13 +19,13 @@ import numpy as np
 import pytest
 
 from skelpipe.bench.learned_policy import chunk_rows
-from skelpipe.bench.protocol import SANITY, RolloutJob, TransferConfig, run_rollout_job
+from skelpipe.bench.protocol import ORACLE_KP, SANITY, RolloutJob, TransferConfig, run_rollout_job
 from skelpipe.bench.report import two_level_ci
 
 
-def _transfer(out: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "skelpipe.cli", "bench", "transfer", "--out", str(out), "--smoke", "-q"],
-                          capture_output=True, text=True, timeout=900)
+def _transfer(out: Path, *extra: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "skelpipe.cli", "bench", "transfer", "--out", str(out), "--smoke",
+                           "-q", *extra], capture_output=True, text=True, timeout=900)
 
 
 @pytest.fixture(scope="module")
@@ -38,34 +40,58 @@ def test_smoke_sanity_rows_and_files(smoke):
     cfg = TransferConfig.smoke_config(smoke)
     res = json.loads((smoke / "results.json").read_text())
     table = res["table"]
-    assert list(table) == list(SANITY) + list(cfg.variants)
-    for group in ("seen", "missing"):
-        assert table["oracle"][group]["sr"]["mean"] == 100.0                  # the task is solvable
-        assert table["random"][group]["sr"]["mean"] == 0.0                    # and not by chance
-    assert table["replay"]["missing"]["sr"]["mean"] == 0.0                    # blind replay misses a moved block
-    n_jobs = len(table) * cfg.seeds * len(cfg.tasks) * len(cfg.variations)
-    assert len(res["rollouts"]) == n_jobs
+    assert list(table) == list(SANITY) + ["joint", "cotrain", "joint" + ORACLE_KP, "cotrain" + ORACLE_KP]
+    for var in cfg.variations:
+        assert table["oracle"][var]["sr"]["mean"] == 100.0                    # the task is solvable
+        assert table["random"][var]["sr"]["mean"] == 0.0                      # and not by chance
+    assert table["wrong_goal"]["workspace"]["sr"]["mean"] == 100.0            # the demos' goal is the goal there
+    assert table["wrong_goal"]["pad_moved"]["sr"]["mean"] == 0.0              # ... and wrong where the pad moved
+    assert res["robot_missing"] == {"pad_moved": True}
+    assert len(res["rollouts"]) == len(table) * cfg.seeds * len(cfg.tasks) * len(cfg.variations)
     assert all(len(r["rollouts"]) == cfg.rollouts for r in res["rollouts"])
     assert not any(x["stages"]["grasped"] for r in res["rollouts"] if r["policy"] == "random" for x in r["rollouts"])
-    for variant in cfg.variants:                                               # open loop, every variation
-        for v in cfg.variations:
-            err = table[variant][f"reach_grasp/{v}"]["action_error_mm"]["mean"]
-            assert np.isfinite(err) and err > 0
-        assert len(res["open_loop"]) == len(cfg.variants) * cfg.seeds          # one evaluate per run
+    checks = {p["check"]: p for p in res["preconditions"]}
+    assert checks["scripted oracle SR on every variation"]["ok"]
+    assert any(c.startswith("wrong-goal SR on pad_moved") and p["ok"] for c, p in checks.items())
+    # open loop: every run, every variation, the model beside its baselines at the same cells
+    assert len(res["open_loop"]) == len(cfg.variants) * cfg.seeds
+    ol = res["open_loop_table"]
+    for var in cfg.variations:
+        for row in ("joint", "cotrain", "copy", "mean_demo"):
+            for metric in ("keypoint.u", "keypoint.v", "action.ee_position"):
+                assert np.isfinite(ol[row][var][metric]["mean"]), (row, var, metric)
+        assert ol["copy"][var]["video.latent_mse"]["mean"] > 0
+        assert ol["joint_on_recorded_keypoints"][var]["action.ee_position"]["mean"] > 0
+        # the recorded future is the floor of the goal error: the grasp point at the nearest clip frame
+        assert ol["truth"][var]["goal.grasp.true"]["mean"] < 0.03
+    truth = ol["truth"]["pad_moved"]
+    assert truth["goal.place.demo"]["mean"] > 0.15 > truth["goal.place.true"]["mean"]   # the goals differ there
+    probe = res["probe"]
+    assert set(probe) >= {"overlay", "rgb", "block_px_in_preset_frames"} and probe["overlay"]["probe_m"] > 0
     assert (smoke / "transfer.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     md = (smoke / "table.md").read_text()
-    assert "robot only (joint)" in md and "SR robot-missing (left)" in md
+    assert "robot only (joint)" in md and "Preconditions" in md and "Goal error at the scripted place" in md
     run = json.loads((smoke / "runs" / "cotrain-s0" / "run.json").read_text())
     joint = json.loads((smoke / "runs" / "joint-s0" / "run.json").read_text())
     assert run["config"]["condition"] == "skeleton" and run["config"]["encoders"] == joint["config"]["encoders"]
 
 
+def test_oracle_keypoints_reach_the_action_expert(smoke):
+    rollouts = {(r["policy"], r["variation"]): r["rollouts"] for r in json.loads((smoke / "results.json").read_text())
+                ["rollouts"]}
+    for var in ("workspace", "pad_moved"):
+        own = [x["actions_sha"] for x in rollouts[("joint", var)]]
+        oracle = [x["actions_sha"] for x in rollouts[("joint" + ORACLE_KP, var)]]
+        assert not set(own) & set(oracle)       # the same run acts differently on the scripted keypoints
+
+
 def test_learned_rollouts_are_deterministic_and_a_rerun_resumes(smoke, tmp_path):
     cfg = TransferConfig.smoke_config(smoke)
-    first = json.loads((smoke / "rollouts" / "cotrain-s0-reach_grasp-centre.json").read_text())
-    again = run_rollout_job(cfg, RolloutJob("cotrain", 0, "reach_grasp", "centre", tmp_path))
-    assert [x["actions_sha"] for x in again["rollouts"]] == [x["actions_sha"] for x in first["rollouts"]]
-    assert [x["stages"] for x in again["rollouts"]] == [x["stages"] for x in first["rollouts"]]
+    for policy in ("cotrain", "cotrain" + ORACLE_KP):
+        first = json.loads((smoke / "rollouts" / f"{policy}-s0-pick_place-workspace.json").read_text())
+        again = run_rollout_job(cfg, RolloutJob(policy, 0, "pick_place", "workspace", tmp_path))
+        assert [x["actions_sha"] for x in again["rollouts"]] == [x["actions_sha"] for x in first["rollouts"]]
+        assert [x["stages"] for x in again["rollouts"]] == [x["stages"] for x in first["rollouts"]]
     table = (smoke / "table.md").read_bytes()
     (smoke / "table.md").unlink()
     assert _transfer(smoke).returncode == 0                                   # everything is skipped
@@ -87,7 +113,8 @@ def test_two_level_interval():
 
 @pytest.mark.parametrize("args,needle", [(["--missing", "nowhere"], "nowhere"),
                                          (["--rig", "{tmp}/no_rig.yaml"], "no_rig.yaml"),
-                                         (["--embodiment", "no_such_robot"], "no_such_robot")])
+                                         (["--embodiment", "no_such_robot"], "no_such_robot"),
+                                         (["--quick", "--smoke"], "--quick")])
 def test_bad_input_is_one_line_and_writes_nothing(tmp_path, args, needle):
     args = [a.replace("{tmp}", str(tmp_path)) for a in args]
     proc = subprocess.run([sys.executable, "-m", "skelpipe.cli", "bench", "transfer", "--out", str(tmp_path / "x"),
@@ -108,8 +135,8 @@ def test_view_rollout_reruns_the_same_rollout_into_rerun(smoke, tmp_path):
     from skelpipe.bench.record import record_rollout
 
     cfg = TransferConfig.smoke_config(smoke)
-    saved = json.loads((smoke / "rollouts" / "cotrain-s0-reach_grasp-left.json").read_text())["rollouts"][0]
-    info = record_rollout(cfg, "cotrain", 0, "reach_grasp", "left", 0, tmp_path / "r.rrd")
+    saved = json.loads((smoke / "rollouts" / "cotrain-s0-pick_place-pad_moved.json").read_text())["rollouts"][0]
+    info = record_rollout(cfg, "cotrain", 0, "pick_place", "pad_moved", 0, tmp_path / "r.rrd")
     assert info["actions_sha"] == saved["actions_sha"] and info["steps"] == saved["steps"]
     chunks = [c for c in RrdReader(tmp_path / "r.rrd").stream().to_chunks() if not c.is_static]
     entities = {c.entity_path for c in chunks}
