@@ -433,8 +433,9 @@ def evaluate_cmd(run_dir: Annotated[Path, typer.Argument(help="Training run fold
     """Open-loop evaluation: sample every anchor, compare with the recorded future (actions mm / deg / rad, keypoints px / mm, latent MSE), with bootstrap intervals over episodes."""
     from .stages.evaluate import EvaluateConfig, parse_episodes, run
 
-    run(EvaluateConfig(run_dir, tuple(dataset), parse_episodes(episodes), anchor_stride, batch_size, seed, out,
-                       rrd, worst, None, None, threads or 1, quiet))
+    run(EvaluateConfig(run_dir, tuple(dataset), episodes=parse_episodes(episodes), anchor_stride=anchor_stride,
+                       batch_size=batch_size, seed=seed, out=out, rrd=rrd, worst=worst, threads=threads or 1,
+                       quiet=quiet))
 
 
 bench_app = typer.Typer(help="Benchmarks that run the whole pipeline (docs/benchmark-transfer.md).", no_args_is_help=True)
