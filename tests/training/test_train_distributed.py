@@ -49,7 +49,12 @@ def test_ddp_and_fsdp_agree_and_split_the_batch(datasets, tmp_path):
     fsdp = _torchrun(tmp_path, datasets, "fsdp")
     a, b = load_file(str(ddp / "model.safetensors")), load_file(str(fsdp / "model.safetensors"))
     assert a.keys() == b.keys()
-    assert max(float((a[k] - b[k]).abs().max()) for k in a) < 1e-5
+    diff = {k: float((a[k] - b[k]).abs().max()) for k in a}
+    assert max(v for k, v in diff.items() if not k.startswith("action_expert.")) < 1e-5
+    # The Action Expert's two steps (lr 1e-3) start from MoT features that differ by float rounding
+    # (~5e-7); Adam's first updates are ~lr * sign(g), so elements with near-zero gradients move
+    # differently by a few % of one update (4.8e-5 measured with the 96-wide keypoint token).
+    assert max(v for k, v in diff.items() if k.startswith("action_expert.")) < 1e-4
     rows = [r for r in read_metrics(ddp) if r["kind"] == "train"]
     assert [r["robot_clips"] + r["human_clips"] for r in rows] == [6] * 5     # 2 ranks x 3 clips
     assert sum(r["robot_clips"] for r in rows[:3]) == 12 and sum(r["human_clips"] for r in rows[:3]) == 6
