@@ -468,6 +468,7 @@ def run_rollout_job(cfg: TransferConfig, job: RolloutJob) -> dict:
         records.append({"index": i, "episode_seed": episode_seed, "success": bool(res.success),
                         "psr": res.psr(job.task), "stages": {k: bool(v) for k, v in res.stages.items()},
                         "steps": int(res.steps), "max_steps": max_steps,
+                        "collided": bool(env.sim_state.collided), "held_at_end": bool(env.sim_state.held),
                         "block_start_xyz": [float(x) for x in scene.block.centre],
                         "block_final_xyz": [float(x) for x in env.sim_state.block.centre],
                         **approach(robot, res.states, scene), **extra,
@@ -494,8 +495,9 @@ def approach(robot, states: np.ndarray, scene) -> dict:
 
 
 def prediction_reach(policy, robot, rig, scene) -> dict:
-    """Over every sampled chunk of a rollout: the closest the predicted grasp centre comes to the
-    block and to the robot demos' block, in metres (3-D, base frame)."""
+    """A per-rollout diagnostic (the open-loop goal error is the metric): over every sampled chunk's
+    predicted frames 1..T-1 (frame 0 is the observation, re-imposed), the closest the predicted
+    grasp centre comes to the block and to the robot demos' block, in metres (3-D, base frame)."""
     from ..skeleton import HANDS
     from .open_loop import grasp_points
     from .world import robot_goal_scene
@@ -503,7 +505,7 @@ def prediction_reach(policy, robot, rig, scene) -> dict:
     block = np.asarray(scene.block.centre, float)
     demo_block = np.asarray(robot_goal_scene(scene).block.centre, float)
     hand = HANDS.index(robot.acting)
-    points = np.concatenate([grasp_points(kp[:, hand], rig) for _, kp in policy.predicted])   # (calls * T, 3)
+    points = np.concatenate([grasp_points(kp[1:, hand], rig) for _, kp in policy.predicted])  # (calls*(T-1), 3)
     return {"predicted_closest_to_block_m": float(np.linalg.norm(points - block, axis=1).min()),
             "predicted_closest_to_demo_block_m": float(np.linalg.norm(points - demo_block, axis=1).min())}
 
