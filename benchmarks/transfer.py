@@ -86,15 +86,17 @@ def section(cfg: TransferConfig, results: dict, out: Path, wall_s: float, name: 
     flag = " --quick" if name.endswith("quick") else " --smoke" if cfg.smoke else ""
     lines = [f"## transfer benchmark (`skelpipe bench transfer{flag}`)", "",
              f"Measured {dt.date.today().isoformat()} on {machine()}.", "",
-             f"Settings: {settings}.", "", f"Wall time: {timing} (this script: {wall_s / 60:.1f} min).", "",
+             f"Settings: {settings}.", "", f"Wall time: {timing}" + (f" (this script: {wall_s / 60:.1f} min)." if wall_s
+                                                                    else " (reported from the finished folder)."), "",
              markdown_table(cfg, results).rstrip(), "",
              "SR / PSR: % of rollouts, pooled over seeds and rollouts, 95 % two-level bootstrap interval "
              "(seeds, then rollouts); differences are paired (same seeds and initial states). Open-loop rows: "
              "held-out robot demos, mean over episodes and seeds; the baselines are computed at the same cells.", "",
              f"![transfer benchmark](img/{name}.png)", "", "Reading (computed from the numbers):", ""]
     lines += reading(cfg, results)
-    lines += ["", f"Every rollout and open-loop cell: `{out}/results.json`; rewrite this section with "
-              f"`python benchmarks/transfer.py --from {out}`."]
+    flag_from = " --quick" if name.endswith("quick") else ""
+    lines += ["", f"Every rollout and open-loop cell: [`docs/data/{name}_results.json`](data/{name}_results.json) (a copy "
+              f"of `results.json`); rewrite this section with `python benchmarks/transfer.py --from DIR{flag_from}`."]
     return "\n".join(lines) + "\n"
 
 
@@ -117,12 +119,15 @@ def main() -> None:
         cfg = make(out=out)
         results = run(cfg)
     name = "transfer_quick" if args.quick else "transfer"
-    text = section(cfg, results, out, time.perf_counter() - t0, name)
+    text = section(cfg, results, out, 0.0 if args.existing else time.perf_counter() - t0, name)
     print(text)
     if not args.no_write:
         img = ROOT / "docs" / "img"
         img.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(out / "transfer.png", img / f"{name}.png")
+        data = ROOT / "docs" / "data"
+        data.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(out / "results.json", data / f"{name}_results.json")
         write_section(name, text)
 
 

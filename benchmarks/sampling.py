@@ -8,7 +8,7 @@ robot demos of the seen variations at several (V, K, A) Euler step counts. Each 
 acting hand's keypoint error (u / v px) and the acting arm's action error (mm), mean over seeds,
 beside the copy-forward baseline; it replaces the ``flow_sampling`` section of docs/benchmarks.md.
 
-Usage: ``python benchmarks/flow_sampling.py --from OUT [--uniform] [--no-write]``
+Usage: ``python benchmarks/sampling.py --from OUT [--uniform] [--no-write]``
 """
 
 from __future__ import annotations
@@ -88,7 +88,7 @@ def main() -> None:
     headers = ["keypoint / action loss weighting", "Euler steps V/K/A", "runs (seeds)", "acting hand u (px)",
                "v (px)", "action (mm)", "action on recorded keypoints (mm)"]
     text = "\n".join([
-        "## Sampler steps and loss weighting (`benchmarks/flow_sampling.py`)", "",
+        "## Sampler steps and loss weighting (`benchmarks/sampling.py`; not in `make bench`: it reads a transfer run)", "",
         f"Measured {dt.date.today().isoformat()} on {machine()}: the robot-only runs of the transfer benchmark "
         f"(preset `{cfg.preset}`, {cfg.steps} steps) open loop on the held-out demos of {', '.join(cfg.seen)}; "
         f"{time.perf_counter() - t0:.0f} s.", "", table(headers, rows), ""])
