@@ -73,25 +73,31 @@ def main() -> None:
     runs = {"bump": sorted((out / "runs").glob("joint-s*"))}
     if args.uniform:
         runs["uniform"] = [train_uniform(cfg, int(r.name.split("-s")[1])) for r in runs["bump"]]
-    rows, copy = [], None
+    rows, baselines = [], {}
     for weighting, paths in runs.items():
         for steps in STEPS:
             cells = [measure(cfg, r, steps) for r in paths]
+
             def mean(metric: str, predictor: str, cells=cells) -> float:
                 return float(np.mean([c[metric][predictor] for c in cells]))
-            copy = copy or {m: mean(m, "copy") for m in ("keypoint.u", "keypoint.v", "action.ee_position")}
+            for name in ("copy", "mean_demo"):
+                baselines.setdefault(name, {m: mean(m, name) for m in ("keypoint.u", "keypoint.v",
+                                                                        "action.ee_position")})
             rows.append([weighting, "/".join(map(str, steps)), len(paths), f"{mean('keypoint.u', 'model'):.1f}",
                          f"{mean('keypoint.v', 'model'):.1f}", f"{mean('action.ee_position', 'model'):.1f}",
                          f"{mean('action.ee_position', 'model_on_recorded_keypoints'):.1f}"])
-    rows.append(["copy forward (baseline)", "—", "—", f"{copy['keypoint.u']:.1f}", f"{copy['keypoint.v']:.1f}",
-                 f"{copy['action.ee_position']:.1f}", "—"])
+    for name, title in (("copy", "copy forward (baseline)"), ("mean_demo", "mean robot demo (baseline)")):
+        b = baselines[name]
+        rows.append([title, "—", "—", f"{b['keypoint.u']:.1f}", f"{b['keypoint.v']:.1f}",
+                     f"{b['action.ee_position']:.1f}", "—"])
     headers = ["keypoint / action loss weighting", "Euler steps V/K/A", "runs (seeds)", "acting hand u (px)",
                "v (px)", "action (mm)", "action on recorded keypoints (mm)"]
     text = "\n".join([
         "## Sampler steps and loss weighting (`benchmarks/sampling.py`; not in `make bench`: it reads a transfer run)", "",
         f"Measured {dt.date.today().isoformat()} on {machine()}: the robot-only runs of the transfer benchmark "
         f"(preset `{cfg.preset}`, {cfg.steps} steps) open loop on the held-out demos of {', '.join(cfg.seen)}; "
-        f"{time.perf_counter() - t0:.0f} s.", "", table(headers, rows), ""])
+        f"{time.perf_counter() - t0:.0f} s (open-loop results already in OUT are reused).", "",
+        table(headers, rows), ""])
     print(text)
     if not args.no_write:
         write_section("flow_sampling", text)
