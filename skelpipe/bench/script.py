@@ -2,12 +2,9 @@
 
 A plan is a sequence of control steps, each a hand pose ``T_base_hand`` (4, 4) and a closure
 c in [0, 1]. Phases: approach (from the start pose to above the block), pre-grasp (down to
-``PREGRASP_M`` above the grasp), grasp (down, then close to the contact closure), for
-``pick_place`` a grip check (lift ``REGRASP_M``, set the block down, reopen, regrasp: every
-demonstration thereby lowers a held block onto the table and releases it wherever the block
-stood, so the robot data show those motions all over the workspace, not only at the pad), lift,
-and for ``pick_place`` move (above the pad), place (down until the block rests on the pad),
-release (open) and retreat. Positions follow a minimum-jerk profile, rotations a slerp.
+``PREGRASP_M`` above the grasp), grasp (down, then close to the contact closure), lift, and for
+``pick_place`` move (above the pad), place (down until the block rests on the pad), release
+(open) and retreat. Positions follow a minimum-jerk profile, rotations a slerp.
 
 The grasp is planned in keypoints only: from the hand's keypoints at the contact closure the
 hand-frame grasp frame is (origin: grasp centre, x: thumb -> fingers, z: wrist -> grasp centre);
@@ -26,11 +23,9 @@ from .world import Box, Scene
 
 PREGRASP_M = 0.10
 LIFT_M = 0.12
-REGRASP_M = 0.04
 #: seconds per phase
-DURATIONS = {"approach": 1.2, "pregrasp": 0.8, "descend": 0.8, "close": 0.6, "check": 0.5, "set_down": 0.5,
-             "reopen": 0.4, "regrip": 0.5, "lift": 0.8, "move": 1.2, "place": 0.8, "release": 0.5,
-             "retreat": 0.6, "hold": 0.4}
+DURATIONS = {"approach": 1.2, "pregrasp": 0.8, "descend": 0.8, "close": 0.6, "lift": 0.8,
+             "move": 1.2, "place": 0.8, "release": 0.5, "retreat": 0.6, "hold": 0.4}
 
 
 @dataclass(frozen=True)
@@ -123,13 +118,7 @@ class Planner:
         lift[:3, 3] += LIFT_M * up
         T0 = self.start_pose(scene) if start is None else np.asarray(start)
         waypoints = [("approach", above, 0.0), ("pregrasp", pre, 0.0), ("descend", grasp, 0.0),
-                     ("close", grasp, self.c_grip)]
-        if scene.task == "pick_place":       # check the grip: lift a little, set the block down, regrasp
-            check = grasp.copy()
-            check[:3, 3] += REGRASP_M * up
-            waypoints += [("check", check, self.c_grip), ("set_down", grasp, self.c_grip), ("reopen", grasp, 0.0),
-                          ("regrip", grasp, self.c_grip)]
-        waypoints += [("lift", lift, self.c_grip)]
+                     ("close", grasp, self.c_grip), ("lift", lift, self.c_grip)]
         if scene.task == "pick_place":
             p = scene.pad
             top = p.centre[2] + p.size[2] / 2 + b.size[2] / 2
