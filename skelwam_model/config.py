@@ -11,9 +11,9 @@ import math
 from dataclasses import dataclass, field, replace
 
 from skelpipe.keypoints import CHANNELS
+from skelpipe.skeleton import NUM_HANDS, NUM_KEYPOINTS
 
 from .flow import LossWeighting
-from skelpipe.skeleton import NUM_HANDS, NUM_KEYPOINTS
 
 KEYPOINT_VALUES_PER_HAND = NUM_KEYPOINTS * len(CHANNELS)  # 84 = 21 joints x (u, v, d, m)
 #: Degrees of freedom a velocity head's input loses to its (non-affine) LayerNorm: the mean and

@@ -176,6 +176,7 @@ def run_open_loop(run: Path, heldout_world: Path, train_dataset: Path, rig: Rig,
     """Score one run on every held-out demo (see the module docstring) with the sampler's (V, K, A)
     Euler ``steps`` (default: the preset's); writes ``out`` (JSON) atomically and returns
     {"variations": aggregate_rows(...), "anchors": n}."""
+    from skelwam_model.config import Condition
     from skelwam_model.inference.evaluate import EvaluateConfig, evaluate
     from skelwam_model.training.data import columns_at_rate
 
@@ -220,7 +221,7 @@ def run_open_loop(run: Path, heldout_world: Path, train_dataset: Path, rig: Rig,
 
     common = dict(run=Path(run), datasets=(dataset,), seed=seed, steps=steps, threads=1, quiet=True)
     evaluate(EvaluateConfig(out=Path(out).parent / "evaluate", **common), on_anchor=on_anchor)
-    if info["config"]["condition"] in ("skeleton", "keypoints"):
+    if Condition(info["config"]["condition"]).has_keypoints:
         evaluate(EvaluateConfig(out=Path(out).parent / "evaluate_recorded_keypoints", recorded_keypoints=True,
                                 **common), on_anchor=on_recorded)
     result = {"variations": aggregate_rows(list(rows.values())), "anchors": len(rows)}

@@ -206,7 +206,9 @@ def generate_worlds(cfg: TransferConfig, timings: dict) -> tuple[Path, Path]:
 
 def has_keypoints(variant: str) -> bool:
     """Whether a variant's runs have keypoint streams (conditions skeleton / keypoints)."""
-    return VARIANTS[variant][1] in ("skeleton", "keypoints")
+    from skelwam_model.config import Condition
+
+    return Condition(VARIANTS[variant][1]).has_keypoints
 
 
 def heldout_seed(cfg: TransferConfig) -> int:
