@@ -135,6 +135,7 @@ class ActionExpertConfig:
     freq_dim: int = 256
     eps: float = 1e-6
     video_time_anchor: VideoTimeAnchor = VideoTimeAnchor.LAST
+    keypoint_lookahead: int = 0   # keypoint frames an action step may see past its own time (0: the paper's mask)
 
     @property
     def head_dim(self) -> int:
@@ -194,6 +195,9 @@ class SkelWAMConfig:
             raise ValueError("video.head_dim must be even and >= 6 (3-D RoPE split)")
         if self.action.dim % self.action.num_heads:
             raise ValueError("action.dim must be a multiple of action.num_heads")
+        if not 0 <= self.action.keypoint_lookahead < c.num_frames:
+            raise ValueError(f"action.keypoint_lookahead must be 0..{c.num_frames - 1} frames, "
+                             f"got {self.action.keypoint_lookahead}")
         for stream, width, values in self.head_widths():
             if width < values + HEAD_NORM_DOF:
                 raise ValueError(f"{stream} is {width} wide but its velocity head predicts {values} values per "
@@ -281,10 +285,12 @@ class SkelWAMConfig:
     @staticmethod
     def tiny128() -> "SkelWAMConfig":
         """The tiny model at 128 px frames with 8-channel 8x8 latents (S = 160): the transfer
-        benchmark's preset, where a 4.5 cm block must be found to about a centimetre."""
+        benchmark's preset, where a 4.5 cm block must be found to about a centimetre. Its Action
+        Expert sees 2 keypoint frames past each step (docs/model.md, "keypoint look-ahead")."""
         base = SkelWAMConfig.tiny()
         return base.with_(clip=replace(base.clip, image_size=(128, 128)),
-                          video=replace(base.video, latent_channels=8))
+                          video=replace(base.video, latent_channels=8),
+                          action=replace(base.action, keypoint_lookahead=2))
 
     @staticmethod
     def small() -> "SkelWAMConfig":

@@ -121,11 +121,12 @@ def action_self_mask(action_len: int) -> torch.Tensor:
 
 
 def action_keypoint_mask(cfg: SkelWAMConfig) -> torch.Tensor:
-    """(L, 2(H+T)) bool: step j sees keypoint frame i (history i <= 0 included) iff s*i <= j.
+    """(L, 2(H+T)) bool: step j sees keypoint frame i (history i <= 0 included) iff
+    s*(i - n) <= j, n = ``action.keypoint_lookahead`` (0: the paper's "at or before its timestep").
 
     Key order is [history frames -(H-1)..0, prediction frames 0..T-1], two hands each.
     """
-    frames = keypoint_frames(cfg).repeat_interleave(NUM_HANDS)
+    frames = keypoint_frames(cfg).repeat_interleave(NUM_HANDS) - cfg.action.keypoint_lookahead
     steps = torch.arange(cfg.clip.action_len)
     return cfg.clip.stride * frames[None, :] <= steps[:, None]
 

@@ -28,7 +28,8 @@ def _tuples(obj: dict) -> dict:
 
 
 def model_config_from_json(obj: dict) -> SkelWAMConfig:
-    """run.json["model"] -> SkelWAMConfig (runs written before conditions existed are ``skeleton``)."""
+    """run.json["model"] -> SkelWAMConfig (runs written before conditions existed are ``skeleton``;
+    before the keypoint look-ahead, with the paper's mask)."""
     action = _tuples(obj["action"])
     action["video_time_anchor"] = VideoTimeAnchor(action["video_time_anchor"])
     return SkelWAMConfig(clip=ClipConfig(**_tuples(obj["clip"])), video=VideoExpertConfig(**_tuples(obj["video"])),

@@ -1,5 +1,8 @@
 """Stream mask and Action-Expert masks (skelwam_model/masks.py)."""
 
+from dataclasses import replace
+
+import pytest
 import torch
 
 from skelwam_model import SkelWAMConfig, VideoTimeAnchor
@@ -85,3 +88,27 @@ def test_history_ends_at_the_current_frame():
     assert kp[0, :6].all() and kp[0, 6:8].all() and not kp[0, 8:].any()
     mask = stream_mask(hist, hist)                   # causal within k^h: k_t sees all history
     assert mask[-1].all() and not mask[0, 2:].any()
+
+
+def test_keypoint_lookahead_lets_a_step_see_the_next_frames():
+    """n = action.keypoint_lookahead: step j sees frame i iff s*(i - n) <= j. The paper presets keep
+    the paper's mask (n = 0); tiny128 (the transfer benchmark's) sees 2 frames ahead."""
+    assert SkelWAMConfig.paper_real().action.keypoint_lookahead == 0
+    assert SkelWAMConfig.paper_sim().action.keypoint_lookahead == 0
+    cfg = SkelWAMConfig.tiny128()
+    assert cfg.action.keypoint_lookahead == 2
+    s, hist = cfg.clip.stride, 2 * cfg.clip.history
+    kp = action_keypoint_mask(cfg)                   # (73, 2 * (3 + 13))
+    for j in range(cfg.clip.action_len):
+        last = min(j // s + 2, cfg.clip.num_frames - 1)      # the last prediction frame step j sees
+        assert kp[j, :hist].all()
+        assert kp[j, hist:hist + 2 * (last + 1)].all() and not kp[j, hist + 2 * (last + 1):].any()
+    paper = action_keypoint_mask(cfg.with_(action=replace(cfg.action, keypoint_lookahead=0)))
+    assert not paper[5, hist + 2:].any() and paper[6, hist + 2:hist + 4].all()
+
+
+def test_keypoint_lookahead_out_of_range_is_refused():
+    cfg = SkelWAMConfig.tiny()
+    for bad in (-1, cfg.clip.num_frames):
+        with pytest.raises(ValueError, match="keypoint_lookahead"):
+            cfg.with_(action=replace(cfg.action, keypoint_lookahead=bad))
