@@ -3,8 +3,9 @@
 It never sees MoT hidden states: video latents go through a frozen copy of the MoT's patch
 projection P_v, keypoints through its own encoder, and both inputs are detached, so the action
 loss cannot reach the MoT. Each action step j attends only to actions j' <= j, keypoint frames
-with ``s * i <= j`` and latent frames whose time stamp is ``<= j``. Without keypoint streams
-(conditions ``overlay`` / ``rgb``) there is no keypoint encoder and no keypoint cross-attention.
+with ``s * (i - n) <= j`` (n = ``action.keypoint_lookahead``, 0 in the paper) and latent frames
+whose time stamp is ``<= j``. Without keypoint streams (conditions ``overlay`` / ``rgb``) there
+is no keypoint encoder and no keypoint cross-attention.
 """
 
 from __future__ import annotations
