@@ -1,5 +1,7 @@
 """The causal Action Expert: isolation from the MoT, frozen P_v, causality (action_expert.py)."""
 
+from dataclasses import replace
+
 import torch
 
 from skelwam_model import SkelWAM, TrainMode
@@ -60,3 +62,21 @@ def test_action_steps_see_only_past_conditions(cfg):
     for out, first in ((out_v, 48), (out_k, 24), (out_a, 30)):
         torch.testing.assert_close(out[:, :first], base[:, :first], rtol=1e-10, atol=1e-10)
         assert (out[:, first] - base[:, first]).abs().max() > 1e-4
+
+
+def test_keypoint_lookahead_shows_a_frame_n_strides_early(cfg):
+    """With look-ahead n = 2 (tiny128's), keypoint frame 4 first reaches step s * (4 - 2) = 12."""
+    cfg = cfg.with_(action=replace(cfg.action, keypoint_lookahead=2))
+    torch.manual_seed(0)
+    expert = SkelWAM(cfg).double().action_expert.eval()
+    randomise(expert)
+    b = make_batch(cfg, batch=1, dtype=torch.float64)
+    keypoints = torch.cat([b["keypoint_history"], b["keypoints"]], dim=1)
+    k2 = keypoints.clone()
+    k2[:, cfg.clip.history + 4] += 1.0
+    t = torch.tensor([500.0], dtype=torch.float64)
+    with torch.no_grad():
+        base = expert(b["actions"], t, b["video_latents"], keypoints)
+        out = expert(b["actions"], t, b["video_latents"], k2)
+    torch.testing.assert_close(out[:, :12], base[:, :12], rtol=1e-10, atol=1e-10)
+    assert (out[:, 12] - base[:, 12]).abs().max() > 1e-4
