@@ -8,6 +8,7 @@ counts are fixed, so output bytes are reproducible on any machine.
 
 from __future__ import annotations
 
+import io
 from dataclasses import asdict, dataclass
 from fractions import Fraction
 from functools import lru_cache
@@ -69,6 +70,26 @@ class VideoSettings:
         return VideoSettings(codec="av1", crf=30, gop=2, preset="12")
 
 
+    @staticmethod
+    def from_feature(info: dict) -> "VideoSettings":
+        """The settings a dataset's video feature was written with (its ``info`` block in
+        meta/info.json: ``video.codec``, ``video.crf``, ``video.g``, ``video.preset``, ``video.pix_fmt``)."""
+        return VideoSettings(codec=info["video.codec"], crf=int(info["video.crf"]), gop=int(info["video.g"]),
+                             preset=str(info["video.preset"]), pix_fmt=info["video.pix_fmt"])
+
+
+def round_trip(rgb: np.ndarray, settings: VideoSettings = VideoSettings(), fps: int = 10) -> np.ndarray:
+    """One (H, W, 3) uint8 RGB frame written as the first frame (a keyframe) of an in-memory video
+    at ``fps`` with ``settings`` and decoded again: the chroma subsampling and quantisation a
+    keyframe of a dataset video carries (H, W even)."""
+    buf = io.BytesIO()
+    with VideoWriter(buf, rgb.shape[1], rgb.shape[0], fps, settings) as writer:
+        writer.write(rgb)
+    buf.seek(0)
+    with av.open(buf, mode="r") as container:
+        return next(container.decode(video=0)).to_ndarray(format="rgb24")
+
+
 @lru_cache(maxsize=1)
 def x264_asm_param() -> str:
     """``:asm=...``: x264's SIMD paths up to AVX2, never AVX-512 ("" where /proc/cpuinfo is unreadable).
@@ -100,15 +121,17 @@ class VideoInfo:
 
 
 class VideoWriter:
-    """Streams RGB frames into an mp4. Use as a context manager; frame i gets PTS i / fps."""
+    """Streams RGB frames into an mp4 (a path, or an in-memory ``io.BytesIO``). Use as a context
+    manager; frame i gets PTS i / fps."""
 
-    def __init__(self, path: str | Path, width: int, height: int, fps: int,
+    def __init__(self, path: str | Path | io.BytesIO, width: int, height: int, fps: int,
                  settings: VideoSettings = VideoSettings()):
         if width % 2 or height % 2:
             raise ValueError(f"yuv420p needs even frame sizes, got {width}x{height}")
-        self.path = Path(path)
+        in_memory = isinstance(path, io.BytesIO)
+        self.path = path if in_memory else Path(path)
         self.width, self.height, self.fps = int(width), int(height), int(fps)
-        self._container = av.open(str(self.path), mode="w", format="mp4")
+        self._container = av.open(path if in_memory else str(self.path), mode="w", format="mp4")
         stream = self._container.add_stream(settings.encoder, rate=self.fps, options=settings.options())
         stream.width, stream.height = self.width, self.height
         stream.pix_fmt = settings.pix_fmt

@@ -3,11 +3,13 @@
 Each call to :meth:`RunPolicy.act` builds the run's inputs from the world's observation exactly
 as the datasets and training cut them, and samples with the run's sampler:
 
-- video frame: the camera frame as the bags carry it (JPEG, quality 92), then the run condition's
-  video: the skeleton overlay of ``render-overlay`` (``Observation.overlay``, drawn by
-  ``skelpipe.overlay.draw_overlay`` at the datasets' overlay size) or the raw RGB resized like
-  ``ingest-robot`` stores it; then ``resize_frame`` to the preset's image size and the run's VAE
-  (the anchor latent);
+- video frame: the camera frame as the bags carry it (JPEG, quality 92) and as the robot
+  dataset's RGB video stores it (one encode-decode with its codec settings, ``video.round_trip``),
+  then the run condition's video: the skeleton overlay of ``render-overlay`` (drawn by
+  ``skelpipe.overlay.draw_overlay`` at the datasets' overlay size, then its video's encode-decode)
+  or the RGB; then ``resize_frame`` to the preset's image size and the run's VAE (the anchor
+  latent). Without the two codec passes the policy's frames lacked the artefacts every training
+  frame carries (docs/benchmark-transfer.md, design history);
 - keypoints k_t: the ingest FK (``Observation.keypoints``), normalised with the run's statistics;
   the history ``t - s (H-1) .. t`` (in seconds: ``s / control_hz``) from the keypoints seen so far,
   earlier frames filled with the invalid-keypoint value as training fills them;
@@ -28,6 +30,7 @@ import cv2
 import numpy as np
 
 from ..keypoints import KeypointStats, denormalise, normalise
+from ..video import VideoSettings, round_trip
 from .rollout import EpisodeInfo, Observation, fk_keypoints
 
 
@@ -37,6 +40,19 @@ def camera_frame(rgb: np.ndarray, quality: int = 92) -> np.ndarray:
     if not ok:
         raise RuntimeError("JPEG encoding failed")
     return cv2.cvtColor(cv2.imdecode(buf, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+
+
+def training_video_settings(info: dict, condition) -> tuple:
+    """(RGB, overlay) :class:`VideoSettings` of the run's first robot dataset (run.json ``info``):
+    the codec passes every training frame went through, which the policy's frames go through too
+    (overlay None for RGB conditions)."""
+    from ..dataset.reader import DatasetReader
+    from ..dataset.schema import RGB_FEATURE
+
+    features = DatasetReader(info["datasets"]["robot"][0]["path"]).info["features"]
+    overlay = condition.video_feature if condition.video_feature.endswith("overlay") else None
+    return (VideoSettings.from_feature(features[RGB_FEATURE]["info"]),
+            VideoSettings.from_feature(features[overlay]["info"]) if overlay else None)
 
 
 def chunk_rows(action_len: int, control_hz: float, world_fps: float, execute_s: float) -> np.ndarray:
@@ -86,6 +102,7 @@ class RunPolicy:
         self.future_offsets = np.round(stride_steps * np.arange(self.clip.num_frames)).astype(np.int64)
         self.predicted: list[tuple[int, np.ndarray]] = []   # (world step, (T, 2, 21, 4) keypoints in units)
         self.oracle_keypoints = oracle_keypoints
+        self.video_settings = training_video_settings(self.info, self.condition)
         if oracle_keypoints is not None and not self.condition.has_keypoints:
             raise ValueError(f"{run_dir}: condition {self.condition.value} has no keypoints to replace")
 
@@ -134,12 +151,14 @@ class RunPolicy:
 
         from ..overlay import FrameTransform, draw_overlay
 
-        rgb = camera_frame(obs.rgb)
+        rgb_settings, overlay_settings = self.video_settings
+        rgb = round_trip(camera_frame(obs.rgb), rgb_settings, self.env.fps)    # ingest's RGB video
         env = self.env
         intr = env.rig.intrinsics
         tf = FrameTransform.create("resize", intr.width, intr.height, env.overlay_size, env.overlay_size)
         if self.condition.video_feature.endswith("overlay"):
             image = draw_overlay(tf.image(rgb), tf.keypoints(obs.keypoints), tf.intrinsics(intr), env.style)
+            image = round_trip(image, overlay_settings, env.fps)                # render-overlay's video
         else:
             image = rgb
         return resize_frame(image, self.clip.image_size)
