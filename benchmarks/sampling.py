@@ -80,9 +80,9 @@ def main() -> None:
 
             def mean(metric: str, predictor: str, cells=cells) -> float:
                 return float(np.mean([c[metric][predictor] for c in cells]))
-            for name in ("copy", "mean_demo"):
-                baselines.setdefault(name, {m: mean(m, name) for m in ("keypoint.u", "keypoint.v",
-                                                                        "action.ee_position")})
+            if not baselines:          # the baselines do not depend on the run or the sampler
+                baselines = {name: {m: mean(m, name) for m in ("keypoint.u", "keypoint.v", "action.ee_position")}
+                             for name in ("copy", "mean_demo")}
             rows.append([weighting, "/".join(map(str, steps)), len(paths), f"{mean('keypoint.u', 'model'):.1f}",
                          f"{mean('keypoint.v', 'model'):.1f}", f"{mean('action.ee_position', 'model'):.1f}",
                          f"{mean('action.ee_position', 'model_on_recorded_keypoints'):.1f}"])
@@ -93,7 +93,8 @@ def main() -> None:
     headers = ["keypoint / action loss weighting", "Euler steps V/K/A", "runs (seeds)", "acting hand u (px)",
                "v (px)", "action (mm)", "action on recorded keypoints (mm)"]
     text = "\n".join([
-        "## Sampler steps and loss weighting (`benchmarks/sampling.py`; not in `make bench`: it reads a transfer run)", "",
+        "## Sampler steps and loss weighting (`benchmarks/sampling.py`; "
+        "not in `make bench`: it reads a transfer run)", "",
         f"Measured {dt.date.today().isoformat()} on {machine()}: the robot-only runs of the transfer benchmark "
         f"(preset `{cfg.preset}`, {cfg.steps} steps) open loop on the held-out demos of {', '.join(cfg.seen)}; "
         f"{time.perf_counter() - t0:.0f} s (open-loop results already in OUT are reused).", "",

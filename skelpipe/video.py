@@ -70,14 +70,6 @@ class VideoSettings:
         return VideoSettings(codec="av1", crf=30, gop=2, preset="12")
 
 
-    @staticmethod
-    def from_feature(info: dict) -> "VideoSettings":
-        """The settings a dataset's video feature was written with (its ``info`` block in
-        meta/info.json: ``video.codec``, ``video.crf``, ``video.g``, ``video.preset``, ``video.pix_fmt``)."""
-        return VideoSettings(codec=info["video.codec"], crf=int(info["video.crf"]), gop=int(info["video.g"]),
-                             preset=str(info["video.preset"]), pix_fmt=info["video.pix_fmt"])
-
-
 def round_trip(rgb: np.ndarray, settings: VideoSettings = VideoSettings(), fps: int = 10) -> np.ndarray:
     """One (H, W, 3) uint8 RGB frame written as the first frame (a keyframe) of an in-memory video
     at ``fps`` with ``settings`` and decoded again: the chroma subsampling and quantisation a

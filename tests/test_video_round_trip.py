@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from skelpipe.video import VideoSettings, VideoWriter, iter_frames, round_trip
+from skelpipe.video import VideoWriter, iter_frames, round_trip
 
 
 def test_round_trip_carries_the_codec_and_equals_a_written_keyframe(tmp_path):
@@ -20,9 +20,3 @@ def test_round_trip_carries_the_codec_and_equals_a_written_keyframe(tmp_path):
         writer.write(frame)
     np.testing.assert_array_equal(next(iter(iter_frames(tmp_path / "one.mp4"))), out)
 
-
-def test_settings_from_a_dataset_feature_round_trip():
-    s = VideoSettings(codec="h264", crf=23, gop=5, preset="fast")
-    info = {"video.codec": s.codec, "video.crf": s.crf, "video.g": s.gop, "video.preset": s.preset,
-            "video.pix_fmt": s.pix_fmt}
-    assert VideoSettings.from_feature(info) == s

@@ -30,7 +30,8 @@ import cv2
 import numpy as np
 
 from ..keypoints import KeypointStats, denormalise, normalise
-from ..video import VideoSettings, round_trip
+from ..dataset.work import Dataset
+from ..video import round_trip
 from .rollout import EpisodeInfo, Observation, fk_keypoints
 
 
@@ -40,19 +41,6 @@ def camera_frame(rgb: np.ndarray, quality: int = 92) -> np.ndarray:
     if not ok:
         raise RuntimeError("JPEG encoding failed")
     return cv2.cvtColor(cv2.imdecode(buf, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
-
-
-def training_video_settings(info: dict, condition) -> tuple:
-    """(RGB, overlay) :class:`VideoSettings` of the run's first robot dataset (run.json ``info``):
-    the codec passes every training frame went through, which the policy's frames go through too
-    (overlay None for RGB conditions)."""
-    from ..dataset.reader import DatasetReader
-    from ..dataset.schema import RGB_FEATURE
-
-    features = DatasetReader(info["datasets"]["robot"][0]["path"]).info["features"]
-    overlay = condition.video_feature if condition.video_feature.endswith("overlay") else None
-    return (VideoSettings.from_feature(features[RGB_FEATURE]["info"]),
-            VideoSettings.from_feature(features[overlay]["info"]) if overlay else None)
 
 
 def chunk_rows(action_len: int, control_hz: float, world_fps: float, execute_s: float) -> np.ndarray:
@@ -102,7 +90,10 @@ class RunPolicy:
         self.future_offsets = np.round(stride_steps * np.arange(self.clip.num_frames)).astype(np.int64)
         self.predicted: list[tuple[int, np.ndarray]] = []   # (world step, (T, 2, 21, 4) keypoints in units)
         self.oracle_keypoints = oracle_keypoints
-        self.video_settings = training_video_settings(self.info, self.condition)
+        # every training frame went through the robot dataset's codec twice (its RGB video, the
+        # overlay video): the policy's frames go through it too
+        robot = Dataset.open(self.info["datasets"]["robot"][0]["path"])
+        self.video_settings, self.video_fps = robot.spec.video, robot.spec.fps
         if oracle_keypoints is not None and not self.condition.has_keypoints:
             raise ValueError(f"{run_dir}: condition {self.condition.value} has no keypoints to replace")
 
@@ -151,14 +142,13 @@ class RunPolicy:
 
         from ..overlay import FrameTransform, draw_overlay
 
-        rgb_settings, overlay_settings = self.video_settings
-        rgb = round_trip(camera_frame(obs.rgb), rgb_settings, self.env.fps)    # ingest's RGB video
+        rgb = round_trip(camera_frame(obs.rgb), self.video_settings, self.video_fps)   # ingest's RGB video
         env = self.env
         intr = env.rig.intrinsics
         tf = FrameTransform.create("resize", intr.width, intr.height, env.overlay_size, env.overlay_size)
         if self.condition.video_feature.endswith("overlay"):
             image = draw_overlay(tf.image(rgb), tf.keypoints(obs.keypoints), tf.intrinsics(intr), env.style)
-            image = round_trip(image, overlay_settings, env.fps)                # render-overlay's video
+            image = round_trip(image, self.video_settings, self.video_fps)     # render-overlay's video
         else:
             image = rgb
         return resize_frame(image, self.clip.image_size)
