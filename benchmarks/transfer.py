@@ -83,6 +83,8 @@ def section(cfg: TransferConfig, results: dict, out: Path, wall_s: float, name: 
                 f"{cfg.time_limit:g} x the scripted plan's length, {cfg.execute_s:g} s executed per sampled chunk; "
                 f"{cfg.workers} parallel processes, 1 torch thread each")
     timing = ", ".join(f"{k} {v / 60:.1f} min" for k, v in t.items())
+    if results.get("invocations", 1) > 1:
+        timing += f", summed over {results['invocations']} invocations (interrupted and resumed)"
     flag = " --quick" if name.endswith("quick") else " --smoke" if cfg.smoke else ""
     lines = [f"## transfer benchmark (`skelpipe bench transfer{flag}`)", "",
              f"Measured {dt.date.today().isoformat()} on {machine()}.", "",

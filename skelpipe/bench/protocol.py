@@ -34,6 +34,7 @@ import numpy as np
 
 from ..errors import BadConfig, BadInput
 from ..progress import echo, progress_bar
+from .clock import StepClock
 from .world import TASKS, check_names
 
 #: variant -> (train mode, condition); the paper's rows: robot only, cotrain, and the ablations
@@ -185,13 +186,12 @@ def _parallel_cmds(jobs: list[tuple[list[str], Path]], workers: int, label: str,
             bar.advance(task)
 
 
-def generate_worlds(cfg: TransferConfig, timings: dict) -> tuple[Path, Path]:
+def generate_worlds(cfg: TransferConfig) -> tuple[Path, Path]:
     """The training world (robot: seen; human: every variation) and the held-out robot demos."""
     from .generate import SynthWorldConfig, run as synth
 
     out = Path(cfg.out)
     common = dict(rig=cfg.rig, embodiment=cfg.embodiment, tasks=tuple(cfg.tasks), workers=cfg.workers, quiet=True)
-    t0 = time.perf_counter()
     world, heldout = out / "world", out / "heldout"
     if not (world / "datasets" / "human" / "meta" / "info.json").is_file() or not _has_overlay(world / "datasets" / "robot"):
         synth(SynthWorldConfig(out=world, world_seed=cfg.world_seed, robot_variations=cfg.seen,
@@ -200,7 +200,6 @@ def generate_worlds(cfg: TransferConfig, timings: dict) -> tuple[Path, Path]:
     if not _has_overlay(heldout / "datasets" / "robot"):
         synth(SynthWorldConfig(out=heldout, world_seed=heldout_seed(cfg), robot_variations=cfg.variations,
                                human_variations=cfg.seen, episodes=cfg.heldout_episodes, human_episodes=0, **common))
-    timings["world"] = time.perf_counter() - t0
     return world, heldout
 
 
@@ -226,11 +225,10 @@ def _has_overlay(dataset: Path) -> bool:
     return info.is_file() and "observation.images.overlay" in json.loads(info.read_text())["features"]
 
 
-def shared_inputs(cfg: TransferConfig, world: Path, timings: dict) -> tuple[Path, Path]:
-    """One keypoint statistics file and one trained tiny VAE for every run; caches pre-encoded."""
+def shared_inputs(cfg: TransferConfig, world: Path) -> tuple[Path, Path]:
+    """One keypoint statistics file and one trained tiny VAE for every run."""
     out = Path(cfg.out)
     robot, human = world / "datasets" / "robot", world / "datasets" / "human"
-    t0 = time.perf_counter()
     stats = out / "stats.json"
     if not stats.is_file():
         _run_cmd(skelpipe_cmd("stats", str(robot), str(human), "-o", str(stats)), out / "logs" / "stats.log")
@@ -239,32 +237,34 @@ def shared_inputs(cfg: TransferConfig, world: Path, timings: dict) -> tuple[Path
         _run_cmd(skelpipe_cmd("train-vae", str(robot), str(human), "-o", str(vae), "--preset", cfg.preset,
                               "--steps", str(cfg.vae_steps), "--seed", str(cfg.world_seed), "--threads", "1", "-q"),
                  out / "logs" / "train-vae.log")
-    timings["stats_vae"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
+    return stats, vae
+
+
+def encode_caches(cfg: TransferConfig, world: Path, vae: Path) -> None:
+    """The latent caches of every condition the variants use, filled once."""
+    out = Path(cfg.out)
+    robot, human = world / "datasets" / "robot", world / "datasets" / "human"
     conditions = sorted({VARIANTS[v][1] for v in cfg.variants}, key=lambda c: c not in ("skeleton", "overlay"))
     videos = {"overlay" if c in ("skeleton", "overlay") else "rgb": c for c in conditions}
-    marker = out / "logs" / "encoded.json"                 # the caches are filled once
+    marker = out / "logs" / "encoded.json"
     if marker.is_file() and json.loads(marker.read_text()) == sorted(videos):
-        timings["encode"] = 0.0
-        return stats, vae
+        return
     jobs = [(skelpipe_cmd("encode", str(robot), str(human), str(out / "heldout" / "datasets" / "robot"),
                           "--preset", cfg.preset, "--vae", str(vae), "--condition", c, "-q"),
              out / "logs" / f"encode-{v}.log") for v, c in videos.items()]
     _parallel_cmds(jobs, cfg.workers, "encode", cfg.quiet)
     marker.write_text(json.dumps(sorted(videos)) + "\n")
-    timings["encode"] = time.perf_counter() - t0
-    return stats, vae
 
 
 def run_dir(cfg: TransferConfig, variant: str, seed: int) -> Path:
     return Path(cfg.out) / "runs" / f"{variant}-s{seed}"
 
 
-def train_runs(cfg: TransferConfig, world: Path, stats: Path, vae: Path, timings: dict) -> None:
+def train_runs(cfg: TransferConfig, world: Path, stats: Path, vae: Path) -> None:
     """Every variant x seed, ``workers`` at a time (finished runs are skipped, partial ones resume)."""
     jobs = []
-    for seed in range(cfg.seeds):
-        for variant in cfg.variants:
+    for variant in cfg.variants:                 # variant-major: a variant's seeds finish together
+        for seed in range(cfg.seeds):
             run = run_dir(cfg, variant, seed)
             if (run / "model.safetensors").is_file():
                 continue
@@ -283,9 +283,7 @@ def train_runs(cfg: TransferConfig, world: Path, stats: Path, vae: Path, timings
             elif run.exists():                    # interrupted before its first checkpoint: start over
                 shutil.rmtree(run)
             jobs.append((skelpipe_cmd(*args), Path(cfg.out) / "logs" / f"train-{variant}-s{seed}.log"))
-    t0 = time.perf_counter()
     _parallel_cmds(jobs, cfg.workers, "train", cfg.quiet)
-    timings["train"] = time.perf_counter() - t0
 
 
 def heldout_episodes(heldout_dataset: Path) -> dict[tuple[str, str], list[int]]:
@@ -316,24 +314,20 @@ def run_open_loop_job(cfg: TransferConfig, run: str, seed: int) -> None:
                   seed, open_loop_path(cfg, run))
 
 
-def open_loop(cfg: TransferConfig, timings: dict) -> None:
+def open_loop(cfg: TransferConfig) -> None:
     """Every run's open-loop rows, ``workers`` processes (finished runs are skipped). Anchor noise
     is seeded per (seed, episode, anchor), so an episode's numbers do not depend on the others."""
     todo = [(run_dir(cfg, v, s).name, s) for s in range(cfg.seeds) for v in cfg.variants
             if not open_loop_path(cfg, run_dir(cfg, v, s).name).is_file()]
-    t0 = time.perf_counter()
     _pool(run_open_loop_job, [(cfg, run, seed) for run, seed in todo], cfg.workers, "open loop", cfg.quiet)
-    timings["open_loop"] = time.perf_counter() - t0
 
 
-def probe(cfg: TransferConfig, timings: dict) -> None:
+def probe(cfg: TransferConfig) -> None:
     """``probe.json``: the block-position probe of the benchmark's VAE (:mod:`.probe`)."""
     path = Path(cfg.out) / "probe.json"
     if cfg.probe_scenes <= 0 or path.is_file():
         return
-    t0 = time.perf_counter()
     _pool(run_probe_job, [(cfg,)], 1, "probe", cfg.quiet)
-    timings["probe"] = time.perf_counter() - t0
 
 
 def run_probe_job(cfg: TransferConfig) -> None:
@@ -518,14 +512,12 @@ def actions_digest(a: np.ndarray) -> str:
     return hashlib.sha256(np.ascontiguousarray(a, np.float32).tobytes()).hexdigest()[:16]
 
 
-def closed_loop(cfg: TransferConfig, timings: dict) -> None:
+def closed_loop(cfg: TransferConfig) -> None:
     """Every (policy, seed, task, variation) job, ``workers`` processes (finished jobs are skipped)."""
     jobs = [RolloutJob(p, s, t, v, Path(cfg.out)) for s in range(cfg.seeds) for p in cfg.policies
             for t in cfg.tasks for v in cfg.variations]
     todo = [j for j in jobs if not j.path.is_file()]
-    t0 = time.perf_counter()
     _pool(run_rollout_job, [(cfg, j) for j in todo], cfg.workers, "rollouts", cfg.quiet)
-    timings["rollouts"] = time.perf_counter() - t0
 
 
 def run(cfg: TransferConfig) -> dict:
@@ -540,17 +532,25 @@ def run(cfg: TransferConfig) -> dict:
     load_embodiment(cfg.embodiment)
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    timings: dict[str, float] = {}
-    t0 = time.perf_counter()
-    world, _ = generate_worlds(cfg, timings)
-    stats, vae = shared_inputs(cfg, world, timings)
-    probe(cfg, timings)
-    train_runs(cfg, world, stats, vae, timings)
-    open_loop(cfg, timings)
-    closed_loop(cfg, timings)
-    timings["total"] = time.perf_counter() - t0
-    results = write_report(cfg, timings)
-    echo(f"{out}: results.json, table.md, transfer.png ({timings['total']:.0f} s)", cfg.quiet)
+    clock = StepClock(out / "logs" / "timings.json")      # summed over resumed invocations
+    with clock.step("world"):
+        world, _ = generate_worlds(cfg)
+    with clock.step("stats_vae"):
+        stats, vae = shared_inputs(cfg, world)
+    with clock.step("encode"):
+        encode_caches(cfg, world, vae)
+    with clock.step("probe"):
+        probe(cfg)
+    with clock.step("train"):
+        train_runs(cfg, world, stats, vae)
+    with clock.step("open_loop"):
+        open_loop(cfg)
+    with clock.step("rollouts"):
+        closed_loop(cfg)
+    timings = clock.report()
+    results = write_report(cfg, timings, invocations=clock.invocations)
+    echo(f"{out}: results.json, table.md, transfer.png ({timings['total']:.0f} s over {clock.invocations} "
+         f"invocation(s))", cfg.quiet)
     return results
 
 

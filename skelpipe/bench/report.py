@@ -338,15 +338,16 @@ def plot(cfg, results: dict, path: Path) -> None:
     tmp.replace(path)
 
 
-def write_report(cfg, timings: dict) -> dict:
-    """results.json (config, timings, preconditions, tables, every rollout), table.md and
-    transfer.png in cfg.out."""
+def write_report(cfg, timings: dict, invocations: int = 1) -> dict:
+    """results.json (config, timings: seconds per step summed over the ``invocations`` that ran the
+    protocol, preconditions, tables, every rollout), table.md and transfer.png in cfg.out."""
     out = Path(cfg.out)
     rollouts = load_rollouts(out)
     open_loop = load_open_loop(out)
     table = aggregate(cfg, rollouts)
     probe_path = out / "probe.json"
     results = {"format": "skelpipe-transfer", "version": 3, "config": cfg.to_json(), "timings_s": timings,
+               "invocations": invocations,
                "preconditions": preconditions(cfg, table, open_loop), "robot_missing": robot_missing(cfg, table),
                "table": table, "differences": paired_differences(cfg, rollouts),
                "open_loop_table": open_loop_table(cfg, open_loop), "open_loop": open_loop,
