@@ -391,15 +391,22 @@ def world_objects(cfg: TransferConfig, fps: int = 10):
     return _WORKER["robot"], _WORKER["rig"], _WORKER["planner"]
 
 
-def rollout_states(cfg: TransferConfig, task: str, variation: str, i: int, planner):
+def validation_seed(cfg: TransferConfig) -> int:
+    """The seed of the validation initial states: settings (e.g. the execution horizon) are chosen
+    on them, never on the benchmark's own rollout states."""
+    return cfg.world_seed + 3_000_017
+
+
+def rollout_states(cfg: TransferConfig, task: str, variation: str, i: int, planner, validation: bool = False):
     """The i-th initial state of (task, variation): (scene, start hand pose (4, 4)), the same for
-    every policy and seed."""
+    every policy and seed; ``validation``: from the validation states instead."""
     from .rollout import start_pose
     from .world import WorldConfig, episode_rng, sample_scene
 
     key = f"{task}-{variation}-{i:03d}"
-    scene = sample_scene(task, variation, episode_rng(rollout_seed(cfg), "rollout-scene", key), WorldConfig())
-    return scene, start_pose(planner, scene, episode_rng(rollout_seed(cfg), "rollout-start", key))
+    base = validation_seed(cfg) if validation else rollout_seed(cfg)
+    scene = sample_scene(task, variation, episode_rng(base, "rollout-scene", key), WorldConfig())
+    return scene, start_pose(planner, scene, episode_rng(base, "rollout-start", key))
 
 
 def replay_trajectories(world_dataset: Path) -> list[np.ndarray]:
@@ -436,8 +443,9 @@ def world_settings(cfg: TransferConfig) -> tuple[int, int]:
     return int(world["fps"]), int(world["overlay_size"])
 
 
-def run_rollout_job(cfg: TransferConfig, job: RolloutJob) -> dict:
-    """All rollouts of one job; writes ``job.path`` atomically and returns its record."""
+def run_rollout_job(cfg: TransferConfig, job: RolloutJob, validation: bool = False) -> dict:
+    """All rollouts of one job (on the validation states if ``validation``); writes ``job.path``
+    atomically and returns its record."""
     from .generate import INSTRUCTIONS
     from .learned_policy import RunPolicy
     from .rollout import RobotWorldEnv, rollout
@@ -448,7 +456,7 @@ def run_rollout_job(cfg: TransferConfig, job: RolloutJob) -> dict:
     records, learned = [], None
     t0 = time.perf_counter()
     for i in range(cfg.rollouts):
-        scene, start = rollout_states(cfg, job.task, job.variation, i, planner)
+        scene, start = rollout_states(cfg, job.task, job.variation, i, planner, validation)
         env = RobotWorldEnv(robot, rig, scene, INSTRUCTIONS[job.task], fps=fps, overlay_size=overlay_size)
         plan_len = len(planner.plan(scene, start).poses)
         max_steps = int(np.ceil(cfg.time_limit * plan_len))
@@ -555,4 +563,4 @@ def run(cfg: TransferConfig) -> dict:
 
 
 __all__ = ["TransferConfig", "VARIANTS", "SANITY", "ORACLE_KP", "run", "run_rollout_job", "RolloutJob",
-           "rollout_states", "has_keypoints"]
+           "rollout_states", "validation_seed", "has_keypoints"]
