@@ -23,6 +23,8 @@ demo: install
 	$(BIN)/skelpipe demo --out demo_out
 
 test: install
+	# lint first (pyproject.toml [tool.ruff]: pyflakes, isort, pyupgrade)
+	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q
 
 bench: install

@@ -5,8 +5,8 @@ from __future__ import annotations
 import platform
 import re
 import resource
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
 HEADER = """# Benchmarks
@@ -42,9 +42,9 @@ def warm_imports() -> None:
     run excludes one-off library imports, as the floors do. Start-up, imports included, is measured
     from process start in the stage_memory section."""
     import pyarrow as pa
-    import scipy.linalg  # noqa: F401
-    import scipy.optimize  # noqa: F401
-    import scipy.spatial.transform  # noqa: F401
+    import scipy.linalg  # noqa: F401 - imported to be loaded, not used
+    import scipy.optimize  # noqa: F401 - imported to be loaded, not used
+    import scipy.spatial.transform  # noqa: F401 - imported to be loaded, not used
 
     pa.array([0])
 

@@ -15,20 +15,17 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import torch
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "benchmarks"))
+from common import table, write_section
+from skelwam_model.inference.evaluate import EvaluateConfig, evaluate
+from skelwam_model.training.train import TrainConfig, train
 
-from common import table, write_section  # noqa: E402  (benchmarks/common.py)
-from skelwam_model.inference.evaluate import EvaluateConfig, evaluate  # noqa: E402
-from skelwam_model.training.train import TrainConfig, train  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def make_dataset(root: Path) -> Path:
@@ -72,7 +69,7 @@ def main() -> None:
                 rows.append((preset, batch, result.anchors, result.anchors / wall, result.anchors_per_s))
     md = "\n".join([
         "### Evaluation (`benchmarks/evaluate_throughput.py`)", "",
-        f"Run {dt.datetime.now(dt.timezone.utc):%Y-%m-%d %H:%M} UTC; torch {torch.__version__}; "
+        f"Run {dt.datetime.now(dt.UTC):%Y-%m-%d %H:%M} UTC; torch {torch.__version__}; "
         f"{torch.get_num_threads()} torch threads (shared machine: CPU numbers are indicative).", "",
         "`skelpipe evaluate` on three 2 s robot episodes at every control step (anchor stride 1), preset sampler "
         "steps (2/2/2 for tiny and small), latent cache already filled. *whole* = clips, sampling, metrics and "

@@ -24,13 +24,12 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "benchmarks"))
+from common import machine, table, write_section
+from skelpipe.bench.protocol import RolloutJob, TransferConfig, run_rollout_job
+from skelpipe.bench.report import summarise
 
-from common import machine, table, write_section  # noqa: E402
-from skelpipe.bench.protocol import RolloutJob, TransferConfig, run_rollout_job  # noqa: E402
-from skelpipe.bench.report import summarise  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
+
 
 HORIZONS_S = (0.4, 0.8, 1.2, 2.0)
 

@@ -32,7 +32,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from common import cpu_steal_s, warm_imports, write_section  # noqa: E402  (benchmarks/common.py)
+from common import cpu_steal_s, warm_imports, write_section
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -26,17 +26,16 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
+from common import cpu_steal_s, machine, warm_imports, write_section
+from skelpipe.human.stream import FitWindow
+from skelpipe.stages.lift_human import HandSize, LiftHumanConfig, demo_clip, run
+from skelpipe.video import VideoWriter, iter_frames, probe
+
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-sys.path.insert(0, str(REPO / "benchmarks"))
 
-import numpy as np  # noqa: E402
 
-from skelpipe.human.stream import FitWindow  # noqa: E402
-from skelpipe.stages.lift_human import HandSize, LiftHumanConfig, demo_clip, run  # noqa: E402
-from skelpipe.video import VideoWriter, iter_frames, probe  # noqa: E402
-
-from common import cpu_steal_s, machine, warm_imports, write_section  # noqa: E402  (benchmarks/common.py)
 MAX_OPTIMISATION_SHARE = 0.05
 
 

@@ -18,20 +18,18 @@ import datetime as dt
 import os
 import platform
 import statistics
-import sys
 import time
 from dataclasses import replace
 from pathlib import Path
 
 import torch
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "benchmarks"))
+from common import DOC, write_section
+from skelwam_model import Observation, SkelWAM, SkelWAMConfig, TrainMode, sample
+from skelwam_model.blocks import param_count
 
-from common import DOC, write_section  # noqa: E402  (benchmarks/common.py)
-from skelwam_model import Observation, SkelWAM, SkelWAMConfig, TrainMode, sample  # noqa: E402
-from skelwam_model.blocks import param_count  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
+
 
 GIB = 2 ** 30
 
@@ -130,7 +128,7 @@ def gpu_smoke() -> dict | None:
 
 def render(cpu: list[dict], meta: list[dict], gpu: dict | None, threads: int) -> str:
     lines = ["### Model step (`benchmarks/model_step.py`)", "",
-             f"Run {dt.datetime.now(dt.timezone.utc):%Y-%m-%d %H:%M} UTC; torch {torch.__version__}; "
+             f"Run {dt.datetime.now(dt.UTC):%Y-%m-%d %H:%M} UTC; torch {torch.__version__}; "
              f"{platform.machine()}, {os.cpu_count()} CPUs visible, {threads} torch threads (shared machine: "
              "CPU times are indicative).", "",
              "CPU, one JOINT training step (L_V + 2 L_K + 2 L_a, backward, AdamW) and one V -> K -> A sample:", "",

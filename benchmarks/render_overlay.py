@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import platform
-import sys
 import tempfile
 import time
 from itertools import islice
@@ -22,16 +21,17 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from common import write_section
+from skelpipe.camera import Intrinsics
+from skelpipe.keypoints import from_uvd
+from skelpipe.overlay import FrameTransform, OverlayStyle, draw_overlay
+from skelpipe.video import VideoSettings, VideoWriter, iter_frames, probe
 
-from skelpipe.camera import Intrinsics  # noqa: E402
-from skelpipe.keypoints import from_uvd  # noqa: E402
-from skelpipe.overlay import FrameTransform, OverlayStyle, draw_overlay  # noqa: E402
-from skelpipe.video import VideoSettings, VideoWriter, iter_frames, probe  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
+
 
 VIDEO = ROOT / ".." / "shared" / "data" / "human" / "dex_retargeting" / "human_hand_video.mp4"
-from common import write_section  # noqa: E402  (benchmarks/common.py)
+
 SIZE = 384
 
 

@@ -23,13 +23,12 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "benchmarks"))
+from common import machine, table, write_section
+from skelpipe.bench.open_loop import run_open_loop
+from skelpipe.bench.protocol import TransferConfig, world_objects, world_settings
 
-from common import machine, table, write_section  # noqa: E402
-from skelpipe.bench.open_loop import run_open_loop  # noqa: E402
-from skelpipe.bench.protocol import TransferConfig, world_objects, world_settings  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
+
 
 STEPS = ((2, 2, 2), (5, 5, 5), (10, 10, 10), (2, 2, 10))
 

@@ -22,11 +22,10 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "benchmarks"))
+from common import machine, write_section
 
-from common import machine, write_section  # noqa: E402  (benchmarks/common.py)
+ROOT = Path(__file__).resolve().parents[1]
+
 
 #: runs argv[1:] and prints its peak RSS (MiB) and wall time (s) as JSON
 WRAPPER = """

@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import statistics
-import sys
 import tempfile
 import time
 from dataclasses import replace
@@ -30,17 +29,24 @@ from pathlib import Path
 
 import torch
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "benchmarks"))
+from common import write_section
+from skelpipe.dataset import DatasetReader
+from skelwam_model import SkelWAM, SkelWAMConfig, TrainMode
+from skelwam_model.training.cache import DatasetCache, EncoderSpec, build_text_encoder, build_vae
+from skelwam_model.training.data import (
+    ActionNorm,
+    BatchSource,
+    ClipSampler,
+    DatasetSource,
+    Domain,
+    batches,
+    clip_refs,
+    invalid_keypoints,
+    load_episodes,
+)
+from skelwam_model.training.train import DEFAULT_THREADS, keypoint_stats_over
 
-from common import write_section  # noqa: E402  (benchmarks/common.py)
-from skelpipe.dataset import DatasetReader  # noqa: E402
-from skelwam_model import SkelWAM, SkelWAMConfig, TrainMode  # noqa: E402
-from skelwam_model.training.cache import DatasetCache, EncoderSpec, build_text_encoder, build_vae  # noqa: E402
-from skelwam_model.training.data import (ActionNorm, BatchSource, ClipSampler, DatasetSource, Domain,  # noqa: E402
-                                batches, clip_refs, invalid_keypoints, load_episodes)
-from skelwam_model.training.train import DEFAULT_THREADS, keypoint_stats_over  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def make_datasets(root: Path) -> tuple[Path, Path]:
@@ -96,7 +102,7 @@ def model_rate(cfg: SkelWAMConfig, batch: int, steps: int, device="cpu", dtype=t
     torch.manual_seed(0)
     model = SkelWAM(cfg).to(device)
     opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=1e-4, betas=(0.9, 0.95))
-    kp = lambda n: torch.cat([torch.randn(batch, n, 2, 21, 3, device=device),  # noqa: E731
+    kp = lambda n: torch.cat([torch.randn(batch, n, 2, 21, 3, device=device),
                               torch.full((batch, n, 2, 21, 1), 0.5, device=device)], -1)
     data = {"video_latents": torch.randn(batch, *cfg.latent_shape, device=device),
             "keypoints": kp(cfg.clip.num_frames), "keypoint_history": kp(cfg.clip.history),
@@ -159,7 +165,7 @@ def main() -> None:
     from common import table
     md = "\n".join([
         "### Training (`benchmarks/train_step.py`)", "",
-        f"Run {dt.datetime.now(dt.timezone.utc):%Y-%m-%d %H:%M} UTC; torch {torch.__version__}; "
+        f"Run {dt.datetime.now(dt.UTC):%Y-%m-%d %H:%M} UTC; torch {torch.__version__}; "
         f"{torch.get_num_threads()} torch threads (`skelpipe train --threads` default: {DEFAULT_THREADS}; "
         "shared machine: CPU numbers are indicative).", "",
         "Datasets made by the stages (3 s robot MCAP, 202-frame human clip, 384 px overlays). The loader "

@@ -16,17 +16,14 @@ import argparse
 import datetime as dt
 import json
 import shutil
-import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "benchmarks"))
+from common import machine, write_section
+from skelpipe.bench.protocol import TransferConfig, run
+from skelpipe.bench.report import groups, label, markdown_table
 
-from common import machine, write_section  # noqa: E402  (benchmarks/common.py)
-from skelpipe.bench.protocol import TransferConfig, run  # noqa: E402
-from skelpipe.bench.report import groups, label, markdown_table  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def _ci(cell: dict) -> str:

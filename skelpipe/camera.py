@@ -14,9 +14,10 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -61,7 +62,7 @@ class Intrinsics:
 
     @staticmethod
     def from_K(K: Sequence[float] | np.ndarray, width: int, height: int,
-               dist: Sequence[float] = ()) -> "Intrinsics":
+               dist: Sequence[float] = ()) -> Intrinsics:
         K = np.asarray(K, dtype=np.float64).reshape(3, 3)
         dist = tuple(float(x) for x in dist)
         if len(dist) in (1, 2, 3):
@@ -78,20 +79,20 @@ class Intrinsics:
                           int(width), int(height), dist)
 
     @staticmethod
-    def from_fov(width: int, height: int, fov_deg: float) -> "Intrinsics":
+    def from_fov(width: int, height: int, fov_deg: float) -> Intrinsics:
         """Ideal pinhole with the given *horizontal* field of view, principal point centred."""
         f = (width / 2.0) / math.tan(math.radians(fov_deg) / 2.0)
         return Intrinsics(f, f, (width - 1) / 2.0, (height - 1) / 2.0, int(width), int(height))
 
     # ---- frame transforms ----------------------------------------------------------------
-    def resized(self, width: int, height: int) -> "Intrinsics":
+    def resized(self, width: int, height: int) -> Intrinsics:
         """Intrinsics after resizing the image to (width, height) (half-pixel-centre convention)."""
         sx, sy = width / self.width, height / self.height
         return replace(self, fx=self.fx * sx, fy=self.fy * sy,
                        cx=(self.cx + 0.5) * sx - 0.5, cy=(self.cy + 0.5) * sy - 0.5,
                        width=int(width), height=int(height))
 
-    def cropped(self, x0: int, y0: int, width: int, height: int) -> "Intrinsics":
+    def cropped(self, x0: int, y0: int, width: int, height: int) -> Intrinsics:
         """Intrinsics after cropping the window starting at pixel (x0, y0) of size (width, height)."""
         return replace(self, cx=self.cx - x0, cy=self.cy - y0, width=int(width), height=int(height))
 
@@ -103,7 +104,7 @@ class Intrinsics:
                                      8: "rational_polynomial"}[len(self.dist)]}
 
     @staticmethod
-    def from_json(obj: Mapping[str, Any]) -> "Intrinsics":
+    def from_json(obj: Mapping[str, Any]) -> Intrinsics:
         return Intrinsics(float(obj["fx"]), float(obj["fy"]), float(obj["cx"]), float(obj["cy"]),
                           int(obj["width"]), int(obj["height"]), tuple(obj.get("dist", ())))
 
@@ -258,7 +259,7 @@ def load_intrinsics(path: str | Path) -> Intrinsics:
         return _intrinsics_from_mapping(obj)
     except BadInput:
         raise
-    except Exception as exc:  # noqa: BLE001 - turned into one user-facing line
+    except Exception as exc:  # turned into one user-facing line
         raise BadInput(path, f"not a usable camera calibration ({exc})") from None
 
 
@@ -314,7 +315,7 @@ def load_transform(path: str | Path) -> np.ndarray:
 
         obj = yaml.safe_load(path.read_text())
         return transform_from_mapping(obj)
-    except Exception as exc:  # noqa: BLE001
+    except Exception as exc:  # any YAML or shape failure is one user-facing line
         raise BadInput(path, f"not a usable transform ({exc})") from None
 
 

@@ -10,8 +10,9 @@ frame; ``mode="centre_crop"`` the largest centred window with the output's aspec
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass
-from typing import Any, Mapping
+from typing import Any
 
 import cv2
 import numpy as np
@@ -38,7 +39,7 @@ class FrameTransform:
     crop_height: int
 
     @staticmethod
-    def create(mode: str, src_width: int, src_height: int, width: int, height: int) -> "FrameTransform":
+    def create(mode: str, src_width: int, src_height: int, width: int, height: int) -> FrameTransform:
         """Build the transform for ``mode`` in FRAME_TRANSFORM_MODES; sizes in pixels."""
         if mode not in FRAME_TRANSFORM_MODES:
             raise ValueError(f"frame transform mode must be one of {FRAME_TRANSFORM_MODES}, got {mode!r}")
@@ -54,7 +55,7 @@ class FrameTransform:
                               (src_width - crop_w) // 2, (src_height - crop_h) // 2, crop_w, crop_h)
 
     @staticmethod
-    def identity(width: int, height: int) -> "FrameTransform":
+    def identity(width: int, height: int) -> FrameTransform:
         return FrameTransform.create("resize", width, height, width, height)
 
     # ---- sizes -----------------------------------------------------------------------------
@@ -153,7 +154,7 @@ class FrameTransform:
         return asdict(self)
 
     @staticmethod
-    def from_json(obj: Mapping[str, Any]) -> "FrameTransform":
+    def from_json(obj: Mapping[str, Any]) -> FrameTransform:
         return FrameTransform(str(obj["mode"]), *(int(obj[k]) for k in (
             "src_width", "src_height", "width", "height", "crop_x0", "crop_y0", "crop_width",
             "crop_height")))

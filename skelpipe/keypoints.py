@@ -91,7 +91,7 @@ class KeypointStats:
     count: int = 0
 
     @staticmethod
-    def from_points(uvd: np.ndarray, min_std: float = 1e-6) -> "KeypointStats":
+    def from_points(uvd: np.ndarray, min_std: float = 1e-6) -> KeypointStats:
         """From (N, 3) valid points (u, v, d)."""
         uvd = np.asarray(uvd, dtype=np.float64).reshape(-1, 3)
         if len(uvd) == 0:
@@ -101,7 +101,7 @@ class KeypointStats:
         return KeypointStats(tuple(map(float, mean)), tuple(map(float, std)), int(len(uvd)))
 
     @staticmethod
-    def combine(parts: list["KeypointStats"]) -> "KeypointStats":
+    def combine(parts: list[KeypointStats]) -> KeypointStats:
         """Pool several statistics exactly (count-weighted mean, parallel variance)."""
         parts = [p for p in parts if p.count > 0]
         if not parts:
@@ -119,14 +119,14 @@ class KeypointStats:
                 "mean": list(self.mean), "std": list(self.std), "count": self.count}
 
     @staticmethod
-    def from_json(obj: dict) -> "KeypointStats":
+    def from_json(obj: dict) -> KeypointStats:
         return KeypointStats(tuple(obj["mean"]), tuple(obj["std"]), int(obj.get("count", 0)))
 
     def save(self, path: str | Path) -> None:
         Path(path).write_text(json.dumps(self.to_json(), indent=2) + "\n")
 
     @staticmethod
-    def load(path: str | Path) -> "KeypointStats":
+    def load(path: str | Path) -> KeypointStats:
         return KeypointStats.from_json(json.loads(Path(path).read_text()))
 
 

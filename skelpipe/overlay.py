@@ -25,8 +25,9 @@ followed by a resize: the same geometry ingest-robot uses for ``camera.resize``.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Iterator
 from dataclasses import asdict, dataclass
-from typing import Any, Iterable, Iterator, Mapping
+from typing import Any
 
 import cv2
 import numpy as np
@@ -86,7 +87,7 @@ class OverlayStyle:
         return asdict(self)
 
     @staticmethod
-    def named(name: str) -> "OverlayStyle":
+    def named(name: str) -> OverlayStyle:
         """A preset by name (see :data:`STYLES`); raises KeyError listing the known names."""
         if name not in STYLES:
             raise KeyError(f"unknown overlay style {name!r}; known: {', '.join(sorted(STYLES))}")

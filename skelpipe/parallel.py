@@ -13,10 +13,11 @@ import multiprocessing as mp
 import os
 import signal
 import sys
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from .dataset.work import Dataset, EpisodeWriter
 from .errors import SkelpipeError

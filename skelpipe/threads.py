@@ -44,7 +44,7 @@ def prefetch(items: Iterable, depth: int = 4, name: str = "prefetch") -> Iterato
             for item in items:
                 if not _put(q, item, stop):
                     return
-        except BaseException as exc:  # noqa: BLE001 - re-raised in the consumer
+        except BaseException as exc:  # re-raised in the consumer
             _put(q, _Failure(exc), stop)
             return
         finally:
@@ -91,7 +91,7 @@ class Sink:
                 return
             try:
                 self._fn(item)
-            except BaseException as exc:  # noqa: BLE001 - re-raised by put / close
+            except BaseException as exc:  # re-raised by put / close
                 self._error = exc
                 self._stop.set()
                 return
@@ -120,7 +120,7 @@ class Sink:
         self._thread.join()
         self._fn = None
 
-    def __enter__(self) -> "Sink":
+    def __enter__(self) -> Sink:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:

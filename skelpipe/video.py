@@ -9,11 +9,11 @@ counts are fixed, so output bytes are reproducible on any machine.
 from __future__ import annotations
 
 import io
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from fractions import Fraction
 from functools import lru_cache
 from pathlib import Path
-from typing import Iterator
 
 import av
 import numpy as np
@@ -66,7 +66,7 @@ class VideoSettings:
         return asdict(self)
 
     @staticmethod
-    def av1() -> "VideoSettings":
+    def av1() -> VideoSettings:
         return VideoSettings(codec="av1", crf=30, gop=2, preset="12")
 
 
@@ -154,7 +154,7 @@ class VideoWriter:
         self._container.close()
         self._container = None
 
-    def __enter__(self) -> "VideoWriter":
+    def __enter__(self) -> VideoWriter:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:

@@ -4,12 +4,20 @@ Entry points: :class:`SkelWAMConfig` (presets ``tiny``, ``small``, ``paper_real`
 ``paper_sim``), :class:`SkelWAM` (``losses(batch)``), :func:`sample` (V -> K -> A).
 """
 
-from .config import (ActionExpertConfig, ClipConfig, Condition, FlowConfig, KeypointExpertConfig,
-                     SkelWAMConfig, VideoExpertConfig, VideoTimeAnchor)
+from .config import (
+                     ActionExpertConfig,
+                     ClipConfig,
+                     Condition,
+                     FlowConfig,
+                     KeypointExpertConfig,
+                     SkelWAMConfig,
+                     VideoExpertConfig,
+                     VideoTimeAnchor,
+)
 from .flow import FlowScheduler, LossTerms
+from .inference.sampler import Observation, Prediction, Steps, sample
 from .model import SkelWAM, TrainMode
 from .mot import MoT, MoTInputs, MoTOutputs
-from .inference.sampler import Observation, Prediction, Steps, sample
 
 __all__ = ["ActionExpertConfig", "ClipConfig", "Condition", "FlowConfig", "KeypointExpertConfig", "SkelWAMConfig",
            "VideoExpertConfig", "VideoTimeAnchor", "FlowScheduler", "LossTerms", "SkelWAM", "TrainMode",

@@ -17,8 +17,19 @@ from torch import nn
 
 from skelpipe.skeleton import NUM_HANDS
 
-from .blocks import (CrossAttention, Head, LayerNorm, SelfAttention, attention, embed_time,
-                     feed_forward, init_linear, sinusoidal_embedding, time_layers, upcast_half)
+from .blocks import (
+    CrossAttention,
+    Head,
+    LayerNorm,
+    SelfAttention,
+    attention,
+    embed_time,
+    feed_forward,
+    init_linear,
+    sinusoidal_embedding,
+    time_layers,
+    upcast_half,
+)
 from .config import KEYPOINT_VALUES_PER_HAND, SkelWAMConfig
 from .masks import action_keypoint_mask, action_self_mask, action_video_mask, keypoint_frames
 

@@ -265,13 +265,13 @@ class SkelWAMConfig:
             return tuple(s * r * l for l in range(self.clip.latent_frames))
         return tuple(s * max(0, r * l - (r - 1)) for l in range(self.clip.latent_frames))
 
-    def with_(self, **parts) -> "SkelWAMConfig":
+    def with_(self, **parts) -> SkelWAMConfig:
         """A copy with some parts replaced, e.g. ``cfg.with_(video=replace(cfg.video, num_layers=2))``."""
         return replace(self, **parts)
 
     # ---- presets -------------------------------------------------------------------------
     @staticmethod
-    def tiny() -> "SkelWAMConfig":
+    def tiny() -> SkelWAMConfig:
         """CPU tests: 64 px frames, 4x4 latents, 2 layers (S = 64)."""
         return SkelWAMConfig(
             clip=ClipConfig(image_size=(64, 64)),
@@ -283,7 +283,7 @@ class SkelWAMConfig:
         )
 
     @staticmethod
-    def tiny128() -> "SkelWAMConfig":
+    def tiny128() -> SkelWAMConfig:
         """The tiny model at 128 px frames with 8-channel 8x8 latents (S = 160): the transfer
         benchmark's preset, where a 4.5 cm block must be found to about a centimetre. Its Action
         Expert sees 2 keypoint frames past each step (docs/model.md, "keypoint look-ahead")."""
@@ -293,7 +293,7 @@ class SkelWAMConfig:
                           action=replace(base.action, keypoint_lookahead=2))
 
     @staticmethod
-    def small() -> "SkelWAMConfig":
+    def small() -> SkelWAMConfig:
         """A mid-size CPU preset for benchmarks: 128 px frames, 8x8 latents, 4 layers (S = 160)."""
         return SkelWAMConfig(
             clip=ClipConfig(image_size=(128, 128)),
@@ -305,12 +305,12 @@ class SkelWAMConfig:
         )
 
     @staticmethod
-    def paper_real() -> "SkelWAMConfig":
+    def paper_real() -> SkelWAMConfig:
         """Real robot: 384x384, stride 6, history 3, 42-D actions, 3/3/5 sampler steps."""
         return SkelWAMConfig()
 
     @staticmethod
-    def paper_sim() -> "SkelWAMConfig":
+    def paper_sim() -> SkelWAMConfig:
         """Simulation: stride 3, history 4, 38-D actions, 10/10/5 sampler steps."""
         return SkelWAMConfig(
             clip=ClipConfig(history=4, stride=3),
@@ -319,7 +319,7 @@ class SkelWAMConfig:
         )
 
     @staticmethod
-    def preset(name: str) -> "SkelWAMConfig":
+    def preset(name: str) -> SkelWAMConfig:
         """Look a preset up by name (``tiny``, ``tiny128``, ``small``, ``paper_real``, ``paper_sim``)."""
         presets = {"tiny": SkelWAMConfig.tiny, "tiny128": SkelWAMConfig.tiny128, "small": SkelWAMConfig.small,
                    "paper_real": SkelWAMConfig.paper_real, "paper_sim": SkelWAMConfig.paper_sim}

@@ -68,7 +68,7 @@ class TokenMeta:
         return int(self.stream.numel())
 
     @staticmethod
-    def cat(parts: list["TokenMeta"]) -> "TokenMeta":
+    def cat(parts: list[TokenMeta]) -> TokenMeta:
         return TokenMeta(torch.cat([p.stream for p in parts]), torch.cat([p.time for p in parts]))
 
 

@@ -23,8 +23,7 @@ from torch import nn
 
 from .action_expert import ActionExpert
 from .config import SkelWAMConfig
-from .flow import (FlowScheduler, LossTerms, action_loss, add_noise, keypoint_loss,
-                   keypoint_loss_mask, video_loss)
+from .flow import FlowScheduler, LossTerms, action_loss, add_noise, keypoint_loss, keypoint_loss_mask, video_loss
 from .mot import MoT, MoTInputs
 
 

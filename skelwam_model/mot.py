@@ -17,8 +17,7 @@ from torch.utils.checkpoint import checkpoint
 
 from .blocks import attention
 from .config import SkelWAMConfig
-from .experts import (KP_HISTORY_ROLE, KP_NOISY_ROLE, VIDEO_COND_ROLE, VIDEO_NOISY_ROLE,
-                      KeypointExpert, VideoExpert)
+from .experts import KP_HISTORY_ROLE, KP_NOISY_ROLE, VIDEO_COND_ROLE, VIDEO_NOISY_ROLE, KeypointExpert, VideoExpert
 from .masks import GROUP_1, GROUP_2, Stream, TokenMeta, stream_mask, stream_meta
 from .rope import keypoint_positions, rope_cos_sin, video_positions
 
@@ -38,7 +37,7 @@ class TokenSet:
     meta: TokenMeta
 
     @staticmethod
-    def cat(parts: list["TokenSet"]) -> "TokenSet":
+    def cat(parts: list[TokenSet]) -> TokenSet:
         return TokenSet(*(torch.cat([getattr(p, f) for p in parts], dim=d) for f, d in
                           (("x", 1), ("t_emb", 1), ("t_mod", 1), ("cos", 0), ("sin", 0))),
                         TokenMeta.cat([p.meta for p in parts]))

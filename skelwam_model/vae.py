@@ -75,7 +75,7 @@ class TinyVideoVAE(nn.Module):
                                      nn.Conv2d(width, 3 * r, 3, padding=1), nn.Tanh())
 
     @staticmethod
-    def seeded(latent_channels: int = 4, seed: int = 0) -> "TinyVideoVAE":
+    def seeded(latent_channels: int = 4, seed: int = 0) -> TinyVideoVAE:
         """The untrained VAE with weights drawn under ``seed`` (global RNG state untouched), in eval mode."""
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
@@ -120,7 +120,7 @@ class WanVAE(nn.Module):
         self.register_buffer("std", torch.tensor(cfg.latents_std, dtype=torch.float32).view(shape))
 
     @staticmethod
-    def from_local(folder: str | Path, dtype: torch.dtype = torch.float32) -> "WanVAE":
+    def from_local(folder: str | Path, dtype: torch.dtype = torch.float32) -> WanVAE:
         """Load from ``folder`` (a VAE folder or a model root with ``vae/``); never downloads."""
         try:
             from diffusers import AutoencoderKLWan

@@ -66,7 +66,7 @@ def diffusers_to_wan_key(key: str) -> str:
 
 def wan_to_diffusers_key(key: str) -> str:
     """Original Wan key -> diffusers key (the inverse of :func:`diffusers_to_wan_key`)."""
-    flip = lambda rules: tuple((new, old) for old, new in rules)  # noqa: E731
+    flip = lambda rules: tuple((new, old) for old, new in rules)
     return _rename(key, flip(_TOP_LEVEL), flip(_IN_BLOCK))
 
 

@@ -14,19 +14,20 @@ import os
 import sys
 from pathlib import Path
 
+# set before huggingface_hub is imported (it reads the variable at import), hence the late imports
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
-import av  # noqa: E402
-import numpy as np  # noqa: E402
-import pyarrow.parquet as pq  # noqa: E402
-import torch  # noqa: E402
+import av
+import numpy as np
+import pyarrow.parquet as pq
+import torch
 
 # torchvision from PyPI is built against a CUDA torch, so its C ops do not load beside the CPU
 # torch 2.13.0; its Python parts (VideoReader's pyav backend, transforms) work. Its import registers
 # a fake kernel for torchvision::nms, which needs the op's schema: declare it first.
 torch.library.define("torchvision::nms", "(Tensor dets, Tensor scores, float iou_threshold) -> Tensor")
 
-from lerobot.datasets.lerobot_dataset import LeRobotDataset  # noqa: E402
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 RESULTS: list[tuple[str, bool, str]] = []
 
@@ -84,7 +85,7 @@ def main(paths: list[str]) -> int:
     for p in paths:
         try:
             check_dataset(Path(p))
-        except Exception as exc:  # noqa: BLE001 - a loader failure is a failed check, reported
+        except Exception as exc:  # a loader failure is a failed check, reported
             check(f"{Path(p).name}: loads", False, f"{exc.__class__.__name__}: {exc}")
     failed = sum(not ok for _, ok, _ in RESULTS)
     print(f"{len(RESULTS) - failed} passed, {failed} failed")

@@ -29,8 +29,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..keypoints import KeypointStats, denormalise, normalise
 from ..dataset.work import Dataset
+from ..keypoints import KeypointStats, denormalise, normalise
 from ..video import round_trip
 from .rollout import EpisodeInfo, Observation, fk_keypoints
 
@@ -167,7 +167,8 @@ class RunPolicy:
 
     def act(self, obs: Observation) -> np.ndarray:
         torch = self.torch
-        from skelwam_model.inference.sampler import Observation as ModelObservation, sample
+        from skelwam_model.inference.sampler import Observation as ModelObservation
+        from skelwam_model.inference.sampler import sample
         from skelwam_model.vae import frames_to_tensor
 
         with torch.no_grad():

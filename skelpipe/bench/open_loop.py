@@ -124,7 +124,7 @@ def score_anchor(anchor: int, stride: int, frames: int, action_len: int, hand: i
     lat_ok[0] = False
     if latents is not None and lat_ok.any():
         pred, true = latents
-        mse = lambda z: float(((z - true) ** 2).mean(axis=(0, 2, 3))[lat_ok].mean())  # noqa: E731
+        mse = lambda z: float(((z - true) ** 2).mean(axis=(0, 2, 3))[lat_ok].mean())
         out["video.latent_mse"] = {"model": mse(pred), "copy": mse(np.repeat(true[:, :1], true.shape[1], axis=1))}
     for event, step in events.items():
         i = int(round((step - anchor) / stride))

@@ -110,7 +110,7 @@ class TransferConfig:
             raise BadConfig(None, "seeds and rollouts must be >= 1")
 
     @staticmethod
-    def smoke_config(out: Path, **kw) -> "TransferConfig":
+    def smoke_config(out: Path, **kw) -> TransferConfig:
         """One task, the workspace and one task-level missing variation, tiny steps, 1 seed, two
         variants: the machinery, not a result."""
         base = dict(out=out, seeds=1, tasks=("pick_place",), seen=("workspace",), missing=("pad_moved",),
@@ -120,7 +120,7 @@ class TransferConfig:
         return TransferConfig(**base)
 
     @staticmethod
-    def quick_config(out: Path, **kw) -> "TransferConfig":
+    def quick_config(out: Path, **kw) -> TransferConfig:
         """The shorter protocol (docs/benchmarks.md gives its wall time): one seed, robot only and
         cotrain, half the robot demos and training steps, fewer human and held-out demos."""
         base = dict(out=out, seeds=1, robot_episodes=24, human_episodes=4, heldout_episodes=2, steps=6000,
@@ -139,7 +139,7 @@ class TransferConfig:
         return tuple(self.seen) + tuple(self.missing)
 
     @staticmethod
-    def from_json(saved: dict, out: Path) -> "TransferConfig":
+    def from_json(saved: dict, out: Path) -> TransferConfig:
         """The config stored in ``results.json`` (``to_json``), for the folder ``out``."""
         known = {k: (tuple(v) if isinstance(v, list) else v) for k, v in saved.items()
                  if k in TransferConfig.__dataclass_fields__}
@@ -188,7 +188,8 @@ def _parallel_cmds(jobs: list[tuple[list[str], Path]], workers: int, label: str,
 
 def generate_worlds(cfg: TransferConfig) -> tuple[Path, Path]:
     """The training world (robot: seen; human: every variation) and the held-out robot demos."""
-    from .generate import SynthWorldConfig, run as synth
+    from .generate import SynthWorldConfig
+    from .generate import run as synth
 
     out = Path(cfg.out)
     common = dict(rig=cfg.rig, embodiment=cfg.embodiment, tasks=tuple(cfg.tasks), workers=cfg.workers, quiet=True)
@@ -530,9 +531,8 @@ def closed_loop(cfg: TransferConfig) -> None:
 
 def run(cfg: TransferConfig) -> dict:
     """The whole protocol; returns the results record (also ``OUT/results.json``)."""
-    from .report import write_report
-
     from ..robot.embodiment import load_embodiment
+    from .report import write_report
     from .world import load_rig
 
     if cfg.rig is not None:                   # bad inputs fail before anything is written

@@ -52,8 +52,14 @@ def record_rollout(cfg, policy_name: str, seed: int, task: str, variation: str, 
     """Rerun rollout ``index`` of (policy, seed, task, variation) and write ``out`` (.rrd). Returns
     {"success", "stages", "steps", "actions_sha", "rrd"}."""
     from .generate import INSTRUCTIONS
-    from .protocol import (actions_digest, make_policy, replay_trajectories, rollout_states, world_objects,
-                           world_settings)
+    from .protocol import (
+        actions_digest,
+        make_policy,
+        replay_trajectories,
+        rollout_states,
+        world_objects,
+        world_settings,
+    )
     from .rollout import RobotWorldEnv, fk_keypoints, rollout
 
     fps, overlay_size = world_settings(cfg)

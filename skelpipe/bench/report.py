@@ -243,7 +243,7 @@ def markdown_table(cfg, results: dict) -> str:
     open-loop rows with their baselines, the goal errors and the probe."""
     table, diffs, ol = results["table"], results["differences"], results["open_loop_table"]
     cols = [c for c in list(cfg.variations) + ["missing"] if c in next(iter(table.values()), {})]
-    head = lambda first: [f"| {first} | " + " | ".join(cols) + " |", "|---|" + "---|" * len(cols)]  # noqa: E731
+    head = lambda first: [f"| {first} | " + " | ".join(cols) + " |", "|---|" + "---|" * len(cols)]
     missing_note = ", ".join(f"{v}: {'yes' if ok else '**no**'}" for v, ok in results["robot_missing"].items())
     lines = ["Preconditions (each must hold for the claim below to mean anything):", "",
              "| check | value | bar | holds |", "|---|---|---|---|"]

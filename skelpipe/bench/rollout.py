@@ -52,7 +52,7 @@ class Observation:
     ``keypoints`` (2, 21, 4) float32 (u, v normalised to the frame, d metres, valid),
     ``overlay`` (S, S, 3) uint8; eager: ``state`` (n_state,) radians."""
 
-    def __init__(self, env: "RobotWorldEnv", t: int):
+    def __init__(self, env: RobotWorldEnv, t: int):
         self._env = env
         self.t = t
         self.state = env.row.copy()

@@ -210,7 +210,7 @@ def robot_goal_scene(scene: Scene, cfg: WorldConfig = WorldConfig()) -> Scene:
 
 def scene_from_json(obj: dict) -> Scene:
     """The inverse of ``dataclasses.asdict(scene)`` after a JSON round trip (``world.json``)."""
-    box = lambda d: Box(tuple(d["centre"]), float(d["yaw"]), tuple(d["size"]), tuple(d["colour"]))  # noqa: E731
+    box = lambda d: Box(tuple(d["centre"]), float(d["yaw"]), tuple(d["size"]), tuple(d["colour"]))
     return Scene(obj["task"], obj["variation"], box(obj["block"]), box(obj["pad"]),
                  distractors=tuple(box(d) for d in obj["distractors"]), table_seed=int(obj["table_seed"]),
                  platforms=tuple(box(d) for d in obj.get("platforms", ())), light_dir=tuple(obj["light_dir"]))

@@ -137,7 +137,7 @@ class _RayCluster:
     def __init__(self, address: str | None, num_cpus: int):
         self.address, self.num_cpus, self.started = address, num_cpus, False
 
-    def __enter__(self) -> "_RayCluster":
+    def __enter__(self) -> _RayCluster:
         if not self.address:  # a local cluster listens on 127.0.0.1 only (Ray's own switch for that)
             os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
         import ray
@@ -215,7 +215,7 @@ def _run_checked(executor: Any, errors_dir: Path, logging_dir: Path) -> None:
         executor.run()
     except SkelpipeError:
         raise
-    except Exception as exc:  # noqa: BLE001 - a rank's error, re-raised by datatrove's pool
+    except Exception as exc:  # a rank's error, re-raised by datatrove's pool
         line = _first_error(errors_dir)
         raise StageFailed(None, line or f"a task failed ({exc.__class__.__name__}: {exc}); "
                                         f"logs in {logging_dir}; rerun to resume") from None

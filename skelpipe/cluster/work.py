@@ -12,8 +12,9 @@ from __future__ import annotations
 
 import functools
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 from ..dataset.work import Dataset
 from ..parallel import EpisodeJob, _run_one, _worker_start, pool_map

@@ -12,8 +12,9 @@ from __future__ import annotations
 import json
 import os
 import shutil
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
@@ -24,10 +25,21 @@ from ..errors import BadDataset
 from ..hashing import canonical_json
 from ..keypoints import KEYPOINTS_FEATURE, KeypointStats, validity_gate
 from ..video import concat_remux
-from .schema import (CHUNKS_SIZE, CODEBASE_VERSION, DATA_FILES_SIZE_IN_MB, DATA_PATH,
-                     DEFAULT_FEATURES, RGB_FEATURE, VIDEO_FILES_SIZE_IN_MB, VIDEO_PATH,
-                     data_path, episodes_path, info_features, video_path)
 from .card import CARD_NAME, dataset_card
+from .schema import (
+    CHUNKS_SIZE,
+    CODEBASE_VERSION,
+    DATA_FILES_SIZE_IN_MB,
+    DATA_PATH,
+    DEFAULT_FEATURES,
+    RGB_FEATURE,
+    VIDEO_FILES_SIZE_IN_MB,
+    VIDEO_PATH,
+    data_path,
+    episodes_path,
+    info_features,
+    video_path,
+)
 from .stats import VectorStats, aggregate, array_stats
 from .work import Dataset, read_episode_frames, write_json
 

@@ -8,8 +8,9 @@ overlay stage adds the video ``observation.images.overlay``.
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 from ..keypoints import FLAT_SIZE, KEYPOINTS_FEATURE, flat_names
 from ..video import VideoSettings
@@ -67,11 +68,11 @@ class Feature:
         return self.dtype == "video"
 
     @staticmethod
-    def vector(key: str, names: Sequence[str], dtype: str = "float32", unit: str | None = None) -> "Feature":
+    def vector(key: str, names: Sequence[str], dtype: str = "float32", unit: str | None = None) -> Feature:
         return Feature(key, dtype, (len(names),), tuple(names), unit)
 
     @staticmethod
-    def video(key: str) -> "Feature":
+    def video(key: str) -> Feature:
         return Feature(key, "video", (0, 0, 3), None, None)
 
     def to_json(self) -> dict[str, Any]:
@@ -79,7 +80,7 @@ class Feature:
                 "names": None if self.names is None else list(self.names), "unit": self.unit}
 
     @staticmethod
-    def from_json(obj: Mapping[str, Any]) -> "Feature":
+    def from_json(obj: Mapping[str, Any]) -> Feature:
         names = obj.get("names")
         return Feature(obj["key"], obj["dtype"], tuple(obj["shape"]),
                        None if names is None else tuple(names), obj.get("unit"))
@@ -117,7 +118,7 @@ class DatasetSpec:
     def video_keys(self) -> tuple[str, ...]:
         return (RGB_FEATURE,) + tuple(self.extra_videos)
 
-    def with_video(self, key: str) -> "DatasetSpec":
+    def with_video(self, key: str) -> DatasetSpec:
         if key in self.video_keys:
             return self
         return replace(self, extra_videos=tuple(self.extra_videos) + (key,))
@@ -129,13 +130,13 @@ class DatasetSpec:
                 "video": self.video.to_json(), "extra_videos": list(self.extra_videos)}
 
     @staticmethod
-    def from_json(obj: Mapping[str, Any]) -> "DatasetSpec":
+    def from_json(obj: Mapping[str, Any]) -> DatasetSpec:
         return DatasetSpec(obj["kind"], int(obj["fps"]), int(obj["image_width"]), int(obj["image_height"]),
                            obj.get("robot_type", "human"),
                            tuple(Feature.from_json(f) for f in obj.get("extra_features", ())),
                            VideoSettings(**obj["video"]), tuple(obj.get("extra_videos", ())))
 
-    def differences(self, other: "DatasetSpec") -> list[str]:
+    def differences(self, other: DatasetSpec) -> list[str]:
         """Human-readable list of what differs from ``other`` (ignoring added extra videos)."""
         a, b = self.to_json(), other.to_json()
         return [f"{k}: {a[k]!r} != {b[k]!r}" for k in a if k != "extra_videos" and a[k] != b[k]]

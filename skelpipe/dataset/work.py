@@ -22,9 +22,10 @@ import json
 import os
 import shutil
 import uuid
+from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Iterable, Iterator
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
@@ -85,7 +86,7 @@ class Dataset:
         return (Path(root) / WORK_DIR / "dataset.json").is_file()
 
     @staticmethod
-    def open(root: str | Path) -> "Dataset":
+    def open(root: str | Path) -> Dataset:
         """Open an existing dataset; BadDataset if the folder is not one or has another version."""
         root = Path(root)
         marker = root / WORK_DIR / "dataset.json"
@@ -105,7 +106,7 @@ class Dataset:
         return Dataset(root, DatasetSpec.from_json(obj["spec"]))
 
     @staticmethod
-    def create_or_open(root: str | Path, spec: DatasetSpec) -> "Dataset":
+    def create_or_open(root: str | Path, spec: DatasetSpec) -> Dataset:
         """Create a new dataset, or open an existing one whose spec matches ``spec``."""
         root = Path(root)
         if root.exists() and not root.is_dir():
@@ -192,7 +193,7 @@ class Dataset:
                              "finished; refusing to pack a dataset without them")
         return keys
 
-    def writer(self, key: str, identity: str) -> "EpisodeWriter":
+    def writer(self, key: str, identity: str) -> EpisodeWriter:
         return EpisodeWriter(self, key, identity)
 
     def clean_tmp(self) -> None:
@@ -262,7 +263,7 @@ class Dataset:
 
         return pack(self, progress)
 
-    def lock(self, shared: bool = False) -> "DatasetLock":
+    def lock(self, shared: bool = False) -> DatasetLock:
         """Exclusive (pack, normal stage runs) or shared (sharded stage runs) dataset lock."""
         return DatasetLock(self.work / "lock", shared, self.worker_lock_path)
 
@@ -290,7 +291,7 @@ class DatasetLock:
         self.worker_lock = worker_lock
         self._fh = None
 
-    def __enter__(self) -> "DatasetLock":
+    def __enter__(self) -> DatasetLock:
         import fcntl
 
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -481,15 +482,15 @@ class EpisodeWriter:
             self._encoder.cancel()
         try:
             self._pq.close()
-        except Exception:  # noqa: BLE001
+        except Exception:  # best effort: aborting must not hide the error that caused it
             pass
         try:
             self._video.__exit__(RuntimeError, None, None)
-        except Exception:  # noqa: BLE001
+        except Exception:  # best effort: aborting must not hide the error that caused it
             pass
         shutil.rmtree(self.tmp, ignore_errors=True)
 
-    def __enter__(self) -> "EpisodeWriter":
+    def __enter__(self) -> EpisodeWriter:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:

@@ -75,7 +75,7 @@ class HandObservations:
 
     @staticmethod
     def single_frames(pixels: np.ndarray, joints_rel: np.ndarray, hand_size_m: float | np.ndarray,
-                      confidence: np.ndarray | None = None) -> "HandObservations":
+                      confidence: np.ndarray | None = None) -> HandObservations:
         """Independent hand-frames (no temporal coupling): every one its own track."""
         pixels = np.asarray(pixels, dtype=np.float64)
         n = len(pixels)
@@ -279,7 +279,7 @@ def _normal_equations(jac: np.ndarray, res: np.ndarray, w: np.ndarray) -> tuple[
     return jt_w @ j2, (jt_w @ res.reshape(n, 2 * k, 1))[..., 0]
 
 
-def _gauss_newton_terms(jacobian, fit: "_Fit", w: np.ndarray, params: int) -> tuple[np.ndarray, np.ndarray]:
+def _gauss_newton_terms(jacobian, fit: _Fit, w: np.ndarray, params: int) -> tuple[np.ndarray, np.ndarray]:
     """J^T W J (N, P, P) and J^T W r (N, P) of every hand-frame, ``jacobian(rows)`` building the
     (n, 21, 2, P) Jacobians of a slice of rows: in chunks of ``JACOBIAN_CHUNK``, so the Jacobians
     (the solver's largest arrays) stay bounded in clip length. Each hand-frame's terms are its own
@@ -327,7 +327,7 @@ class _Fit:
     norm: np.ndarray
     cost: np.ndarray
 
-    def where(self, mask: np.ndarray, other: "_Fit") -> "_Fit":
+    def where(self, mask: np.ndarray, other: _Fit) -> _Fit:
         """Rows of ``other`` where mask (N,) is true, this fit's elsewhere."""
         if not mask.any():
             return self
@@ -388,7 +388,7 @@ def _accept(evaluate, fit: _Fit, x: np.ndarray, step: np.ndarray, halvings: int 
     return out
 
 
-def _pose_step(problem: _Problem, fit: _Fit, smooth: "_Smoothness | None") -> _Fit:
+def _pose_step(problem: _Problem, fit: _Fit, smooth: _Smoothness | None) -> _Fit:
     """One robust Gauss-Newton step on (rotation, translation) of all hand-frames."""
     rotvec, t = fit.rotvec, fit.t
     if len(t) == 0:
@@ -468,7 +468,7 @@ class _Smoothness:
                     np.add.at(self.coupling, (row - col, col), self.inv_var * self.COEFFS[a] * self.COEFFS[b])
 
     @staticmethod
-    def build(obs: HandObservations, ok: np.ndarray, sigma_m: float | None) -> "_Smoothness | None":
+    def build(obs: HandObservations, ok: np.ndarray, sigma_m: float | None) -> _Smoothness | None:
         """None when the prior is off or no track has three consecutive lifted frames."""
         if sigma_m is None:
             return None

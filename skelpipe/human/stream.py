@@ -13,8 +13,8 @@ the kept frames match the whole-clip fit closely (docs/estimators.md gives the m
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 

@@ -10,9 +10,9 @@ contrary labels (evidence) do. Pure numpy/scipy, no I/O.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from itertools import permutations
-from typing import Sequence
 
 import numpy as np
 

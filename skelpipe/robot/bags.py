@@ -15,10 +15,11 @@ reads a whole topic; images stay encoded until decoded by the caller.
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
-from typing import Any, Iterator, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -181,10 +182,10 @@ class Bag:
     def messages(self, topics: Sequence[str] | None = None) -> Iterator[BagMessage]:
         raise NotImplementedError
 
-    def close(self) -> None:  # noqa: B027 - optional
+    def close(self) -> None:  # optional: a reader without open resources keeps this no-op
         pass
 
-    def __enter__(self) -> "Bag":
+    def __enter__(self) -> Bag:
         return self
 
     def __exit__(self, *exc: Any) -> None:
@@ -195,7 +196,7 @@ def _read_error(path: Path, exc: BaseException) -> BadInput:
     """The reader failed: name the damaged bytes when the file structure shows them."""
     try:
         damage = scan_recording(path)
-    except Exception:  # noqa: BLE001 - the scan is best effort here; the reader's error stands
+    except Exception:  # the scan is best effort here; the reader's error stands
         damage = []
     if damage:
         return damage_error(damage, reader_failed=True)
@@ -224,14 +225,14 @@ class _RosbagsReaderBag(Bag):
                 msgtype = canonical_type(conn.msgtype)
                 try:
                     obj = self._deserialize(raw, conn.msgtype)
-                except Exception as exc:  # noqa: BLE001 - one bad message is counted, not fatal
+                except Exception as exc:  # one bad message is counted, not fatal
                     yield BagMessage(conn.topic, int(log_ns), msgtype, None,
                                      f"does not deserialise ({exc.__class__.__name__})")
                     continue
                 yield BagMessage(conn.topic, int(log_ns), msgtype, normalise(msgtype, obj))
         except BadInput:
             raise
-        except Exception as exc:  # noqa: BLE001 - truncated chunk, bad index, ...
+        except Exception as exc:  # truncated chunk, bad index, ...
             raise _read_error(self.path, exc) from None
 
     def close(self) -> None:
@@ -347,7 +348,7 @@ class McapJsonBag(Bag):
         except BadInput:
             self._file.close()
             raise
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:  # any reader failure is one user-facing line
             self._file.close()
             raise _read_error(path, exc) from None
 
@@ -365,7 +366,7 @@ class McapJsonBag(Bag):
                                      f"is not valid JSON ({exc.__class__.__name__})")
                     continue
                 yield BagMessage(channel.topic, int(message.log_time), msgtype, normalise(msgtype, obj))
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:  # any reader failure is one user-facing line
             raise _read_error(self.path, exc) from None
 
     def close(self) -> None:
@@ -411,12 +412,12 @@ def open_bag(path: str | Path, skip_damaged: bool = False) -> Bag:
                 return RosbagsBag(path)
             except BadInput:
                 raise
-            except Exception:  # noqa: BLE001 - old embedded definitions: use the fallback
+            except Exception:  # old embedded definitions: use the fallback
                 return Ros1FallbackBag(path)
         if path.is_dir() or is_mcap or path.suffix == ".db3":
             return RosbagsBag(path.parent if path.suffix == ".db3" else path, skip_damaged)
     except BadInput:
         raise
-    except Exception as exc:  # noqa: BLE001 - any reader failure is one user-facing line
+    except Exception as exc:  # any reader failure is one user-facing line
         raise _read_error(path, exc) from None
     raise BadInput(path, "not a recording (expected a rosbag2 folder, .mcap or .bag)")

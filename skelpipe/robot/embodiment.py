@@ -14,15 +14,24 @@ from __future__ import annotations
 import copy
 import difflib
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
-from typing import Annotated, Any, Literal, Mapping, Optional, Union
+from typing import Annotated, Any, Literal
 
 import numpy as np
 import yaml
-from pydantic import (BaseModel, BeforeValidator, ConfigDict, Field, StringConstraints, ValidationError,
-                      create_model, model_validator)
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    StringConstraints,
+    ValidationError,
+    create_model,
+    model_validator,
+)
 
 from ..camera import make_transform, quat_to_matrix, rpy_to_matrix
 from ..errors import BadConfig
@@ -268,7 +277,7 @@ def _keypoint_shorthand(v: Any) -> Any:
 
 
 Name = Annotated[str, StringConstraints(min_length=1)]
-Names = Annotated[list[Name], BeforeValidator(_one_or_many, json_schema_input_type=Union[Name, list[Name]])]
+Names = Annotated[list[Name], BeforeValidator(_one_or_many, json_schema_input_type=Name | list[Name])]
 Number = Annotated[float, Field(allow_inf_nan=False)]
 Vec3 = Annotated[list[Number], Field(min_length=3, max_length=3)]
 Vec4 = Annotated[list[Number], Field(min_length=4, max_length=4)]
@@ -281,13 +290,13 @@ class _Model(BaseModel):
 class PoseModel(_Model):
     """A rigid transform: {xyz: [m], rpy: [rad]}, {xyz, quat_xyzw} or {matrix: 4 rows of 4}."""
 
-    xyz: Optional[Vec3] = None
-    rpy: Optional[Vec3] = None
-    quat_xyzw: Optional[Vec4] = None
-    matrix: Optional[Annotated[list[Vec4], Field(min_length=4, max_length=4)]] = None
+    xyz: Vec3 | None = None
+    rpy: Vec3 | None = None
+    quat_xyzw: Vec4 | None = None
+    matrix: Annotated[list[Vec4], Field(min_length=4, max_length=4)] | None = None
 
     @model_validator(mode="after")
-    def _one_form(self) -> "PoseModel":
+    def _one_form(self) -> PoseModel:
         if self.matrix is not None:
             if self.xyz is not None or self.rpy is not None or self.quat_xyzw is not None:
                 raise ValueError("give matrix alone, or xyz with rpy or quat_xyzw")
@@ -309,27 +318,27 @@ class ArmModel(_Model):
     flange_link: Name
     joint_names: Names
     base_pose: PoseModel = PoseModel()
-    root_link: Optional[str] = None
-    recorded_prefix: Optional[str] = None
+    root_link: str | None = None
+    recorded_prefix: str | None = None
 
 
 class ArmsModel(_Model):
-    left: Optional[ArmModel] = None
-    right: Optional[ArmModel] = None
+    left: ArmModel | None = None
+    right: ArmModel | None = None
 
 
 class KeypointModel(_Model):
     """One keypoint: a link origin (+ offset, metres), a lerp between two links, or missing.
     Shorthands: ``link_name`` and ``missing`` (or null)."""
 
-    link: Optional[Name] = None
-    offset: Optional[Vec3] = None
-    lerp: Optional[Annotated[list[Name], Field(min_length=2, max_length=2)]] = None
-    fraction: Optional[Annotated[Number, Field(ge=0.0, le=1.0)]] = None
-    missing: Optional[Literal[True]] = None
+    link: Name | None = None
+    offset: Vec3 | None = None
+    lerp: Annotated[list[Name], Field(min_length=2, max_length=2)] | None = None
+    fraction: Annotated[Number, Field(ge=0.0, le=1.0)] | None = None
+    missing: Literal[True] | None = None
 
     @model_validator(mode="after")
-    def _one_form(self) -> "KeypointModel":
+    def _one_form(self) -> KeypointModel:
         if self.missing:
             if self.link or self.lerp or self.offset or self.fraction is not None:
                 raise ValueError("a missing keypoint has no link, lerp, offset or fraction")
@@ -344,7 +353,7 @@ class KeypointModel(_Model):
 
 
 Keypoint = Annotated[KeypointModel, BeforeValidator(
-    _keypoint_shorthand, json_schema_input_type=Union[Name, None, KeypointModel])]
+    _keypoint_shorthand, json_schema_input_type=Name | None | KeypointModel)]
 KeypointsModel = create_model("KeypointsModel", __base__=_Model, **{n: (Keypoint, ...) for n in KEYPOINT_NAMES})
 
 
@@ -361,12 +370,12 @@ class HandModel(_Model):
     keypoints: KeypointsModel
     mount: PoseModel = PoseModel()
     coupled: dict[Name, CouplingModel] = {}
-    recorded_prefix: Optional[str] = None
+    recorded_prefix: str | None = None
 
 
 class HandsModel(_Model):
-    left: Optional[HandModel] = None
-    right: Optional[HandModel] = None
+    left: HandModel | None = None
+    right: HandModel | None = None
 
 
 class TfFramesModel(_Model):
@@ -377,11 +386,11 @@ class TfFramesModel(_Model):
 class ExtrinsicsModel(PoseModel):
     """T_base_camera: a pose, ``{file: path}`` or ``{tf: {parent, child}}``."""
 
-    tf: Optional[TfFramesModel] = None
-    file: Optional[Name] = None
+    tf: TfFramesModel | None = None
+    file: Name | None = None
 
     @model_validator(mode="after")
-    def _one_source(self) -> "ExtrinsicsModel":
+    def _one_source(self) -> ExtrinsicsModel:
         pose = any(v is not None for v in (self.xyz, self.rpy, self.quat_xyzw, self.matrix))
         if (self.tf is not None) + (self.file is not None) + pose > 1:
             raise ValueError("give one of tf, file or a pose")
@@ -397,12 +406,12 @@ class ResizeModel(_Model):
 class CameraModel(_Model):
     image_topic: Name
     extrinsics: ExtrinsicsModel
-    info_topic: Optional[Name] = None
-    intrinsics_file: Optional[Name] = None
-    resize: Optional[ResizeModel] = None
+    info_topic: Name | None = None
+    intrinsics_file: Name | None = None
+    resize: ResizeModel | None = None
 
     @model_validator(mode="after")
-    def _one_intrinsics(self) -> "CameraModel":
+    def _one_intrinsics(self) -> CameraModel:
         if (self.info_topic is None) == (self.intrinsics_file is None):
             raise ValueError("give exactly one of info_topic or intrinsics_file")
         return self
@@ -413,12 +422,12 @@ class ActionsModel(_Model):
     source: Literal["observed", "command"] = "observed"
     horizon: Annotated[int, Field(ge=1)] = 1
     ee_frame: Name = "hand_root"
-    command_topics: Optional[Names] = None
+    command_topics: Names | None = None
     max_age_s: Annotated[Number, Field(ge=0.0)] = 0.05
     last_frames: Literal["drop", "hold"] = "drop"
 
     @model_validator(mode="after")
-    def _commands(self) -> "ActionsModel":
+    def _commands(self) -> ActionsModel:
         if self.source == "command" and not self.command_topics:
             raise ValueError("command_topics: required when source is 'command'")
         return self
@@ -439,14 +448,14 @@ class EmbodimentModel(_Model):
     arms: ArmsModel
     camera: CameraModel
     joint_state_topics: Names
-    robot_type: Optional[Name] = None
+    robot_type: Name | None = None
     base_frame: Name = "base"
     hands: HandsModel = HandsModel()
     tf_topics: Names = ["/tf"]
     tf_static_topics: Names = ["/tf_static"]
     actions: ActionsModel = ActionsModel()
     sync: SyncModel = SyncModel()
-    description: Optional[str] = None
+    description: str | None = None
 
 
 def _all_keys(model: type[BaseModel], out: set[str]) -> set[str]:

@@ -21,9 +21,9 @@ import heapq
 import mmap
 import struct
 import zlib
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 ROS1_MAGIC = b"#ROSBAG V2.0\n"
@@ -127,7 +127,7 @@ def _scan_mcap(path: Path, data) -> list[Damage]:
     try:
         with open(path, "rb") as fh:
             summary = make_reader(fh).get_summary()
-    except Exception:  # noqa: BLE001 - a damaged footer or summary section
+    except Exception:  # a damaged footer or summary section
         summary = None
     if summary is None:
         end = _mcap_readable_prefix(data)
@@ -205,7 +205,7 @@ def _read_chunk(data, ci, channels: set[int]) -> _Chunk:
     rlen, records_start = _u64(data, pos), pos + 8
     try:
         records = _decompress(compression, bytes(data[records_start:records_start + rlen]), ci.uncompressed_size)
-    except Exception as exc:  # noqa: BLE001 - corrupt compressed stream
+    except Exception as exc:  # corrupt compressed stream
         return _Chunk(records_start, True, {}, (records_start, rlen, f"MCAP chunk does not decompress "
                                                                      f"({exc.__class__.__name__})"))
     if crc and zlib.crc32(records) != crc:

@@ -13,10 +13,10 @@ process (:func:`KinematicChain.cached`). All transforms are float64 ``T_a_b`` ma
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
-from typing import Callable, Sequence
 
 import numpy as np
 
@@ -92,7 +92,7 @@ class KinematicChain:
 
     @staticmethod
     @lru_cache(maxsize=64)
-    def cached(urdf: Path, links: tuple[str, ...], root_link: str = "") -> "KinematicChain":
+    def cached(urdf: Path, links: tuple[str, ...], root_link: str = "") -> KinematicChain:
         """The chain for (urdf, links, root_link), built once per process (chains are immutable)."""
         return KinematicChain(urdf, links, root_link)
 

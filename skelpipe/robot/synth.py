@@ -202,7 +202,8 @@ def write_synthetic_bag(path: str | Path, spec: SynthSpec = SynthSpec(), emb: Em
     """Write the recording described by ``spec`` to ``path`` (a folder for rosbag2 formats; for
     ``ros2_mcap`` the ``.mcap`` file inside it is what :func:`SynthTruth.path` names)."""
     from rosbags.rosbag1 import Writer as Writer1
-    from rosbags.rosbag2 import StoragePlugin, Writer as Writer2
+    from rosbags.rosbag2 import StoragePlugin
+    from rosbags.rosbag2 import Writer as Writer2
 
     from .rig import RigModel
 

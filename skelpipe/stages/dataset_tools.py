@@ -5,7 +5,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-
 from ..dataset.reader import DatasetReader
 from ..dataset.validate import validate
 from ..dataset.work import Dataset, write_json

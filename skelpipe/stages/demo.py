@@ -38,13 +38,13 @@ def _check(root: Path) -> None:
 
 def run(cfg: DemoConfig) -> dict[str, Path]:
     """Make the demo datasets and run under ``cfg.out``; returns name -> path."""
+    from .evaluate import EvaluateConfig
+    from .evaluate import run as evaluate
     from .ingest_robot import IngestRobotConfig, make_demo_bag
     from .ingest_robot import run as ingest_robot
     from .lift_human import lift_demo
     from .render_overlay import RenderOverlayConfig
     from .render_overlay import run as render_overlay
-    from .evaluate import EvaluateConfig
-    from .evaluate import run as evaluate
     from .train import demo as train_demo
 
     out = Path(cfg.out)

@@ -12,8 +12,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import BadConfig, BadDataset
 from ..dataset import OVERLAY_FEATURE, DatasetReader
+from ..errors import BadConfig, BadDataset
 from ..progress import echo, progress_bar
 
 

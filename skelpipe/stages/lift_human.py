@@ -18,15 +18,16 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
 from ..camera import Intrinsics, load_intrinsics
 from ..cluster import ExecutorOptions, run_episode_jobs
-from ..dataset import RGB_FEATURE, DatasetSpec, Feature, stage_dataset
+from ..dataset import DatasetSpec, Feature, stage_dataset
 from ..errors import BadConfig, BadInput
 from ..hashing import file_sha256, identity_key
 from ..human.estimators import EstimatorOptions, available_estimators, create_estimator, estimator_resources
@@ -58,7 +59,7 @@ class HandSize:
     right_m: float
 
     @staticmethod
-    def parse(text: str | float) -> "HandSize":
+    def parse(text: str | float) -> HandSize:
         """``0.18`` (both hands) or ``left=0.172,right=0.185``. Raises BadConfig."""
         raw = str(text).strip()
         values: dict[str, float] = {}

@@ -14,10 +14,11 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from itertools import zip_longest
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import av
 import numpy as np
@@ -30,8 +31,15 @@ from ..dataset.work import Dataset, iter_episode_batches
 from ..errors import BadConfig, BadDataset, BadInput
 from ..hashing import identity_key
 from ..keypoints import FLAT_SIZE, KEYPOINTS_FEATURE, from_flat
-from ..overlay import (FRAME_TRANSFORM_MODES, STYLES, FrameTransform, OverlayStyle, draw_overlay,
-                       plan_overlay, render_overlay_frames)
+from ..overlay import (
+    FRAME_TRANSFORM_MODES,
+    STYLES,
+    FrameTransform,
+    OverlayStyle,
+    draw_overlay,
+    plan_overlay,
+    render_overlay_frames,
+)
 from ..parallel import pool_map
 from ..progress import progress_bar
 from ..video import iter_frames
@@ -136,7 +144,7 @@ def _run_on_executor(ds: Dataset, cfg: RenderOverlayConfig, style: OverlayStyle)
                                cfg.frame_transform, cfg.executor.executor != "slurm")
 
 
-def _overlay_done(ds: Dataset, task: "_EpisodeTask", force: bool = False) -> bool:
+def _overlay_done(ds: Dataset, task: _EpisodeTask, force: bool = False) -> bool:
     """Whether the overlay of ``task`` is finished under its identity; never with ``force`` (so a
     resumed ``--force`` run renders every episode of its ranks again)."""
     return not force and _is_up_to_date(ds, task)

@@ -9,8 +9,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from skelwam_model.training.cache import EncoderSpec
 from skelwam_model.inference.predict import PredictConfig, predict
+from skelwam_model.training.cache import EncoderSpec
 from skelwam_model.training.train import DEFAULT_THREADS, Parallel, TrainConfig, TrainingMode, TrainResult, train
 
 from ..dataset.reader import DatasetReader

@@ -20,9 +20,9 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 import torch
@@ -34,12 +34,21 @@ from skelpipe.errors import BadConfig, BadInput
 from skelpipe.keypoints import KeypointStats, normalise
 
 from ..config import Condition
-from ..training.timebase import control_length
-from ..training.train import DEFAULT_THREADS
 from ..training.cache import DatasetCache, EncoderSpec, build_text_encoder, cache_dir_for
 from ..training.checkpoints import load_model
-from ..training.data import (ActionNorm, EpisodeData, action_indices, build_clip, clip_frame_indices,
-                             columns_at_rate, episode_task, invalid_keypoints, take)
+from ..training.data import (
+    ActionNorm,
+    EpisodeData,
+    action_indices,
+    build_clip,
+    clip_frame_indices,
+    columns_at_rate,
+    episode_task,
+    invalid_keypoints,
+    take,
+)
+from ..training.timebase import control_length
+from ..training.train import DEFAULT_THREADS
 from . import metrics as M
 from .predict import PredictConfig, load_vae, predict
 from .sampler import Observation, Steps, sample
@@ -434,7 +443,7 @@ def markdown_report(report: dict) -> str:
              f"condition `{report['condition']}`, {report['anchors']} anchors (stride {report['anchor_stride']}), "
              f"seed {report['seed']}, sampler steps V/K/A {'/'.join(map(str, report['steps']))}", "",
              "| metric | unit | mean | 95 % CI (bootstrap over episodes) |", "|---|---|---|---|"]
-    fmt = lambda v: "n/a" if v is None or not np.isfinite(v) else f"{v:.4g}"  # noqa: E731
+    fmt = lambda v: "n/a" if v is None or not np.isfinite(v) else f"{v:.4g}"
     for n in names:
         m = report["metrics"][n]
         lines.append(f"| {n} | {m['unit']} | {fmt(m['mean'])} | [{fmt(m['ci95'][0])}, {fmt(m['ci95'][1])}] |")

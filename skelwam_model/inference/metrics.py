@@ -40,7 +40,7 @@ class ActionParts:
         return "hand_joints" if self.layout == "ee_pose" else "joints"
 
     @staticmethod
-    def from_names(names: tuple[str, ...] | list[str], layout: str = "ee_pose") -> "ActionParts":
+    def from_names(names: tuple[str, ...] | list[str], layout: str = "ee_pose") -> ActionParts:
         index = {n: i for i, n in enumerate(names)}
         sides = []
         for n in names:

@@ -33,12 +33,20 @@ from skelpipe.video import VideoWriter
 from skelpipe.viz import CAMERA_ENTITY, IMAGE_ENTITY, annotation_context, log_keypoints, log_series
 
 from ..training.cache import EncoderSpec, build_text_encoder, build_vae, resize_frame, state_dict_digest
-from ..training.data import (ActionNorm, EpisodeData, action_indices, build_clip, clip_frame_indices,
-                             columns_at_rate, episode_task, invalid_keypoints)
-from ..training.timebase import control_length, iter_resampled, nearest_frames
-from .sampler import Observation, Steps, sample
 from ..training.checkpoints import load_model
+from ..training.data import (
+    ActionNorm,
+    EpisodeData,
+    action_indices,
+    build_clip,
+    clip_frame_indices,
+    columns_at_rate,
+    episode_task,
+    invalid_keypoints,
+)
+from ..training.timebase import control_length, iter_resampled, nearest_frames
 from ..vae import TinyVideoVAE, frames_to_tensor, tensor_to_frames
+from .sampler import Observation, Steps, sample
 
 
 @dataclass(frozen=True)

@@ -79,7 +79,7 @@ def sample(model: SkelWAM, obs: Observation, steps: Steps | None = None, use_cac
     steps = steps or Steps(cfg.flow.steps_video, cfg.flow.steps_keypoint, cfg.flow.steps_action)
     with_kp = cfg.condition.has_keypoints
     b, device, dtype = obs.anchor_latent.shape[0], obs.anchor_latent.device, obs.anchor_latent.dtype
-    randn = lambda shape: _randn(shape, generator, device, dtype)  # noqa: E731
+    randn = lambda shape: _randn(shape, generator, device, dtype)
 
     context = mot.video.embed_text(obs.text)
     history = history_kv = None

@@ -23,9 +23,9 @@ import hashlib
 import os
 import uuid
 from collections import deque
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator, Sequence
 
 import cv2
 import numpy as np
@@ -39,10 +39,10 @@ from skelpipe.errors import BadConfig, BadInput
 from skelpipe.hashing import canonical_json, file_sha256
 
 from ..config import ClipConfig
-from .data import clip_frame_indices, episode_task, latent_valid_from_frames
-from .timebase import control_length, iter_resampled, nearest_frames, needs_resampling
 from ..text import HashTextEncoder, PrecomputedT5
 from ..vae import TinyVideoVAE, WanVAE, frames_to_tensor
+from .data import clip_frame_indices, episode_task, latent_valid_from_frames
+from .timebase import control_length, iter_resampled, nearest_frames, needs_resampling
 
 CACHE_VERSION = 1
 _DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16, "float16": torch.float16}
@@ -69,7 +69,7 @@ class EncoderSpec:
                 "text_embeddings": None if self.text_embeddings is None else str(self.text_embeddings)}
 
     @staticmethod
-    def from_json(obj: dict) -> "EncoderSpec":
+    def from_json(obj: dict) -> EncoderSpec:
         te = obj.get("text_embeddings")
         return EncoderSpec(obj["vae"], int(obj.get("vae_seed", 0)), None if te is None else Path(te),
                            obj.get("latent_dtype", "float32"))

@@ -17,10 +17,18 @@ from torch import nn
 from skelpipe.dataset.work import atomic_write_text as atomic_text
 from skelpipe.errors import BadInput
 
-from ..config import (ActionExpertConfig, ClipConfig, Condition, FlowConfig, KeypointExpertConfig,
-                      SkelWAMConfig, VideoExpertConfig, VideoTimeAnchor)
-from .distributed import Dist
+from ..config import (
+    ActionExpertConfig,
+    ClipConfig,
+    Condition,
+    FlowConfig,
+    KeypointExpertConfig,
+    SkelWAMConfig,
+    VideoExpertConfig,
+    VideoTimeAnchor,
+)
 from ..model import SkelWAM
+from .distributed import Dist
 
 
 def _tuples(obj: dict) -> dict:

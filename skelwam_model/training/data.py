@@ -22,10 +22,10 @@ what checkpoints store (exact resume, any number of loader workers).
 from __future__ import annotations
 
 import enum
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 import torch
@@ -195,7 +195,7 @@ def columns_at_rate(reader: DatasetReader, ep: int, control_hz: float | None,
     return kp, actions
 
 
-def episode_at_rate(reader: DatasetReader, ep: int, kp_stats: KeypointStats, action_norm: "ActionNorm | None",
+def episode_at_rate(reader: DatasetReader, ep: int, kp_stats: KeypointStats, action_norm: ActionNorm | None,
                     control_hz: float | None = None) -> EpisodeData:
     """One episode at ``control_hz`` (:func:`columns_at_rate`), normalised."""
     kp, actions = columns_at_rate(reader, ep, control_hz, action_norm is not None)
@@ -203,7 +203,7 @@ def episode_at_rate(reader: DatasetReader, ep: int, kp_stats: KeypointStats, act
                        episode_task(reader, ep))
 
 
-def load_episodes(root: Path, kp_stats: KeypointStats, action_norm: "ActionNorm | None",
+def load_episodes(root: Path, kp_stats: KeypointStats, action_norm: ActionNorm | None,
                   control_hz: float | None = None) -> list[EpisodeData]:
     """Every episode of ``root`` at ``control_hz`` (see :func:`episode_at_rate`)."""
     reader = DatasetReader(root)
@@ -228,7 +228,7 @@ class ActionNorm:
         return (np.asarray(x, np.float64) * self.std + np.asarray(self.mean)).astype(np.float32)
 
     @staticmethod
-    def from_datasets(roots: Sequence[Path], min_std: float = 1e-3) -> "ActionNorm":
+    def from_datasets(roots: Sequence[Path], min_std: float = 1e-3) -> ActionNorm:
         """Pooled mean / std of ``action`` over every episode of ``roots`` (same names required)."""
         names, unit = None, None
         n, total, total_sq = 0, None, None
@@ -257,7 +257,7 @@ class ActionNorm:
         return {"names": list(self.names), "mean": list(self.mean), "std": list(self.std), "unit": self.unit}
 
     @staticmethod
-    def from_json(obj: dict) -> "ActionNorm":
+    def from_json(obj: dict) -> ActionNorm:
         return ActionNorm(tuple(obj["names"]), tuple(obj["mean"]), tuple(obj["std"]), obj.get("unit"))
 
 

@@ -39,7 +39,7 @@ class InitSource:
     path: Path
 
     @staticmethod
-    def parse(text: str) -> "InitSource":
+    def parse(text: str) -> InitSource:
         """``wan2.2=DIR`` or a training-run folder."""
         if text.startswith(WAN_PREFIX):
             return InitSource("wan2.2", Path(text[len(WAN_PREFIX):]))

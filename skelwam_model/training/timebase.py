@@ -11,7 +11,7 @@ Pure array functions, plus one streaming frame iterator (one frame held at a tim
 
 from __future__ import annotations
 
-from typing import Iterable, Iterator
+from collections.abc import Iterable, Iterator
 
 import numpy as np
 

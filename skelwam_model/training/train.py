@@ -55,19 +55,41 @@ from skelpipe.hashing import canonical_json
 from skelpipe.keypoints import KeypointStats
 from skelpipe.progress import echo, progress_bar
 
-from .cache import (DatasetCache, EncodeReport, EncoderSpec, build_text_encoder, build_vae, cache_dir_for,
-                    encode_datasets)
 from ..config import Condition, SkelWAMConfig
 from ..flow import LossWeighting
-from .data import (ActionNorm, BatchSource, ClipSampler, DatasetSource, Domain, batches, clip_refs,
-                   invalid_keypoints, load_episodes)
-from .checkpoints import (latest_checkpoint, load_optimizer, load_weights, model_config_from_json,
-                          read_checkpoint_state, write_checkpoint)
-from .init import InitSource, apply_init, check_init
-from .timebase import needs_resampling, resampling_note
-from .distributed import Dist, all_mean, barrier, init_distributed
-from .metrics import log_row, plot_losses, read_metrics, truncate_metrics
 from ..model import SkelWAM, TrainMode
+from .cache import (
+    DatasetCache,
+    EncodeReport,
+    EncoderSpec,
+    build_text_encoder,
+    build_vae,
+    cache_dir_for,
+    encode_datasets,
+)
+from .checkpoints import (
+    latest_checkpoint,
+    load_optimizer,
+    load_weights,
+    model_config_from_json,
+    read_checkpoint_state,
+    write_checkpoint,
+)
+from .data import (
+    ActionNorm,
+    BatchSource,
+    ClipSampler,
+    DatasetSource,
+    Domain,
+    batches,
+    clip_refs,
+    invalid_keypoints,
+    load_episodes,
+)
+from .distributed import Dist, all_mean, barrier, init_distributed
+from .init import InitSource, apply_init, check_init
+from .metrics import log_row, plot_losses, read_metrics, truncate_metrics
+from .timebase import needs_resampling, resampling_note
 
 PRESETS = ("tiny", "tiny128", "small", "paper_real", "paper_sim")
 
@@ -606,7 +628,7 @@ def train(cfg: TrainConfig) -> TrainResult:
         plot_losses(run)
     rows = read_metrics(run) if d.main else []
     evals = [r for r in rows if r["kind"] == "eval"]
-    strip = lambda r: {k: r[k] for k in ("loss", "video", "keypoint", "action")}  # noqa: E731
+    strip = lambda r: {k: r[k] for k in ("loss", "video", "keypoint", "action")}
     return TrainResult(run, stop, total, last_terms, strip(evals[0]) if evals else eval_first,
                        strip(evals[-1]) if evals else eval_last, written or latest_checkpoint(run))
 

@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 
 from skelpipe.bench import sim
-from skelpipe.bench.hands import HumanHand, INDEX_TIP, MIDDLE_TIP, THUMB_TIP, aperture
+from skelpipe.bench.hands import INDEX_TIP, MIDDLE_TIP, THUMB_TIP, HumanHand, aperture
 from skelpipe.bench.world import Box, episode_rng, sample_scene
 
 BLOCK = Box((0.5, -0.35, 0.0225), 0.0, (0.045, 0.045, 0.045), (200, 40, 35))

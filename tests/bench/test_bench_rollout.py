@@ -8,8 +8,16 @@ import numpy as np
 import pytest
 
 from skelpipe.bench.robot_demo import plan_robot_demo
-from skelpipe.bench.rollout import (OraclePolicy, RandomPolicy, ReplayPolicy, RobotWorldEnv, WrongGoalPolicy,
-                                    fk_keypoints, rollout, start_pose)
+from skelpipe.bench.rollout import (
+    OraclePolicy,
+    RandomPolicy,
+    ReplayPolicy,
+    RobotWorldEnv,
+    WrongGoalPolicy,
+    fk_keypoints,
+    rollout,
+    start_pose,
+)
 from skelpipe.bench.world import VARIATIONS, episode_rng, sample_scene
 
 

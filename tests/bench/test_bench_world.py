@@ -9,8 +9,18 @@ from skelpipe.bench.episode import human_frames, robot_frames
 from skelpipe.bench.human_demo import plan_human_demo
 from skelpipe.bench.render import render_scene
 from skelpipe.bench.robot_demo import plan_robot_demo
-from skelpipe.bench.world import (PAD_XY, PLATFORM_HEIGHT_M, VARIATIONS, WORKSPACE_X, WORKSPACE_Y, episode_rng,
-                                  load_rig, robot_goal_scene, sample_scene, save_rig)
+from skelpipe.bench.world import (
+    PAD_XY,
+    PLATFORM_HEIGHT_M,
+    VARIATIONS,
+    WORKSPACE_X,
+    WORKSPACE_Y,
+    episode_rng,
+    load_rig,
+    robot_goal_scene,
+    sample_scene,
+    save_rig,
+)
 from skelpipe.errors import BadConfig, BadInput
 
 

@@ -6,10 +6,8 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 
 import numpy as np
-import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
@@ -18,7 +16,7 @@ from skelpipe.dataset.synthetic import SyntheticEpisode, write_synthetic
 from skelpipe.errors import BadInput
 from skelpipe.video import VideoWriter, iter_frames, probe
 
-from .helpers import assert_one_line_exit_2, skelpipe, small_robot_dataset
+from .helpers import assert_one_line_exit_2, skelpipe
 
 runner = CliRunner()
 

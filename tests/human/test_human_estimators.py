@@ -9,13 +9,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from human_helpers import INTR, detections_from_truth, two_hand_motion
 
 from skelpipe.errors import BadConfig, BadInput
-from skelpipe.human.estimators import (ENTRY_POINT_GROUP, EstimatorOptions, HandEstimator,
-                                       available_estimators, create_estimator)
+from skelpipe.human.estimators import (
+    ENTRY_POINT_GROUP,
+    EstimatorOptions,
+    HandEstimator,
+    available_estimators,
+    create_estimator,
+)
 from skelpipe.human.estimators.replay import load_detections, save_detections
-
-from human_helpers import INTR, detections_from_truth, two_hand_motion
 
 
 @pytest.fixture()

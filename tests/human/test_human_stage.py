@@ -8,14 +8,13 @@ import av
 import numpy as np
 import pytest
 import yaml
+from human_helpers import FPS, HEIGHT, INTR, WIDTH, detections_from_truth, two_hand_motion, write_clip
 
 from skelpipe.dataset import DatasetReader
 from skelpipe.errors import BadConfig, BadInput
 from skelpipe.human.estimators import EstimatorOptions
 from skelpipe.human.estimators.replay import save_detections
 from skelpipe.stages.lift_human import HandSize, LiftHumanConfig, run
-
-from human_helpers import FPS, HEIGHT, INTR, WIDTH, detections_from_truth, two_hand_motion, write_clip
 
 FRAMES = 24
 

@@ -8,12 +8,11 @@ import tracemalloc
 
 import numpy as np
 import pytest
+from human_helpers import INTR, WIDTH, detections_from_truth, two_hand_motion
 
 from skelpipe.human.lift import LiftSettings
 from skelpipe.human.stream import FitWindow, StreamingLift, lift_frames
 from skelpipe.human.tracks import assign_hands
-
-from human_helpers import INTR, WIDTH, detections_from_truth, two_hand_motion
 
 SIZES = np.array([0.18, 0.18])
 SETTINGS = LiftSettings()

@@ -13,7 +13,7 @@ torch.set_num_threads(1)  # the CI box is shared; 2 threads under contention are
 def make_batch(cfg: SkelWAMConfig, batch: int = 2, dtype=torch.float32, seed: int = 0) -> dict:
     """A random batch in the layout ``SkelWAM.losses`` expects (keypoint m channel = +-0.5)."""
     g = torch.Generator().manual_seed(seed)
-    rand = lambda *shape: torch.randn(*shape, generator=g, dtype=dtype)  # noqa: E731
+    rand = lambda *shape: torch.randn(*shape, generator=g, dtype=dtype)
 
     def keypoints(frames):
         kp = rand(batch, frames, *cfg.keypoint_shape)

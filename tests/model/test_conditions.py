@@ -40,7 +40,7 @@ def test_attention_mask_is_the_papers_for_each_variant(condition):
         return
     sizes = {s: len(stream_meta(cfg, s)) for s in Stream}
     start = {s: sum(sizes[t] for t in Stream if t < s) for s in Stream}
-    block = lambda q, k: mask[start[q]:start[q] + sizes[q], start[k]:start[k] + sizes[k]]  # noqa: E731
+    block = lambda q, k: mask[start[q]:start[q] + sizes[q], start[k]:start[k] + sizes[k]]
     allowed = {(Stream.VIDEO_NOISY, Stream.KP_HISTORY), (Stream.KP_NOISY, Stream.VIDEO_COND)}
     for q in Stream:
         for k in Stream:

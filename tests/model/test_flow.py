@@ -3,8 +3,15 @@
 import pytest
 import torch
 
-from skelwam_model.flow import (FlowScheduler, add_noise, euler_step, keypoint_loss_mask, masked_mean,
-                                shift_time, video_loss)
+from skelwam_model.flow import (
+    FlowScheduler,
+    add_noise,
+    euler_step,
+    keypoint_loss_mask,
+    masked_mean,
+    shift_time,
+    video_loss,
+)
 
 
 @pytest.mark.parametrize("shift", [1.0, 5.0])

@@ -7,8 +7,15 @@ import torch
 
 from skelwam_model import SkelWAMConfig, VideoTimeAnchor
 from skelwam_model.config import ActionExpertConfig
-from skelwam_model.masks import (Stream, action_keypoint_mask, action_self_mask, action_video_mask,
-                                 joint_meta, stream_mask, stream_meta)
+from skelwam_model.masks import (
+    Stream,
+    action_keypoint_mask,
+    action_self_mask,
+    action_video_mask,
+    joint_meta,
+    stream_mask,
+    stream_meta,
+)
 
 
 def _blocks(cfg):

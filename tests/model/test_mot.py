@@ -12,7 +12,7 @@ from .conftest import make_batch, randomise
 def _inputs(cfg, dtype=torch.float64, seed=0) -> MoTInputs:
     b = make_batch(cfg, batch=2, dtype=dtype, seed=seed)
     g = torch.Generator().manual_seed(seed + 1)
-    t = lambda n: torch.rand(2, n, generator=g, dtype=dtype) * 1000  # noqa: E731
+    t = lambda n: torch.rand(2, n, generator=g, dtype=dtype) * 1000
     return MoTInputs(video_noisy=b["video_latents"], video_noisy_t=t(cfg.clip.latent_frames),
                      video_cond=torch.randn_like(b["video_latents"]), video_cond_t=t(cfg.clip.latent_frames),
                      kp_history=b["keypoint_history"], kp_noisy=b["keypoints"],

@@ -2,8 +2,7 @@
 
 import torch
 
-from skelwam_model.rope import (apply_rope, band_sizes, keypoint_positions, rope_cos_sin,
-                                video_positions)
+from skelwam_model.rope import apply_rope, band_sizes, keypoint_positions, rope_cos_sin, video_positions
 
 
 def test_wan_band_split():

@@ -44,7 +44,7 @@ def test_keypoints_depend_on_the_sampled_video_and_video_on_history(cfg, model64
 
 def test_given_keypoints_and_video_replace_the_experts_and_reach_the_action_expert(cfg, model64):
     obs = _observation(cfg)
-    g = lambda: torch.Generator().manual_seed(4)  # noqa: E731
+    g = lambda: torch.Generator().manual_seed(4)
     base = sample(model64, obs, generator=g())
     plan = make_batch(cfg, batch=2, dtype=torch.float64, seed=9)["keypoints"]
     given = sample(model64, obs, generator=g(), keypoints=plan)

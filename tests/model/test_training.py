@@ -31,7 +31,7 @@ def test_overfits_one_batch_within_50_steps(cfg):
 def test_modes_select_the_losses(cfg):
     model = SkelWAM(cfg)
     batch = make_batch(cfg)
-    g = lambda: torch.Generator().manual_seed(0)  # noqa: E731
+    g = lambda: torch.Generator().manual_seed(0)
     joint = model.losses(batch, TrainMode.JOINT, g())
     mot_only = model.losses(batch, TrainMode.MOT, g())
     assert mot_only.action == 0 and mot_only.video > 0 and mot_only.keypoint > 0

@@ -6,14 +6,12 @@ import math
 
 import numpy as np
 import pytest
+from synthetic_hands import flat_hand, project_hands, textured_frame, two_hands
 
 from skelpipe.camera import Intrinsics
 from skelpipe.keypoints import canonicalise, empty
-from skelpipe.overlay import (STYLES, FrameTransform, OverlayStyle, clip_segments, draw_overlay,
-                              plan_overlay)
+from skelpipe.overlay import STYLES, FrameTransform, OverlayStyle, clip_segments, draw_overlay, plan_overlay
 from skelpipe.skeleton import BONES, FINGERTIPS, WRIST, keypoint_colour
-
-from synthetic_hands import flat_hand, project_hands, textured_frame, two_hands
 
 SIZE = 384
 BACKGROUND = (40, 40, 40)

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from synthetic_hands import flat_hand, project_hands, textured_frame
 
 from skelpipe.camera import Intrinsics
 from skelpipe.dataset import Dataset, DatasetReader, DatasetSpec, Feature
@@ -17,11 +18,14 @@ from skelpipe.keypoints import empty, to_flat
 from skelpipe.overlay import FrameTransform
 from skelpipe.parallel import EpisodeJob, run_jobs
 from skelpipe.skeleton import keypoint_colour
-from skelpipe.stages.render_overlay import (OVERLAY_FEATURE, RenderOverlayConfig, assert_overlay_correct,
-                                            run, verify_overlay)
+from skelpipe.stages.render_overlay import (
+    OVERLAY_FEATURE,
+    RenderOverlayConfig,
+    assert_overlay_correct,
+    run,
+    verify_overlay,
+)
 from skelpipe.video import iter_frames
-
-from synthetic_hands import flat_hand, project_hands, textured_frame
 
 SHARED = Path(__file__).resolve().parents[2] / ".." / "shared" / "data"
 ASL_VIDEO = SHARED / "human" / "tfjs_models" / "asl_hand.25fps.mp4"

@@ -7,13 +7,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from robot_helpers import SHARED_DATA
 
 from skelpipe.errors import BadInput
 from skelpipe.robot.bags import CameraInfo, ImageMessage, JointState, TfMessage, open_bag
 from skelpipe.robot.images import decode_image
 from skelpipe.robot.synth import SynthSpec, write_synthetic_bag
-
-from robot_helpers import SHARED_DATA
 
 
 @pytest.fixture(scope="module")

@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from robot_helpers import SHARED_DATA
 
 from skelpipe.errors import BadConfig
 from skelpipe.robot.actions import action_names
 from skelpipe.robot.embodiment import bundled_names, load_embodiment
 from skelpipe.robot.rig import RigModel
-
-from robot_helpers import SHARED_DATA
 
 
 @pytest.fixture

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from robot_helpers import cv_project, joints_at, reference_ee, reference_keypoints_base
 
 from skelpipe.dataset import DatasetReader
 from skelpipe.errors import BadConfig, BadInput
@@ -15,8 +16,6 @@ from skelpipe.robot.actions import rotation_6d
 from skelpipe.robot.embodiment import load_embodiment
 from skelpipe.robot.synth import SynthSpec, write_synthetic_bag
 from skelpipe.stages.ingest_robot import IngestRobotConfig, make_demo_bag, run
-
-from robot_helpers import cv_project, joints_at, reference_ee, reference_keypoints_base
 
 EMB = "fr3_xhand"
 

@@ -5,14 +5,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from robot_helpers import SHARED_DATA, load_urdf, reference_keypoints_base
 
 from skelpipe.robot.bags import JointState, open_bag
 from skelpipe.robot.embodiment import load_embodiment
 from skelpipe.robot.kinematics import KinematicChain
 from skelpipe.robot.rig import RigModel
 from skelpipe.robot.synth import _limits
-
-from robot_helpers import SHARED_DATA, load_urdf, reference_keypoints_base
 
 
 @pytest.fixture

@@ -13,7 +13,6 @@ from pathlib import Path
 import pytest
 import torch
 
-
 torch.set_num_threads(1)  # the test machine is shared: one thread avoids oversubscription
 
 JOINT_STEPS = 50

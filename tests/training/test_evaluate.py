@@ -12,6 +12,7 @@ import sys
 import numpy as np
 import pytest
 import torch
+from conftest import joint_config
 from safetensors.torch import save_file
 
 from skelpipe.dataset import DatasetReader
@@ -23,8 +24,6 @@ from skelwam_model.model import SkelWAM
 from skelwam_model.training.cache import DatasetCache, EncoderSpec, build_text_encoder, build_vae
 from skelwam_model.training.checkpoints import model_config_from_json
 from skelwam_model.training.data import action_indices, clip_frame_indices
-
-from conftest import joint_config
 
 
 @pytest.fixture(scope="module")

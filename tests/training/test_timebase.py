@@ -8,8 +8,14 @@ import pytest
 from skelpipe.dataset.reader import DatasetReader
 from skelpipe.keypoints import KeypointStats
 from skelwam_model.config import ClipConfig, SkelWAMConfig
-from skelwam_model.training.timebase import (control_length, iter_resampled, nearest_frames, resample_keypoints,
-                                             resample_linear, source_positions)
+from skelwam_model.training.timebase import (
+    control_length,
+    iter_resampled,
+    nearest_frames,
+    resample_keypoints,
+    resample_linear,
+    source_positions,
+)
 
 
 def test_strides_and_horizons_are_seconds_at_the_control_rate():
@@ -67,6 +73,7 @@ def test_a_25_fps_dataset_is_cut_at_30_hz_in_episodes_and_cache(datasets):
 
 def test_training_says_which_dataset_it_resamples_and_where_stats_come_from(cotrain_run, datasets, tmp_path, capsys):
     from conftest import cotrain_config
+
     from skelwam_model.training.train import train
     train(cotrain_config(datasets["robot"], datasets["human"], tmp_path / "r", steps=1, action_steps=1,
                          checkpoint_every=1, quiet=False))

@@ -9,14 +9,32 @@ import numpy as np
 import pytest
 import torch
 
-from skelpipe.dataset import DatasetReader, OVERLAY_FEATURE
+from skelpipe.dataset import OVERLAY_FEATURE, DatasetReader
 from skelpipe.keypoints import KeypointStats, normalise
-from skelwam_model.training.cache import (DatasetCache, EncoderSpec, build_text_encoder, build_vae, cache_dir_for,
-                                 iter_clip_windows, resize_frame)
 from skelwam_model.config import ClipConfig, SkelWAMConfig
-from skelwam_model.training.data import (ActionNorm, BatchSource, ClipRef, ClipSampler, DatasetSource, Domain,
-                                EpisodeData, build_clip, clip_refs, invalid_keypoints,
-                                latent_valid_from_frames, load_episodes)
+from skelwam_model.training.cache import (
+    DatasetCache,
+    EncoderSpec,
+    build_text_encoder,
+    build_vae,
+    cache_dir_for,
+    iter_clip_windows,
+    resize_frame,
+)
+from skelwam_model.training.data import (
+    ActionNorm,
+    BatchSource,
+    ClipRef,
+    ClipSampler,
+    DatasetSource,
+    Domain,
+    EpisodeData,
+    build_clip,
+    clip_refs,
+    invalid_keypoints,
+    latent_valid_from_frames,
+    load_episodes,
+)
 from skelwam_model.vae import frames_to_tensor
 
 CLIP = ClipConfig()          # 13 frames, history 3, stride 6, 73 actions

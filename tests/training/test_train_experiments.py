@@ -5,9 +5,9 @@ from __future__ import annotations
 import json
 
 import numpy as np
-
 import pytest
 import torch
+from conftest import joint_config
 from safetensors.torch import load_file, save_file
 
 from skelpipe.errors import BadConfig, BadInput
@@ -18,8 +18,6 @@ from skelwam_model.inference.predict import PredictConfig, predict
 from skelwam_model.training.checkpoints import load_model, run_condition
 from skelwam_model.training.train import build_model_config, stats_sha256, train
 from skelwam_model.wan_io import wan_to_diffusers_key
-
-from conftest import joint_config
 
 FEW = dict(steps=3, batch_size=2, checkpoint_every=3)
 

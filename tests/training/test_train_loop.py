@@ -8,6 +8,7 @@ import json
 import numpy as np
 import pytest
 import torch
+from conftest import COTRAIN_STEPS, JOINT_STEPS, cotrain_config, joint_config
 from matplotlib.image import imread
 from safetensors import safe_open
 from safetensors.torch import load_file
@@ -15,8 +16,6 @@ from safetensors.torch import load_file
 from skelpipe.errors import BadConfig, BadInput
 from skelwam_model.training.metrics import read_metrics
 from skelwam_model.training.train import lr_factor, train
-
-from conftest import COTRAIN_STEPS, JOINT_STEPS, cotrain_config, joint_config
 
 
 def _train_rows(run, stage=None):
@@ -74,7 +73,7 @@ def test_resume_at_step_25_reproduces_the_uninterrupted_run(joint_run, datasets,
     oa = load_file(str(joint_run.run / "checkpoints" / "step_0000050" / "optimizer.safetensors"))
     ob = load_file(str(out / "checkpoints" / "step_0000050" / "optimizer.safetensors"))
     assert all(torch.equal(oa[k], ob[k]) for k in oa)
-    strip = lambda rows: [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]  # noqa: E731
+    strip = lambda rows: [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
     assert strip(read_metrics(out)) == strip(read_metrics(joint_run.run))
 
 

@@ -11,8 +11,8 @@ from rerun.chunk import RrdReader
 
 from skelpipe.dataset import DatasetReader
 from skelpipe.errors import BadConfig
-from skelpipe.video import probe
 from skelpipe.stages.predict import PredictConfig, run
+from skelpipe.video import probe
 
 FRAME = 10
 

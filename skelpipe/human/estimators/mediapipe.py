@@ -143,7 +143,7 @@ class MediaPipeEstimator:
                 self._landmarker.close()
             self._landmarker = None
 
-    def __enter__(self) -> "MediaPipeEstimator":
+    def __enter__(self) -> MediaPipeEstimator:
         return self
 
     def __exit__(self, *exc: Any) -> None:

@@ -22,9 +22,10 @@ right), ``score`` (M,) and optionally ``keypoint_confidence`` (M, 21), ``image_s
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
