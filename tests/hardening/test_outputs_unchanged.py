@@ -1,0 +1,86 @@
+"""Refactors change no output (issue 22): the demo run by a fixed earlier commit's code and by this
+checkout's code, one after the other in the same folder on the same machine, writes the same bytes.
+
+Every file the demo leaves is compared (datasets, their work areas and caches, the run, its
+checkpoints, the prediction and the evaluation) except the Rerun recordings, which carry a random
+recording id and the wall clock, and the per-step ``wall_s`` of ``metrics.jsonl``. Running both in
+one folder keeps absolute paths (recorded in provenance) equal; running both here keeps the float
+results of one CPU. The commit is read from this clone's git history (skipped, with the reason,
+where it is absent, e.g. a shallow clone or a source archive).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tarfile
+from io import BytesIO
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+#: the last commit before the issue-22 restructuring (its behaviour: every earlier stage's bytes)
+BASELINE_COMMIT = "76753131f04280d10238d2a60b69539ea9bbf38f"
+DEMO = ("import sys, torch; torch.set_num_threads(1); from pathlib import Path; "
+        "from skelpipe.stages.demo import DemoConfig, run; "
+        "run(DemoConfig(Path(sys.argv[1]), workers=1, quiet=True, train_steps=3))")
+
+
+def baseline_source(dest: Path) -> Path:
+    """The baseline commit's packages and fixtures, extracted under ``dest``."""
+    if shutil.which("git") is None or not (ROOT / ".git").exists():
+        pytest.skip("no git checkout: the baseline commit cannot be read")
+    if subprocess.run(["git", "-C", str(ROOT), "cat-file", "-e", BASELINE_COMMIT + "^{commit}"],
+                      capture_output=True).returncode:
+        pytest.skip(f"commit {BASELINE_COMMIT[:10]} is not in this clone's history (shallow clone?)")
+    archive = subprocess.run(["git", "-C", str(ROOT), "archive", "--format=tar", BASELINE_COMMIT,
+                              "skelpipe", "skelwam_model", "fixtures"], capture_output=True, check=True).stdout
+    with tarfile.open(fileobj=BytesIO(archive)) as tar:
+        tar.extractall(dest, filter="data")
+    return dest
+
+
+def demo_digests(source: Path, out: Path) -> dict[str, str]:
+    """Run the demo with the code in ``source`` into ``out``; sha256 of every compared file."""
+    shutil.rmtree(out, ignore_errors=True)
+    env = {**os.environ, "PYTHONPATH": str(source)}
+    subprocess.run([sys.executable, "-c", DEMO, str(out)], env=env, check=True, cwd=out.parent,
+                   capture_output=True)
+    digests = {}
+    for path in sorted(p for p in out.rglob("*") if p.is_file() and p.suffix != ".rrd"):
+        data = safetensors_canonical(path) if path.suffix == ".safetensors" else path.read_bytes()
+        if path.name == "metrics.jsonl":
+            rows = [json.loads(line) for line in data.decode().splitlines()]
+            data = json.dumps([{k: v for k, v in r.items() if k != "wall_s"} for r in rows]).encode()
+        # the bundled fixtures' path (provenance of the demo clip) names the code's own folder
+        data = data.replace(str(source / "fixtures").encode(), b"<fixtures>")
+        digests[str(path.relative_to(out))] = hashlib.sha256(data).hexdigest()
+    return digests
+
+
+def safetensors_canonical(path: Path) -> bytes:
+    """Tensors and metadata in a fixed order: safetensors writes its metadata map in hash order,
+    which differs from process to process."""
+    from safetensors import safe_open
+
+    with safe_open(str(path), "np") as f:
+        parts = [json.dumps(f.metadata() or {}, sort_keys=True).encode()]
+        for key in sorted(f.keys()):
+            t = f.get_tensor(key)
+            parts += [key.encode(), str(t.dtype).encode(), str(t.shape).encode(), t.tobytes()]
+    return b"\0".join(parts)
+
+
+@pytest.mark.slow
+def test_the_demo_writes_the_same_bytes_as_the_baseline_commit(tmp_path):
+    base = demo_digests(baseline_source(tmp_path / "baseline"), tmp_path / "demo")
+    head = demo_digests(ROOT, tmp_path / "demo")
+    assert sorted(head) == sorted(base), "the demo writes other files than the baseline commit"
+    changed = [name for name in base if head[name] != base[name]]
+    assert not changed, f"{len(changed)} files differ from the baseline commit's, e.g. {changed[:5]}"
+    assert any(n.endswith("model.safetensors") for n in base) and any(n.endswith(".mp4") for n in base)
