@@ -31,10 +31,10 @@ import torch
 
 from common import write_section
 from skelpipe.dataset import DatasetReader
+from skelpipe.dataset.stats import ActionNorm
 from skelwam_model import SkelWAM, SkelWAMConfig, TrainMode
 from skelwam_model.training.cache import DatasetCache, EncoderSpec, build_text_encoder, build_vae
 from skelwam_model.training.data import (
-    ActionNorm,
     BatchSource,
     ClipSampler,
     DatasetSource,

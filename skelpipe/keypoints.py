@@ -14,13 +14,14 @@ and robot data, no clipping; zero-fill invalid points after normalisation; valid
 
 from __future__ import annotations
 
-import json
-from dataclasses import dataclass
-from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .skeleton import HANDS, KEYPOINT_NAMES, NUM_HANDS, NUM_KEYPOINTS
+
+if TYPE_CHECKING:                    # the statistics type lives with the datasets they come from
+    from .dataset.stats import KeypointStats
 
 CHANNELS: tuple[str, ...] = ("u", "v", "d", "valid")
 KEYPOINTS_FEATURE = "observation.keypoints"
@@ -77,57 +78,6 @@ def from_flat(flat: np.ndarray) -> np.ndarray:
     """(T, 168) -> (T, 2, 21, 4) float32."""
     flat = np.asarray(flat, dtype=np.float32)
     return flat.reshape(flat.shape[:-1] + (NUM_HANDS, NUM_KEYPOINTS, 4))
-
-
-@dataclass(frozen=True)
-class KeypointStats:
-    """Fixed standardisation statistics for ``(u, v, d)``, shared by human and robot data.
-
-    mean, std: (3,) float64 for u (unitless), v (unitless), d (metres); count: valid points used.
-    """
-
-    mean: tuple[float, float, float]
-    std: tuple[float, float, float]
-    count: int = 0
-
-    @staticmethod
-    def from_points(uvd: np.ndarray, min_std: float = 1e-6) -> KeypointStats:
-        """From (N, 3) valid points (u, v, d)."""
-        uvd = np.asarray(uvd, dtype=np.float64).reshape(-1, 3)
-        if len(uvd) == 0:
-            return KeypointStats((0.5, 0.5, 1.0), (1.0, 1.0, 1.0), 0)
-        mean = uvd.mean(axis=0)
-        std = np.maximum(uvd.std(axis=0), min_std)
-        return KeypointStats(tuple(map(float, mean)), tuple(map(float, std)), int(len(uvd)))
-
-    @staticmethod
-    def combine(parts: list[KeypointStats]) -> KeypointStats:
-        """Pool several statistics exactly (count-weighted mean, parallel variance)."""
-        parts = [p for p in parts if p.count > 0]
-        if not parts:
-            return KeypointStats.from_points(np.zeros((0, 3)))
-        n = np.array([p.count for p in parts], dtype=np.float64)
-        means = np.array([p.mean for p in parts])
-        vars_ = np.array([p.std for p in parts]) ** 2
-        total = n.sum()
-        mean = (n[:, None] * means).sum(0) / total
-        var = (n[:, None] * (vars_ + (means - mean) ** 2)).sum(0) / total
-        return KeypointStats(tuple(map(float, mean)), tuple(map(float, np.sqrt(var))), int(total))
-
-    def to_json(self) -> dict:
-        return {"channels": ["u", "v", "d"], "units": ["1", "1", "m"],
-                "mean": list(self.mean), "std": list(self.std), "count": self.count}
-
-    @staticmethod
-    def from_json(obj: dict) -> KeypointStats:
-        return KeypointStats(tuple(obj["mean"]), tuple(obj["std"]), int(obj.get("count", 0)))
-
-    def save(self, path: str | Path) -> None:
-        Path(path).write_text(json.dumps(self.to_json(), indent=2) + "\n")
-
-    @staticmethod
-    def load(path: str | Path) -> KeypointStats:
-        return KeypointStats.from_json(json.loads(Path(path).read_text()))
 
 
 def valid_points(kp: np.ndarray) -> np.ndarray:

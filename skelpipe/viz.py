@@ -223,3 +223,45 @@ def view(root: str | Path, episode: int | None = None, out: str | Path | None = 
         for rec in streams:
             rec.disconnect()
     return written
+
+
+def log_prediction(res, rrd: Path, reader: DatasetReader, episode: int, fps: float) -> None:
+    """A ``skelwam_model`` PredictResult (``pred``) beside ground truth (``gt``): skeletons on the camera image, 3-D points
+    (when the run predicts keypoints), video frames (``overlay/`` or ``rgb/``) and action series,
+    on ``frame_index`` (control steps at ``fps``) / ``time`` timelines."""
+    video = video_name(res.video_feature)
+    intr = reader.intrinsics(episode)
+    if intr is None:
+        h, w = reader.info["features"]["observation.images.rgb"]["shape"][:2]
+        intr = Intrinsics.from_fov(w, h, 60.0)
+    rec = rr.RecordingStream("skelwam-predict", recording_id=rrd.stem)
+    rec.save(str(rrd))
+    rec.log("world", rr.ViewCoordinates.RDF, static=True)
+    rec.log(IMAGE_ENTITY, annotation_context(), static=True)
+    rec.log(IMAGE_ENTITY, rr.Pinhole(image_from_camera=intr.K, resolution=[intr.width, intr.height],
+                                     camera_xyz=rr.ViewCoordinates.RDF), static=True)
+    for i, f in enumerate(res.keypoint_frames.tolist()):
+        rec.set_time("frame_index", sequence=f)
+        rec.set_time("time", duration=f / fps)
+        rec.log(f"{video}/pred", rr.Image(res.video[i]))
+        if res.gt_keypoint_valid[i]:
+            rec.log(f"{video}/gt", rr.Image(res.gt_video[i]))
+        for name, kp, ok in (("pred", None if res.keypoints is None else res.keypoints[i], res.keypoints is not None),
+                             ("gt", res.gt_keypoints[i], res.gt_keypoint_valid[i])):
+            if ok:
+                log_keypoints(rec, kp[None], intr, fps, image_entity=f"{IMAGE_ENTITY}/{name}",
+                              camera_entity=f"{CAMERA_ENTITY}/{name}", first_frame=f)
+    first = int(res.action_frames[0])
+    log_series(rec, "series/action/pred", res.actions, res.action_names, fps, first_frame=first)
+    if res.gt_actions is not None and res.gt_action_valid.any():
+        n = int(res.gt_action_valid.sum())
+        log_series(rec, "series/action/gt", res.gt_actions[:n], res.action_names, fps, first_frame=first)
+    rec.flush()
+    rec.disconnect()
+
+
+
+
+def video_name(feature: str) -> str:
+    """``observation.images.overlay`` -> ``overlay`` (file suffix and Rerun entity)."""
+    return feature.rsplit(".", 1)[-1]

@@ -29,8 +29,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ..dataset.stats import ActionNorm, KeypointStats
 from ..dataset.work import Dataset
-from ..keypoints import KeypointStats, denormalise, normalise
+from ..keypoints import denormalise, normalise
 from ..video import round_trip
 from .rollout import EpisodeInfo, Observation, fk_keypoints
 
@@ -66,7 +67,7 @@ class RunPolicy:
         from skelwam_model.inference.sampler import Steps
         from skelwam_model.training.cache import EncoderSpec, build_text_encoder
         from skelwam_model.training.checkpoints import load_model
-        from skelwam_model.training.data import ActionNorm, invalid_keypoints
+        from skelwam_model.training.data import invalid_keypoints
 
         self.torch = torch
         self.model, self.info = load_model(Path(run_dir))

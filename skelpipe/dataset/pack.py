@@ -23,7 +23,7 @@ import pyarrow.parquet as pq
 from .. import __version__
 from ..errors import BadDataset
 from ..hashing import canonical_json
-from ..keypoints import KEYPOINTS_FEATURE, KeypointStats, validity_gate
+from ..keypoints import KEYPOINTS_FEATURE, validity_gate
 from ..video import concat_remux
 from .card import CARD_NAME, dataset_card
 from .schema import (
@@ -40,7 +40,7 @@ from .schema import (
     info_features,
     video_path,
 )
-from .stats import VectorStats, aggregate, array_stats
+from .stats import KeypointStats, VectorStats, aggregate, array_stats
 from .work import Dataset, read_episode_frames, write_json
 
 LIVE_DIRS = ("meta", "data", "videos")

@@ -8,13 +8,25 @@ the zeros stored there). Videos: per channel over all pixels of a
 strided grid of every frame, scaled to [0, 1]; quantiles exact from 256-bin histograms.
 Aggregation over episodes follows lerobot: min of mins, max of maxes, count-weighted mean,
 parallel-variance std, quantiles as count-weighted means (documented as approximate).
+
+The model's normalisation statistics live here too: :class:`KeypointStats` (u, v, d over the
+valid keypoints of human and robot data together), :class:`ActionNorm` (per-dimension action
+mean / std of the robot data) and their computation from packed datasets.
 """
 
 from __future__ import annotations
 
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from ..errors import BadInput
+from ..keypoints import valid_points
+from .reader import DatasetReader
 
 QUANTILES = (0.01, 0.10, 0.50, 0.90, 0.99)
 QUANTILE_NAMES = ("q01", "q10", "q50", "q90", "q99")
@@ -171,3 +183,117 @@ def array_stats(x: np.ndarray) -> dict[str, list]:
     res = {k: [float(v) for v in val] for k, val in out.items()}
     res["count"] = [int(len(x))]
     return res
+
+
+# ---- normalisation statistics of the model ----------------------------------------------------
+
+@dataclass(frozen=True)
+class KeypointStats:
+    """Fixed standardisation statistics for ``(u, v, d)``, shared by human and robot data.
+
+    mean, std: (3,) float64 for u (unitless), v (unitless), d (metres); count: valid points used.
+    """
+
+    mean: tuple[float, float, float]
+    std: tuple[float, float, float]
+    count: int = 0
+
+    @staticmethod
+    def from_points(uvd: np.ndarray, min_std: float = 1e-6) -> KeypointStats:
+        """From (N, 3) valid points (u, v, d)."""
+        uvd = np.asarray(uvd, dtype=np.float64).reshape(-1, 3)
+        if len(uvd) == 0:
+            return KeypointStats((0.5, 0.5, 1.0), (1.0, 1.0, 1.0), 0)
+        mean = uvd.mean(axis=0)
+        std = np.maximum(uvd.std(axis=0), min_std)
+        return KeypointStats(tuple(map(float, mean)), tuple(map(float, std)), int(len(uvd)))
+
+    @staticmethod
+    def combine(parts: list[KeypointStats]) -> KeypointStats:
+        """Pool several statistics exactly (count-weighted mean, parallel variance)."""
+        parts = [p for p in parts if p.count > 0]
+        if not parts:
+            return KeypointStats.from_points(np.zeros((0, 3)))
+        n = np.array([p.count for p in parts], dtype=np.float64)
+        means = np.array([p.mean for p in parts])
+        vars_ = np.array([p.std for p in parts]) ** 2
+        total = n.sum()
+        mean = (n[:, None] * means).sum(0) / total
+        var = (n[:, None] * (vars_ + (means - mean) ** 2)).sum(0) / total
+        return KeypointStats(tuple(map(float, mean)), tuple(map(float, np.sqrt(var))), int(total))
+
+    def to_json(self) -> dict:
+        return {"channels": ["u", "v", "d"], "units": ["1", "1", "m"],
+                "mean": list(self.mean), "std": list(self.std), "count": self.count}
+
+    @staticmethod
+    def from_json(obj: dict) -> KeypointStats:
+        return KeypointStats(tuple(obj["mean"]), tuple(obj["std"]), int(obj.get("count", 0)))
+
+    def save(self, path: str | Path) -> None:
+        Path(path).write_text(json.dumps(self.to_json(), indent=2) + "\n")
+
+    @staticmethod
+    def load(path: str | Path) -> KeypointStats:
+        return KeypointStats.from_json(json.loads(Path(path).read_text()))
+
+
+def keypoint_stats_of(root: Path) -> KeypointStats:
+    """Keypoint (u, v, d) stats over the valid points of one packed dataset."""
+    reader = DatasetReader(root)
+    ks = reader.skelpipe.get("keypoint_stats")
+    if ks is not None:
+        return KeypointStats.from_json(ks)
+    parts = [KeypointStats.from_points(valid_points(reader.keypoints(ep))) for ep in range(reader.num_episodes)]
+    return KeypointStats.combine(parts)
+
+
+@dataclass(frozen=True)
+class ActionNorm:
+    """Per-dimension standardisation of the robot actions, in the dataset's units.
+
+    names: one per dimension; mean, std: (D,) in the dataset's units (e.g. m, rad)."""
+
+    names: tuple[str, ...]
+    mean: tuple[float, ...]
+    std: tuple[float, ...]
+    unit: str | None = None
+
+    def normalise(self, actions: np.ndarray) -> np.ndarray:
+        return ((np.asarray(actions, np.float64) - self.mean) / np.asarray(self.std)).astype(np.float32)
+
+    def denormalise(self, x: np.ndarray) -> np.ndarray:
+        return (np.asarray(x, np.float64) * self.std + np.asarray(self.mean)).astype(np.float32)
+
+    @staticmethod
+    def from_datasets(roots: Sequence[Path], min_std: float = 1e-3) -> ActionNorm:
+        """Pooled mean / std of ``action`` over every episode of ``roots`` (same names required)."""
+        names, unit = None, None
+        n, total, total_sq = 0, None, None
+        for root in roots:
+            reader = DatasetReader(root)
+            feat = reader.info["features"].get("action")
+            if feat is None:
+                raise BadInput(root, "robot dataset has no 'action' feature")
+            these = tuple(feat.get("names") or [str(i) for i in range(feat["shape"][0])])
+            if names is not None and these != names:
+                raise BadInput(root, f"action names differ from {roots[0]} ({len(these)} vs {len(names)} "
+                                     "dimensions or other names): datasets of one run need one action space")
+            names, unit = these, (feat.get("info") or {}).get("unit") or feat.get("unit")
+            for ep in range(reader.num_episodes):
+                a = reader.column(ep, "action").astype(np.float64)
+                n += len(a)
+                total = a.sum(0) if total is None else total + a.sum(0)
+                total_sq = (a ** 2).sum(0) if total_sq is None else total_sq + (a ** 2).sum(0)
+        if not n:
+            raise BadInput(roots[0] if roots else None, "robot datasets hold no action rows")
+        mean = total / n
+        std = np.maximum(np.sqrt(np.maximum(total_sq / n - mean ** 2, 0.0)), min_std)
+        return ActionNorm(names, tuple(map(float, mean)), tuple(map(float, std)), unit)
+
+    def to_json(self) -> dict:
+        return {"names": list(self.names), "mean": list(self.mean), "std": list(self.std), "unit": self.unit}
+
+    @staticmethod
+    def from_json(obj: dict) -> ActionNorm:
+        return ActionNorm(tuple(obj["names"]), tuple(obj["mean"]), tuple(obj["std"]), obj.get("unit"))

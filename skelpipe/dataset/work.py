@@ -33,11 +33,11 @@ import pyarrow.parquet as pq
 
 from .. import __version__
 from ..errors import BadDataset, BadInput, SkelpipeError
-from ..keypoints import KEYPOINTS_FEATURE, KeypointStats, from_flat, valid_points, validity_gate
+from ..keypoints import KEYPOINTS_FEATURE, from_flat, valid_points, validity_gate
 from ..threads import Sink, prefetch
 from ..video import VideoWriter
 from .schema import RGB_FEATURE, SCHEMA_VERSION, WORK_DIR, DatasetSpec, Feature
-from .stats import ImageStats, VectorStats
+from .stats import ImageStats, KeypointStats, VectorStats
 
 FRAME_BATCH = 256
 IMAGES_IN_FLIGHT = 4        # images queued for the encoder thread (frames)

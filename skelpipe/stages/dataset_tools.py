@@ -6,10 +6,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..dataset.reader import DatasetReader
+from ..dataset.stats import ActionNorm, KeypointStats, keypoint_stats_of
 from ..dataset.validate import validate
 from ..dataset.work import Dataset, write_json
 from ..errors import BadConfig, BadDataset
-from ..keypoints import KeypointStats, valid_points
 
 
 def pack_dataset(root: Path) -> bool:
@@ -24,16 +24,6 @@ def validate_dataset(root: Path) -> list[str]:
     if not Path(root).exists():
         raise BadDataset(root, "dataset folder not found")
     return validate(root)
-
-
-def keypoint_stats_of(root: Path) -> KeypointStats:
-    """Keypoint (u, v, d) stats over the valid points of one packed dataset."""
-    reader = DatasetReader(root)
-    ks = reader.skelpipe.get("keypoint_stats")
-    if ks is not None:
-        return KeypointStats.from_json(ks)
-    parts = [KeypointStats.from_points(valid_points(reader.keypoints(ep))) for ep in range(reader.num_episodes)]
-    return KeypointStats.combine(parts)
 
 
 @dataclass(frozen=True)
@@ -64,8 +54,6 @@ def compute_stats(cfg: StatsConfig) -> KeypointStats:
 def write_action_stats(cfg: StatsConfig) -> None:
     """Pooled per-dimension action mean / std (dataset units) over the datasets that have actions,
     in the ``action_stats.json`` form that ``train --action-stats`` reads."""
-    from skelwam_model.training.data import ActionNorm  # the model package's normalisation, lazily
-
     if Path(cfg.action_out).is_dir():
         raise BadConfig(cfg.action_out, "--action-out is a folder; give the path of the .json file to write")
     robots = [Path(d) for d in cfg.datasets if "action" in DatasetReader(d).info["features"]]

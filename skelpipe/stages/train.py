@@ -9,13 +9,14 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from skelwam_model.inference.predict import PredictConfig, predict
+from skelwam_model.inference.predict import PredictConfig
 from skelwam_model.training.cache import EncoderSpec
 from skelwam_model.training.train import DEFAULT_THREADS, Parallel, TrainConfig, TrainingMode, TrainResult, train
 
 from ..dataset.reader import DatasetReader
 from ..errors import BadDataset
 from ..progress import echo
+from .predict import run as predict
 
 __all__ = ["TrainConfig", "TrainResult", "TrainingMode", "Parallel", "EncoderSpec", "DEFAULT_THREADS", "run", "demo"]
 
@@ -48,7 +49,7 @@ def demo(robot: Path, human: Path | None, out: Path, steps: int = 20, quiet: boo
                       action_steps=steps, batch_size=2, lr=1e-3, checkpoint_every=max(steps, 1),
                       resume=(out / "run.json").is_file(), quiet=quiet)
     result = run(cfg)
-    pred = predict(PredictConfig(out, Path(robot), 0, 0, out / "prediction.rrd", quiet=quiet))
+    pred = predict(PredictConfig(out, Path(robot), 0, 0, out / "prediction.rrd", quiet=True))  # one line below
     echo(f"prediction: {pred.files['rrd']} (keypoints {tuple(pred.keypoints.shape)}, actions "
          f"{tuple(pred.actions.shape)})", quiet)
     return {"run": result.run, **pred.files}

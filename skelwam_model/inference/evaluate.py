@@ -29,15 +29,15 @@ import torch
 
 from skelpipe.dataset.reader import DatasetReader
 from skelpipe.dataset.schema import RGB_FEATURE
+from skelpipe.dataset.stats import ActionNorm, KeypointStats
 from skelpipe.dataset.work import atomic_write_text
 from skelpipe.errors import BadConfig, BadInput
-from skelpipe.keypoints import KeypointStats, normalise
+from skelpipe.keypoints import normalise
 
 from ..config import Condition
 from ..training.cache import DatasetCache, EncoderSpec, build_text_encoder, cache_dir_for
 from ..training.checkpoints import load_model
 from ..training.data import (
-    ActionNorm,
     EpisodeData,
     action_indices,
     build_clip,

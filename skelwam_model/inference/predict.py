@@ -1,4 +1,4 @@
-"""Predict one frame with a trained run: V -> K -> A, decoded, in the dataset's units, to Rerun.
+"""Predict one frame with a trained run: V -> K -> A, decoded, in the dataset's units.
 
 Inputs are taken from a dataset episode at frame ``t`` exactly as training cut them: frame t
 of the run condition's video (overlay or RGB; VAE-encoded: the anchor latent), the keypoints
@@ -9,33 +9,28 @@ k_t, the history ``t - s (H-1) .. t`` and the episode's task. Outputs:
 - actions (L_a, D) in the dataset's action units, one name per dimension, at steps ``t + j``;
 - the decoded video (T, h, w, 3) uint8 at the preset's size (overlay or RGB);
 
-written as ``<stem>.npz`` + ``<stem>.json`` + ``<stem>_overlay.mp4`` (``_rgb.mp4``) beside the ``.rrd``, where
-prediction and ground truth are logged side by side (``pred/...`` and ``gt/...``).
+beside the ground truth at the same frames. Arrays only: ``skelpipe predict``
+(``skelpipe.stages.predict``) writes them to files and to Rerun.
 """
 
 from __future__ import annotations
 
-import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import rerun as rr
 import torch
 from safetensors.torch import load_file
 
-from skelpipe.camera import Intrinsics
 from skelpipe.dataset.reader import DatasetReader
 from skelpipe.dataset.schema import OVERLAY_FEATURE
+from skelpipe.dataset.stats import ActionNorm, KeypointStats
 from skelpipe.errors import BadConfig, BadInput
-from skelpipe.keypoints import KeypointStats, denormalise, normalise
-from skelpipe.video import VideoWriter
-from skelpipe.viz import CAMERA_ENTITY, IMAGE_ENTITY, annotation_context, log_keypoints, log_series
+from skelpipe.keypoints import denormalise, normalise
 
 from ..training.cache import EncoderSpec, build_text_encoder, build_vae, resize_frame, state_dict_digest
 from ..training.checkpoints import load_model
 from ..training.data import (
-    ActionNorm,
     EpisodeData,
     action_indices,
     build_clip,
@@ -68,7 +63,9 @@ class PredictConfig:
 @dataclass(frozen=True)
 class PredictResult:
     """Prediction beside ground truth (see the module docstring for shapes and units);
-    keypoints is None for conditions without keypoint streams; video_feature: the video predicted."""
+    keypoints is None for conditions without keypoint streams; video_feature: the video predicted;
+    control_hz: the rate the frame indices count in; condition: the run's; action_unit: the
+    dataset's action unit string (None where it has none); files: what the stage wrote."""
 
     keypoints: np.ndarray | None
     keypoint_frames: np.ndarray
@@ -82,7 +79,10 @@ class PredictResult:
     gt_action_valid: np.ndarray
     gt_video: np.ndarray
     video_feature: str = OVERLAY_FEATURE
-    files: dict[str, Path] = field(default_factory=dict)
+    control_hz: float = 0.0
+    condition: str = "skeleton"
+    action_unit: str | None = None
+    files: dict[str, Path] | None = None
 
 
 def load_vae(run: Path, info: dict):
@@ -101,13 +101,9 @@ def load_vae(run: Path, info: dict):
     return vae
 
 
-def _default_out(cfg: PredictConfig) -> Path:
-    return Path(cfg.run) / "predictions" / f"{Path(cfg.dataset).name}_ep{cfg.episode}_t{cfg.frame}.rrd"
-
-
 @torch.no_grad()
 def predict(cfg: PredictConfig) -> PredictResult:
-    """Sample V -> K -> A at one frame, decode, de-normalise, write the files and the .rrd."""
+    """Sample V -> K -> A at one frame, decode and de-normalise (arrays; nothing is written)."""
     model, info = load_model(cfg.run)
     mcfg = model.cfg
     clip_cfg = mcfg.clip
@@ -168,81 +164,6 @@ def predict(cfg: PredictConfig) -> PredictResult:
         gt_actions = np.zeros_like(actions)
         gt_actions[a_valid] = raw_actions[a_idx[a_valid]]
 
-    result = PredictResult(keypoints, frames_idx, actions, action_norm.names, a_idx, video, gt_kp, gt_valid,
-                           gt_actions, a_valid, np.stack(gt_video), video_key)
-    files = write_prediction(result, Path(cfg.out) if cfg.out else _default_out(cfg), reader, cfg, info, hz)
-    return PredictResult(**{**result.__dict__, "files": files})
-
-
-def write_prediction(res: PredictResult, rrd: Path, reader: DatasetReader, cfg: PredictConfig, info: dict,
-                     hz: float) -> dict[str, Path]:
-    """``<stem>.npz``, ``<stem>.json``, ``<stem>_overlay.mp4`` and the ``.rrd``; returns the paths.
-    hz: the control rate frame indices count in."""
-    rrd = rrd if rrd.suffix == ".rrd" else rrd.with_suffix(".rrd")
-    rrd.parent.mkdir(parents=True, exist_ok=True)
-    stem = rrd.with_suffix("")
-    npz = stem.with_suffix(".npz")
-    arrays = dict(keypoint_frames=res.keypoint_frames, actions=res.actions, action_frames=res.action_frames,
-                  action_names=np.array(res.action_names), video=res.video)
-    if res.keypoints is not None:
-        arrays["keypoints"] = res.keypoints
-    np.savez(npz, **arrays)
-    summary = stem.with_suffix(".json")
-    keypoints = None if res.keypoints is None else {
-        "shape": list(res.keypoints.shape), "channels": ["u", "v", "d", "valid"],
-        "units": ["1 (x / width)", "1 (y / height)", "m", "1"], "frames": res.keypoint_frames.tolist()}
-    summary.write_text(json.dumps({
-        "run": str(cfg.run), "dataset": str(cfg.dataset), "episode": cfg.episode, "frame": cfg.frame,
-        "seed": cfg.seed, "condition": info.get("config", {}).get("condition", "skeleton"),
-        "video": res.video_feature, "keypoints": keypoints,
-        "actions": {"shape": list(res.actions.shape), "names": list(res.action_names),
-                    "unit": info["action"].get("unit"), "frames": res.action_frames.tolist(),
-                    "values": res.actions.tolist()}}, indent=2) + "\n")
-    mp4 = Path(f"{stem}_{_video_name(res.video_feature)}.mp4")
-    stride = int(res.keypoint_frames[1] - res.keypoint_frames[0]) if len(res.keypoint_frames) > 1 else 1
-    h, w = res.video.shape[1:3]
-    with VideoWriter(mp4, w, h, max(1, round(hz / stride))) as vw:
-        for frame in res.video:
-            vw.write(np.ascontiguousarray(frame))
-    log_prediction(res, rrd, reader, cfg.episode, hz)
-    return {"rrd": rrd, "npz": npz, "json": summary, "video": mp4}
-
-
-def log_prediction(res: PredictResult, rrd: Path, reader: DatasetReader, episode: int, fps: float) -> None:
-    """Prediction (``pred``) beside ground truth (``gt``): skeletons on the camera image, 3-D points
-    (when the run predicts keypoints), video frames (``overlay/`` or ``rgb/``) and action series,
-    on ``frame_index`` (control steps at ``fps``) / ``time`` timelines."""
-    video = _video_name(res.video_feature)
-    intr = reader.intrinsics(episode)
-    if intr is None:
-        h, w = reader.info["features"]["observation.images.rgb"]["shape"][:2]
-        intr = Intrinsics.from_fov(w, h, 60.0)
-    rec = rr.RecordingStream("skelwam-predict", recording_id=rrd.stem)
-    rec.save(str(rrd))
-    rec.log("world", rr.ViewCoordinates.RDF, static=True)
-    rec.log(IMAGE_ENTITY, annotation_context(), static=True)
-    rec.log(IMAGE_ENTITY, rr.Pinhole(image_from_camera=intr.K, resolution=[intr.width, intr.height],
-                                     camera_xyz=rr.ViewCoordinates.RDF), static=True)
-    for i, f in enumerate(res.keypoint_frames.tolist()):
-        rec.set_time("frame_index", sequence=f)
-        rec.set_time("time", duration=f / fps)
-        rec.log(f"{video}/pred", rr.Image(res.video[i]))
-        if res.gt_keypoint_valid[i]:
-            rec.log(f"{video}/gt", rr.Image(res.gt_video[i]))
-        for name, kp, ok in (("pred", None if res.keypoints is None else res.keypoints[i], res.keypoints is not None),
-                             ("gt", res.gt_keypoints[i], res.gt_keypoint_valid[i])):
-            if ok:
-                log_keypoints(rec, kp[None], intr, fps, image_entity=f"{IMAGE_ENTITY}/{name}",
-                              camera_entity=f"{CAMERA_ENTITY}/{name}", first_frame=f)
-    first = int(res.action_frames[0])
-    log_series(rec, "series/action/pred", res.actions, res.action_names, fps, first_frame=first)
-    if res.gt_actions is not None and res.gt_action_valid.any():
-        n = int(res.gt_action_valid.sum())
-        log_series(rec, "series/action/gt", res.gt_actions[:n], res.action_names, fps, first_frame=first)
-    rec.flush()
-    rec.disconnect()
-
-
-def _video_name(feature: str) -> str:
-    """``observation.images.overlay`` -> ``overlay`` (file suffix and Rerun entity)."""
-    return feature.rsplit(".", 1)[-1]
+    return PredictResult(keypoints, frames_idx, actions, action_norm.names, a_idx, video, gt_kp, gt_valid,
+                         gt_actions, a_valid, np.stack(gt_video), video_key, hz,
+                         info.get("config", {}).get("condition", "skeleton"), info["action"].get("unit"))

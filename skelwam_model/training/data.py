@@ -31,8 +31,8 @@ import numpy as np
 import torch
 
 from skelpipe.dataset.reader import DatasetReader
-from skelpipe.errors import BadInput
-from skelpipe.keypoints import KeypointStats, normalise
+from skelpipe.dataset.stats import ActionNorm, KeypointStats
+from skelpipe.keypoints import normalise
 
 from ..config import ClipConfig
 from .timebase import control_length, needs_resampling, resample_keypoints, resample_linear, source_positions
@@ -208,57 +208,6 @@ def load_episodes(root: Path, kp_stats: KeypointStats, action_norm: ActionNorm |
     """Every episode of ``root`` at ``control_hz`` (see :func:`episode_at_rate`)."""
     reader = DatasetReader(root)
     return [episode_at_rate(reader, ep, kp_stats, action_norm, control_hz) for ep in range(reader.num_episodes)]
-
-
-@dataclass(frozen=True)
-class ActionNorm:
-    """Per-dimension standardisation of the robot actions, in the dataset's units.
-
-    names: one per dimension; mean, std: (D,) in the dataset's units (e.g. m, rad)."""
-
-    names: tuple[str, ...]
-    mean: tuple[float, ...]
-    std: tuple[float, ...]
-    unit: str | None = None
-
-    def normalise(self, actions: np.ndarray) -> np.ndarray:
-        return ((np.asarray(actions, np.float64) - self.mean) / np.asarray(self.std)).astype(np.float32)
-
-    def denormalise(self, x: np.ndarray) -> np.ndarray:
-        return (np.asarray(x, np.float64) * self.std + np.asarray(self.mean)).astype(np.float32)
-
-    @staticmethod
-    def from_datasets(roots: Sequence[Path], min_std: float = 1e-3) -> ActionNorm:
-        """Pooled mean / std of ``action`` over every episode of ``roots`` (same names required)."""
-        names, unit = None, None
-        n, total, total_sq = 0, None, None
-        for root in roots:
-            reader = DatasetReader(root)
-            feat = reader.info["features"].get("action")
-            if feat is None:
-                raise BadInput(root, "robot dataset has no 'action' feature")
-            these = tuple(feat.get("names") or [str(i) for i in range(feat["shape"][0])])
-            if names is not None and these != names:
-                raise BadInput(root, f"action names differ from {roots[0]} ({len(these)} vs {len(names)} "
-                                     "dimensions or other names): datasets of one run need one action space")
-            names, unit = these, (feat.get("info") or {}).get("unit") or feat.get("unit")
-            for ep in range(reader.num_episodes):
-                a = reader.column(ep, "action").astype(np.float64)
-                n += len(a)
-                total = a.sum(0) if total is None else total + a.sum(0)
-                total_sq = (a ** 2).sum(0) if total_sq is None else total_sq + (a ** 2).sum(0)
-        if not n:
-            raise BadInput(roots[0] if roots else None, "robot datasets hold no action rows")
-        mean = total / n
-        std = np.maximum(np.sqrt(np.maximum(total_sq / n - mean ** 2, 0.0)), min_std)
-        return ActionNorm(names, tuple(map(float, mean)), tuple(map(float, std)), unit)
-
-    def to_json(self) -> dict:
-        return {"names": list(self.names), "mean": list(self.mean), "std": list(self.std), "unit": self.unit}
-
-    @staticmethod
-    def from_json(obj: dict) -> ActionNorm:
-        return ActionNorm(tuple(obj["names"]), tuple(obj["mean"]), tuple(obj["std"]), obj.get("unit"))
 
 
 # ---- building one clip / a batch --------------------------------------------------------------

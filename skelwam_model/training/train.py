@@ -49,10 +49,10 @@ from safetensors.torch import save_file
 from torch import nn
 
 from skelpipe.dataset.reader import DatasetReader
+from skelpipe.dataset.stats import ActionNorm, KeypointStats, keypoint_stats_of
 from skelpipe.dataset.work import atomic_write_text as atomic_text
 from skelpipe.errors import BadConfig, BadDataset, BadInput
 from skelpipe.hashing import canonical_json
-from skelpipe.keypoints import KeypointStats
 from skelpipe.progress import echo, progress_bar
 
 from ..config import Condition, SkelWAMConfig
@@ -75,17 +75,7 @@ from .checkpoints import (
     read_checkpoint_state,
     write_checkpoint,
 )
-from .data import (
-    ActionNorm,
-    BatchSource,
-    ClipSampler,
-    DatasetSource,
-    Domain,
-    batches,
-    clip_refs,
-    invalid_keypoints,
-    load_episodes,
-)
+from .data import BatchSource, ClipSampler, DatasetSource, Domain, batches, clip_refs, invalid_keypoints, load_episodes
 from .distributed import Dist, all_mean, barrier, init_distributed
 from .init import InitSource, apply_init, check_init
 from .metrics import log_row, plot_losses, read_metrics, truncate_metrics
@@ -311,7 +301,6 @@ def check_datasets(cfg: TrainConfig) -> None:
 
 def keypoint_stats_over(roots: list[Path]) -> KeypointStats:
     """Shared (u, v, d) statistics over every training dataset, human and robot together."""
-    from skelpipe.stages.dataset_tools import keypoint_stats_of
     return KeypointStats.combine([keypoint_stats_of(Path(r)) for r in roots])
 
 

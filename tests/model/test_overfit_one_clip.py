@@ -25,7 +25,8 @@ from skelpipe.bench.robot_demo import plan_robot_demo
 from skelpipe.bench.rollout import RobotWorldEnv, fk_keypoints
 from skelpipe.bench.script import Planner
 from skelpipe.bench.world import default_rig, episode_rng, sample_scene
-from skelpipe.keypoints import KeypointStats, normalise
+from skelpipe.dataset.stats import KeypointStats
+from skelpipe.keypoints import normalise
 from skelpipe.robot.embodiment import load_embodiment
 from skelwam_model import SkelWAM, SkelWAMConfig, TrainMode
 from skelwam_model.inference.sampler import Observation, sample

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from skelpipe.dataset.reader import DatasetReader
-from skelpipe.keypoints import KeypointStats
+from skelpipe.dataset.stats import KeypointStats
 from skelwam_model.config import ClipConfig, SkelWAMConfig
 from skelwam_model.training.timebase import (
     control_length,

@@ -10,7 +10,8 @@ import pytest
 import torch
 
 from skelpipe.dataset import OVERLAY_FEATURE, DatasetReader
-from skelpipe.keypoints import KeypointStats, normalise
+from skelpipe.dataset.stats import ActionNorm, KeypointStats
+from skelpipe.keypoints import normalise
 from skelwam_model.config import ClipConfig, SkelWAMConfig
 from skelwam_model.training.cache import (
     DatasetCache,
@@ -22,7 +23,6 @@ from skelwam_model.training.cache import (
     resize_frame,
 )
 from skelwam_model.training.data import (
-    ActionNorm,
     BatchSource,
     ClipRef,
     ClipSampler,

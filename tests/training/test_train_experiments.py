@@ -10,11 +10,12 @@ import torch
 from conftest import joint_config
 from safetensors.torch import load_file, save_file
 
+from skelpipe.dataset.stats import KeypointStats
 from skelpipe.errors import BadConfig, BadInput
-from skelpipe.keypoints import KeypointStats
+from skelpipe.stages.predict import PredictConfig
+from skelpipe.stages.predict import run as predict
 from skelwam_model.config import Condition
 from skelwam_model.experts import VideoExpert
-from skelwam_model.inference.predict import PredictConfig, predict
 from skelwam_model.training.checkpoints import load_model, run_condition
 from skelwam_model.training.train import build_model_config, stats_sha256, train
 from skelwam_model.wan_io import wan_to_diffusers_key
