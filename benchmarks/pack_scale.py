@@ -33,8 +33,8 @@ print(json.dumps({"pack_s": time.perf_counter() - t,
 def make_dataset(root: Path, count: int) -> None:
     """A dataset of ``count`` copies of one real 1-frame episode (keys ep-000000 ..)."""
     from skelpipe.dataset import Dataset
-    from skelpipe.dataset.synthetic import SyntheticEpisode, synthetic_spec, write_synthetic_episode
-    from skelpipe.dataset.work import write_json
+    from skelpipe.dataset.files import write_json
+    from skelpipe.synthetic import SyntheticEpisode, synthetic_spec, write_synthetic_episode
 
     ds = Dataset.create_or_open(root, synthetic_spec())
     with ds.writer("template", "identity-template") as w:

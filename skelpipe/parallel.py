@@ -46,7 +46,7 @@ def default_workers() -> int:
     return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
 
 
-def _run_one(root: str, key: str, identity: str, fn: WorkerFn, payload: Any) -> dict:
+def run_one_episode(root: str, key: str, identity: str, fn: WorkerFn, payload: Any) -> dict:
     ds = Dataset.open(root)
     writer = ds.writer(key, identity)
     try:
@@ -75,7 +75,7 @@ _PR_SET_PDEATHSIG = 1
 _worker_lock_file = None  # kept open for the worker's lifetime (holds its shared flock)
 
 
-def _worker_start(parent_pid: int, worker_lock: str | None, initializer: Callable[[], None] | None) -> None:
+def worker_start(parent_pid: int, worker_lock: str | None, initializer: Callable[[], None] | None) -> None:
     """Pool-worker initializer: die with the parent, mark the dataset as being written, then the
     caller's own initializer.
 
@@ -105,7 +105,7 @@ def pool_map(fn: Callable[..., Any], calls: list[tuple], workers: int | None,
              on_result: Callable[[int, Any], None], initializer: Callable[[], None] | None = None,
              worker_lock: Path | None = None) -> None:
     """Run ``fn(*call)`` for every call: inline for one worker (or one call), else in a spawn-based
-    process pool whose workers die with this process (see :func:`_worker_start`; ``worker_lock``
+    process pool whose workers die with this process (see :func:`worker_start`; ``worker_lock``
     is the dataset's worker-lock file). ``on_result(i, result)`` is called in the main process as
     each call finishes. The first user error (SkelpipeError) cancels what has not started and is
     re-raised."""
@@ -115,7 +115,7 @@ def pool_map(fn: Callable[..., Any], calls: list[tuple], workers: int | None,
             on_result(i, fn(*call))
         return
     error: BaseException | None = None
-    start = functools.partial(_worker_start, os.getpid(), None if worker_lock is None else str(worker_lock),
+    start = functools.partial(worker_start, os.getpid(), None if worker_lock is None else str(worker_lock),
                               initializer)
     with ProcessPoolExecutor(max_workers=min(workers, len(calls)), mp_context=mp.get_context("spawn"),
                              initializer=start) as pool:
@@ -156,7 +156,7 @@ def run_jobs(ds: Dataset, jobs: list[EpisodeJob], fn: WorkerFn, workers: int | N
             results[todo[i].key] = JobResult(todo[i].key, False, report)
             bar.advance(task)
 
-        pool_map(_run_one, [(str(ds.root), j.key, j.identity, fn, j.payload) for j in todo], workers, done,
+        pool_map(run_one_episode, [(str(ds.root), j.key, j.identity, fn, j.payload) for j in todo], workers, done,
                  worker_lock=ds.worker_lock_path)
     ds.register(j.key for j in all_jobs)
     return [results[j.key] for j in jobs if j.key in results]

@@ -11,6 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Protocol
 
+import cv2
 import numpy as np
 import torch
 from torch import nn
@@ -145,3 +146,10 @@ class WanVAE(nn.Module):
     def decode(self, latents: torch.Tensor) -> torch.Tensor:
         dtype = next(self.autoencoder.parameters()).dtype
         return self.autoencoder.decode((latents * self.std + self.mean).to(dtype)).sample.float()
+
+
+def resize_frame(rgb: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """(H, W, 3) uint8 -> (h, w, 3) uint8 at ``size`` = (h, w) (area filter; no-op if equal)."""
+    if rgb.shape[:2] == tuple(size):
+        return rgb
+    return cv2.resize(rgb, (size[1], size[0]), interpolation=cv2.INTER_AREA)

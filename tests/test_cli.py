@@ -5,7 +5,7 @@ import hashlib
 from typer.testing import CliRunner
 
 from skelpipe.cli import app
-from skelpipe.dataset.synthetic import SyntheticEpisode, write_synthetic
+from skelpipe.synthetic import SyntheticEpisode, write_synthetic
 
 runner = CliRunner()
 

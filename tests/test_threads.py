@@ -85,9 +85,9 @@ def test_sink_cancel_returns_without_draining():
 def test_an_encode_error_in_the_writer_thread_fails_the_commit_and_leaves_nothing(tmp_path):
     import numpy as np
 
-    from skelpipe.dataset.synthetic import HEIGHT, STATE_NAMES, WIDTH, synthetic_spec
     from skelpipe.dataset.work import Dataset
     from skelpipe.keypoints import empty, to_flat
+    from skelpipe.synthetic import HEIGHT, STATE_NAMES, WIDTH, synthetic_spec
 
     ds = Dataset.create_or_open(tmp_path / "ds", synthetic_spec())
     writer = ds.writer("ep", "id")
@@ -111,9 +111,9 @@ def test_a_finished_episode_writer_is_freed_without_the_garbage_collector(tmp_pa
 
     import numpy as np
 
-    from skelpipe.dataset.synthetic import HEIGHT, STATE_NAMES, WIDTH, synthetic_spec
     from skelpipe.dataset.work import Dataset
     from skelpipe.keypoints import empty, to_flat
+    from skelpipe.synthetic import HEIGHT, STATE_NAMES, WIDTH, synthetic_spec
 
     ds = Dataset.create_or_open(tmp_path / "ds", synthetic_spec())
     writer = ds.writer("ep", "id")

@@ -6,7 +6,7 @@ from typer.testing import CliRunner
 
 from skelpipe.cli import app
 from skelpipe.dataset import DatasetReader
-from skelpipe.dataset.synthetic import INTRINSICS, SyntheticEpisode, write_synthetic
+from skelpipe.synthetic import INTRINSICS, SyntheticEpisode, write_synthetic
 
 
 def read_points(path, entity, column):

@@ -13,7 +13,7 @@ import time
 from contextlib import contextmanager
 from pathlib import Path
 
-from ..dataset.work import atomic_write_text
+from ..dataset.files import atomic_write_text
 
 #: seconds between rewrites of the timings file while a step runs
 HEARTBEAT_S = 30.0

@@ -19,7 +19,8 @@ from scipy.spatial.transform import Rotation
 from ..human.synthetic import make_hand
 from ..robot.embodiment import HandConfig
 from ..robot.keypoint_map import links_needed, map_keypoints
-from ..robot.kinematics import KinematicChain, expand_couplings, hand_couplings
+from ..robot.kinematics import KinematicChain, expand_couplings
+from ..robot.urdf import hand_couplings
 
 THUMB_TIP, INDEX_TIP, MIDDLE_TIP = 4, 8, 12
 

@@ -18,8 +18,9 @@ import numpy as np
 import torch
 
 from ..robot.embodiment import ArmConfig, HandConfig
-from ..robot.kinematics import quiet_parser, urdf_facts
+from ..robot.kinematics import quiet_parser
 from ..robot.synth import FR3_HOME
+from ..robot.urdf import urdf_facts
 
 POS_TOL_M = 1e-3
 ROT_TOL_RAD = np.radians(0.5)

@@ -139,7 +139,7 @@ class RunPolicy:
 
     def frame(self, obs: Observation) -> np.ndarray:
         """The run condition's video frame at the preset size, (h, w, 3) uint8."""
-        from skelwam_model.training.cache import resize_frame
+        from skelwam_model.vae import resize_frame
 
         from ..overlay import FrameTransform, draw_overlay
 

@@ -180,8 +180,8 @@ def run_open_loop(run: Path, heldout_world: Path, train_dataset: Path, rig: Rig,
     from skelwam_model.inference.evaluate import EvaluateConfig, evaluate
     from skelwam_model.training.data import columns_at_rate
 
+    from ..dataset.files import atomic_write_text
     from ..dataset.reader import DatasetReader
-    from ..dataset.work import atomic_write_text
 
     info = json.loads((Path(run) / "run.json").read_text())
     clip = info["model"]["clip"]

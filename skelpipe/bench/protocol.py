@@ -35,22 +35,12 @@ import numpy as np
 from ..errors import BadConfig, BadInput
 from ..progress import echo, progress_bar
 from .clock import StepClock
+from .report import write_report
+from .rows import ORACLE_KP, SANITY, VARIANTS, run_name
 from .world import TASKS, check_names
 
-#: variant -> (train mode, condition); the paper's rows: robot only, cotrain, and the ablations
-VARIANTS: dict[str, tuple[str, str]] = {
-    "joint": ("joint", "skeleton"),
-    "cotrain": ("cotrain", "skeleton"),
-    "cotrain_keypoints": ("cotrain", "keypoints"),   # w/o overlay
-    "cotrain_overlay": ("cotrain", "overlay"),       # w/o keypoints
-    "cotrain_rgb": ("cotrain", "rgb"),               # w/o both
-}
 #: steps between training checkpoints (an interrupted protocol resumes its runs from them)
 CHECKPOINT_EVERY = 1000
-#: non-learned sanity policies (rows of the same table)
-SANITY = ("oracle", "wrong_goal", "replay", "random")
-#: suffix of the rows whose run's Action Expert acts on the scripted plan's keypoints
-ORACLE_KP = "_oracle_kp"
 
 
 @dataclass(frozen=True)
@@ -258,7 +248,7 @@ def encode_caches(cfg: TransferConfig, world: Path, vae: Path) -> None:
 
 
 def run_dir(cfg: TransferConfig, variant: str, seed: int) -> Path:
-    return Path(cfg.out) / "runs" / f"{variant}-s{seed}"
+    return Path(cfg.out) / "runs" / run_name(variant, seed)
 
 
 def train_runs(cfg: TransferConfig, world: Path, stats: Path, vae: Path) -> None:
@@ -334,7 +324,7 @@ def probe(cfg: TransferConfig) -> None:
 def run_probe_job(cfg: TransferConfig) -> None:
     import torch
 
-    from ..dataset.work import atomic_write_text
+    from ..dataset.files import atomic_write_text
     from .probe import probe_block_position
 
     torch.set_num_threads(1)
@@ -532,7 +522,6 @@ def closed_loop(cfg: TransferConfig) -> None:
 def run(cfg: TransferConfig) -> dict:
     """The whole protocol; returns the results record (also ``OUT/results.json``)."""
     from ..robot.embodiment import load_embodiment
-    from .report import write_report
     from .world import load_rig
 
     if cfg.rig is not None:                   # bad inputs fail before anything is written

@@ -19,7 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..dataset.work import atomic_write_text
+from ..dataset.files import atomic_write_text
+from .rows import ORACLE_KP, run_name
 from .world import EXTRAPOLATION
 
 BOOTSTRAP_DRAWS = 2000
@@ -34,8 +35,6 @@ LABELS = {"oracle": "scripted oracle (sanity)", "wrong_goal": "wrong-goal oracle
 
 
 def label(policy: str) -> str:
-    from .protocol import ORACLE_KP
-
     if policy.endswith(ORACLE_KP):
         return f"{LABELS.get(policy[:-len(ORACLE_KP)], policy)}: Action Expert on oracle keypoints"
     if policy.endswith(RECORDED_ROW):
@@ -154,11 +153,9 @@ def open_loop_table(cfg, open_loop: dict[str, dict]) -> dict:
     ``<variant>_on_recorded_keypoints`` (its Action Expert on the recorded keypoints) and the
     run-independent baselines ``copy``, ``mean_demo`` and ``truth`` (from the first run)."""
     from .open_loop import RECORDED_KP
-    from .protocol import run_dir
-
     out: dict[str, dict] = {}
     for variant in cfg.variants:
-        runs = [r for r in (open_loop.get(run_dir(cfg, variant, s).name) for s in range(cfg.seeds)) if r]
+        runs = [r for r in (open_loop.get(run_name(variant, s)) for s in range(cfg.seeds)) if r]
         for row, predictor in ((variant, "model"), (variant + RECORDED_ROW, RECORDED_KP)):
             for var in cfg.variations:
                 for metric in sorted({m for r in runs for m in r["variations"].get(var, {})}):
@@ -179,8 +176,6 @@ def open_loop_table(cfg, open_loop: dict[str, dict]) -> dict:
 def preconditions(cfg, table: dict, open_loop: dict) -> list[dict]:
     """The checks that make the claim table mean something (docs/benchmark-transfer.md): each
     {"check", "value", "bar", "ok"} (value / bar in % or px)."""
-    from .protocol import ORACLE_KP
-
     rows: list[dict] = []
 
     def sr(policy, cell):

@@ -25,8 +25,9 @@ import numpy as np
 from ..camera import project_points, transform_points
 from ..keypoints import from_uvd
 from ..overlay import FrameTransform, OverlayStyle, draw_overlay
-from ..robot.actions import build_actions, rotation_from_6d
+from ..robot.actions import build_actions
 from ..robot.rig import RigModel
+from ..rotation6d import rotation_from_6d
 from . import sim
 from .render import render_scene
 from .robot import WorldRobot

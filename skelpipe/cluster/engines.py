@@ -9,8 +9,7 @@ from datatrove.executor import LocalPipelineExecutor
 from datatrove.pipeline.base import PipelineStep
 
 from ..errors import SkelpipeError
-from .launch import _quiet_datatrove, _record_error
-from .work import StageWork, run_pack, run_rank
+from .work import StageWork, quiet_datatrove, record_error, run_pack, run_rank
 
 
 class EpisodeStep(PipelineStep):
@@ -25,11 +24,11 @@ class EpisodeStep(PipelineStep):
         self.errors_dir, self.quiet = errors_dir, quiet
 
     def run(self, data: Any = None, rank: int = 0, world_size: int = 1):
-        _quiet_datatrove(self.quiet)
+        quiet_datatrove(self.quiet)
         try:
             counts = run_rank(self.work, rank, world_size, self.episode_workers, self.driver_pid)
         except SkelpipeError as exc:
-            _record_error(self.errors_dir, rank, exc.one_line())
+            record_error(self.errors_dir, rank, exc.one_line())
             raise
         for name, value in counts.items():
             self.stat_update(name, value=value, unit="rank")
@@ -46,11 +45,11 @@ class PackStep(PipelineStep):
         self.work, self.errors_dir, self.quiet = work, errors_dir, quiet
 
     def run(self, data: Any = None, rank: int = 0, world_size: int = 1):
-        _quiet_datatrove(self.quiet)
+        quiet_datatrove(self.quiet)
         try:
             self.stat_update("repacked", value=int(run_pack(self.work)), unit="pack")
         except SkelpipeError as exc:
-            _record_error(self.errors_dir, "pack", exc.one_line())
+            record_error(self.errors_dir, "pack", exc.one_line())
             raise
         return data
 
@@ -63,5 +62,5 @@ class QuietLocalExecutor(LocalPipelineExecutor):
         self.quiet = quiet
 
     def _run_for_rank(self, rank: int, local_rank: int = 0, node_rank: int = -1):
-        _quiet_datatrove(self.quiet)
+        quiet_datatrove(self.quiet)
         return super()._run_for_rank(rank, local_rank, node_rank)

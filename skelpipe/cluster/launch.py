@@ -25,7 +25,7 @@ from ..hashing import canonical_json
 from ..parallel import default_workers
 from ..progress import echo
 from .options import ExecutorOptions
-from .work import StageWork
+from .work import StageWork, quiet_datatrove
 
 INSTALL_HINT = "install the extra: pip install 'skelpipe[cluster]'"
 
@@ -60,19 +60,6 @@ def _forked_children_die_with_parent() -> None:
 
     os.register_at_fork(after_in_child=child)
     _forks_die_with_parent = True
-
-
-def _quiet_datatrove(quiet: bool) -> None:
-    if quiet:
-        from loguru import logger
-
-        logger.disable("datatrove")
-
-
-def _record_error(errors_dir: str, rank: Any, line: str) -> None:
-    path = Path(errors_dir)
-    path.mkdir(parents=True, exist_ok=True)
-    (path / f"{rank}.txt").write_text(line + "\n")
 
 
 def work_digest(work: StageWork, tasks: int) -> str:
@@ -174,7 +161,7 @@ def run_stage(work: StageWork, opts: ExecutorOptions, quiet: bool = False) -> di
     _require("datatrove", opts.executor)
     if opts.executor == "ray":
         _require("ray", "ray")
-    _quiet_datatrove(quiet)
+    quiet_datatrove(quiet)
     _forked_children_die_with_parent()
     from .engines import EpisodeStep, PackStep
 

@@ -14,10 +14,11 @@ import functools
 import os
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from ..dataset.work import Dataset
-from ..parallel import EpisodeJob, _run_one, _worker_start, pool_map
+from ..parallel import EpisodeJob, pool_map, run_one_episode, worker_start
 
 
 @dataclass(frozen=True)
@@ -50,7 +51,7 @@ class StageWork:
 
 def run_episode_job(root: str, job: EpisodeJob, fn: Callable) -> dict:
     """Make one episode through ``fn(writer, payload)`` (as :func:`skelpipe.parallel.run_jobs`)."""
-    return _run_one(root, job.key, job.identity, fn, job.payload)
+    return run_one_episode(root, job.key, job.identity, fn, job.payload)
 
 
 def episode_job_done(ds: Dataset, job: EpisodeJob) -> bool:
@@ -80,7 +81,7 @@ def run_rank(work: StageWork, rank: int, world_size: int, episode_workers: int, 
     import fcntl
 
     if os.getpid() != driver_pid and os.getppid() == driver_pid:
-        _worker_start(driver_pid, None, None)  # PR_SET_PDEATHSIG: no orphan rank keeps writing
+        worker_start(driver_pid, None, None)  # PR_SET_PDEATHSIG: no orphan rank keeps writing
     ds = Dataset.open(work.root)
     items = work.rank_items(rank, world_size)
     with open(ds.worker_lock_path, "a") as worker_lock, ds.lock(shared=True):
@@ -104,3 +105,18 @@ def run_pack(work: StageWork) -> bool:
 
 
 __all__ = ["StageWork", "episode_work", "run_pack", "run_rank"]
+
+
+def quiet_datatrove(quiet: bool) -> None:
+    """Silence datatrove's loguru logs when quiet (each rank calls it in its own process)."""
+    if quiet:
+        from loguru import logger
+
+        logger.disable("datatrove")
+
+
+def record_error(errors_dir: str, rank: Any, line: str) -> None:
+    """A rank's one-line error, for the driver to re-raise (``ERRORS_DIR/<rank>.txt``)."""
+    path = Path(errors_dir)
+    path.mkdir(parents=True, exist_ok=True)
+    (path / f"{rank}.txt").write_text(line + "\n")

@@ -14,7 +14,7 @@ import os
 import shutil
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pyarrow as pa
@@ -26,6 +26,7 @@ from ..hashing import canonical_json
 from ..keypoints import KEYPOINTS_FEATURE, validity_gate
 from ..video import concat_remux
 from .card import CARD_NAME, dataset_card
+from .files import read_episode_frames, write_json
 from .schema import (
     CHUNKS_SIZE,
     CODEBASE_VERSION,
@@ -41,7 +42,9 @@ from .schema import (
     video_path,
 )
 from .stats import KeypointStats, VectorStats, aggregate, array_stats
-from .work import Dataset, read_episode_frames, write_json
+
+if TYPE_CHECKING:
+    from .work import Dataset
 
 LIVE_DIRS = ("meta", "data", "videos")
 MB = 1 << 20

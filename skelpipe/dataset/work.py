@@ -36,30 +36,14 @@ from ..errors import BadDataset, BadInput, SkelpipeError
 from ..keypoints import KEYPOINTS_FEATURE, from_flat, valid_points, validity_gate
 from ..threads import Sink, prefetch
 from ..video import VideoWriter
+from .files import FRAME_BATCH, write_json
+from .pack import current_pack, pack
 from .schema import RGB_FEATURE, SCHEMA_VERSION, WORK_DIR, DatasetSpec, Feature
 from .stats import ImageStats, KeypointStats, VectorStats
 
-FRAME_BATCH = 256
 IMAGES_IN_FLIGHT = 4        # images queued for the encoder thread (frames)
 BURST_BUFFER_BYTES = 64 << 20  # at most this much of queued images for a caller that emits in bursts
 _PA_TYPES = {"float32": pa.float32(), "float64": pa.float64(), "int64": pa.int64()}
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write a text file under a temporary name, fsync, then rename into place."""
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
-    try:
-        with open(tmp, "w") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)  # only still there when something failed
-
-
-def write_json(path: Path, obj: Any) -> None:
-    atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=False) + "\n")
 
 
 def vector_schema(features: Iterable[Feature]) -> pa.Schema:
@@ -179,8 +163,6 @@ class Dataset:
                 raise BadDataset(folder / "episode.json", f"episode record {what}; refusing to pack a dataset "
                                  "with an episode it cannot read (rerun the stage that made it, or delete the folder)")
             keys.append(key)
-        from .pack import current_pack
-
         live = current_pack(self)
         try:
             live_keys = [e[0] for e in json.loads((live / "pack.json").read_text())["episodes"]] if live else []
@@ -259,8 +241,6 @@ class Dataset:
 
     def pack(self, progress=None) -> bool:
         """Assemble the LeRobot v3 layout from finished episodes (see :mod:`.pack`)."""
-        from .pack import pack
-
         return pack(self, progress)
 
     def lock(self, shared: bool = False) -> DatasetLock:
@@ -521,26 +501,3 @@ def stage_dataset(root: str | Path, spec: DatasetSpec, shared: bool = False) -> 
             if was_empty_dir:
                 root.mkdir()
         raise
-
-
-def _unreadable_frames(path: Path, exc: BaseException) -> BadDataset:
-    text = " ".join(str(exc).split())[:160] or exc.__class__.__name__
-    return BadDataset(path, f"episode frames unreadable ({text}); rerun the stage that made the episode")
-
-
-def read_episode_frames(ds: Dataset, key: str) -> pa.Table:
-    """The episode's ``frames.parquet`` as one table; BadDataset if it is missing or corrupt."""
-    path = ds.episode_dir(key) / "frames.parquet"
-    try:
-        return pq.read_table(path)
-    except (OSError, pa.ArrowException) as exc:
-        raise _unreadable_frames(path, exc) from None
-
-
-def iter_episode_batches(ds: Dataset, key: str) -> Iterator[pa.RecordBatch]:
-    """Stream the episode's frames in batches of ``FRAME_BATCH`` rows; BadDataset if corrupt."""
-    path = ds.episode_dir(key) / "frames.parquet"
-    try:
-        yield from pq.ParquetFile(path).iter_batches(FRAME_BATCH)
-    except (OSError, pa.ArrowException) as exc:
-        raise _unreadable_frames(path, exc) from None

@@ -36,6 +36,7 @@ from pydantic import (
 from ..camera import make_transform, quat_to_matrix, rpy_to_matrix
 from ..errors import BadConfig
 from ..skeleton import HANDS, KEYPOINT_NAMES
+from .urdf import Coupling, validate_embodiment_urdfs
 
 BUNDLED_DIR = Path(__file__).resolve().parents[1] / "embodiments"
 URDF_PATH_ENV = "SKELPIPE_URDF_PATH"
@@ -63,16 +64,6 @@ class KeypointSource:
     @property
     def quality(self) -> str:
         return {"link": QUALITY_PHYSICAL, "lerp": QUALITY_INTERPOLATED, "missing": QUALITY_MISSING}[self.kind]
-
-
-@dataclass(frozen=True)
-class Coupling:
-    """A coupled (mimic) joint: ``q[joint] = multiplier * q[source] + offset`` (radians)."""
-
-    joint: str
-    source: str
-    multiplier: float = 1.0
-    offset: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -537,9 +528,7 @@ class _Builder:
         if tf is not None and tf[0].lstrip("/") != emb.base_frame.lstrip("/"):
             raise self.fail("camera.extrinsics.tf.parent", f"{tf[0]!r} is not base_frame {emb.base_frame!r} "
                                                            "(T_base_camera is looked up from the base frame)")
-        from .kinematics import validate_embodiment_urdfs  # URDF-dependent checks
-
-        validate_embodiment_urdfs(emb, self.fail)
+        validate_embodiment_urdfs(emb, self.fail)                 # URDF-dependent checks
         return emb
 
     def arm(self, a: ArmModel, key: str) -> ArmConfig:

@@ -14,7 +14,8 @@ import numpy as np
 from ..skeleton import NUM_HANDS, NUM_KEYPOINTS
 from .embodiment import SIDES, Embodiment
 from .keypoint_map import links_needed, map_keypoints
-from .kinematics import KinematicChain, expand_couplings, hand_couplings
+from .kinematics import KinematicChain, expand_couplings
+from .urdf import hand_couplings
 
 
 @dataclass

@@ -5,10 +5,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..dataset.files import write_json
 from ..dataset.reader import DatasetReader
 from ..dataset.stats import ActionNorm, KeypointStats, keypoint_stats_of
 from ..dataset.validate import validate
-from ..dataset.work import Dataset, write_json
+from ..dataset.work import Dataset
 from ..errors import BadConfig, BadDataset
 
 

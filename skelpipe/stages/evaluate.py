@@ -1,14 +1,19 @@
 """``skelpipe evaluate``: batched open-loop evaluation of a trained run on dataset episodes.
 
 The evaluation lives in :mod:`skelwam_model.inference.evaluate` (metric math in
-:mod:`skelwam_model.inference.metrics`); this stage adds the progress bar and the summary lines.
+:mod:`skelwam_model.inference.metrics`); this stage adds the progress bar, the summary lines and,
+with ``rrd``, the worst anchors' predictions (``worst/*.rrd`` beside their .npz / .json / video).
 """
 
 from __future__ import annotations
 
-from skelwam_model.inference.evaluate import EvalResult, EvaluateConfig, evaluate, parse_episodes
+from pathlib import Path
+
+from skelwam_model.inference.evaluate import EvalResult, EvaluateConfig, anchor_seed, evaluate, parse_episodes
 
 from ..progress import echo, progress_bar
+from .predict import PredictConfig
+from .predict import run as predict
 
 __all__ = ["EvaluateConfig", "EvalResult", "parse_episodes", "run"]
 
@@ -24,6 +29,9 @@ def run(cfg: EvaluateConfig) -> EvalResult:
             bar.update(tasks[phase], completed=done)
 
         result = evaluate(cfg, progress=progress)
+    if cfg.rrd:
+        folder = Path(result.files["json"]).parent / "worst"
+        result.files["rrd"] = [record_anchor(cfg, w, folder) for w in result.worst_anchors]
     for name, m in result.metrics.items():
         lo, hi = m["ci95"]
         echo(f"{name}: {m['mean']:.4g} {m['unit']} [95 % CI {lo:.4g}, {hi:.4g}]", cfg.quiet)
@@ -32,3 +40,11 @@ def run(cfg: EvaluateConfig) -> EvalResult:
     for path in result.files.get("rrd", []):
         echo(f"worst anchor: {path}", cfg.quiet)
     return result
+
+
+def record_anchor(cfg: EvaluateConfig, anchor: dict, folder: Path) -> Path:
+    """predict's files (.rrd beside .npz / .json / video) for one evaluated anchor, with its own seed."""
+    name = f"{Path(anchor['dataset']).name}_ep{anchor['episode']}_t{anchor['anchor']}.rrd"
+    seed = anchor_seed(cfg.seed, anchor["dataset_index"], anchor["episode"], anchor["anchor"])
+    return predict(PredictConfig(cfg.run, Path(anchor["dataset"]), anchor["episode"], anchor["anchor"], folder / name,
+                                 seed=seed, steps=cfg.steps, quiet=True)).files["rrd"]

@@ -25,9 +25,10 @@ import numpy as np
 
 from ..camera import Intrinsics
 from ..cluster import ExecutorOptions, StageWork, run_stage
+from ..dataset.files import iter_episode_batches
 from ..dataset.reader import DatasetReader
 from ..dataset.schema import OVERLAY_FEATURE, RGB_FEATURE
-from ..dataset.work import Dataset, iter_episode_batches
+from ..dataset.work import Dataset
 from ..errors import BadConfig, BadDataset, BadInput
 from ..hashing import identity_key
 from ..keypoints import FLAT_SIZE, KEYPOINTS_FEATURE, from_flat

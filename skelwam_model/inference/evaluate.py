@@ -12,8 +12,8 @@ that episode; the headline mean is the mean over episodes, with a seeded 95 % pe
 bootstrap interval over episodes; the per-step curve is the mean over all anchors at each step.
 
 Output folder (default ``RUN/eval/<dataset names>``): ``eval.json`` (everything), ``eval.md``
-(the tables), ``eval.png`` (error vs chunk step) and, with ``rrd``, ``worst/*.rrd`` (via
-:func:`.predict.predict`) for the worst anchors.
+(the tables), ``eval.png`` (error vs chunk step); with ``rrd`` the ``evaluate`` stage adds ``worst/*.rrd`` (via
+``skelpipe.stages.predict``) for the worst anchors.
 """
 
 from __future__ import annotations
@@ -27,10 +27,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from skelpipe.dataset.files import atomic_write_text
 from skelpipe.dataset.reader import DatasetReader
 from skelpipe.dataset.schema import RGB_FEATURE
 from skelpipe.dataset.stats import ActionNorm, KeypointStats
-from skelpipe.dataset.work import atomic_write_text
 from skelpipe.errors import BadConfig, BadInput
 from skelpipe.keypoints import normalise
 
@@ -50,7 +50,7 @@ from ..training.data import (
 from ..training.timebase import control_length
 from ..training.train import DEFAULT_THREADS
 from . import metrics as M
-from .predict import PredictConfig, load_vae, predict
+from .predict import load_vae
 from .sampler import Observation, Steps, sample
 
 # metric -> (unit, meaning); the action joint metric is "hand_joints" (ee_pose layout) or "joints"
@@ -109,7 +109,8 @@ class EvaluateConfig:
 class EvalResult:
     """metrics: name -> {"mean", "ci95", "unit"}; per_step: name -> list (nan = no valid data);
     per_episode: rows {"dataset", "episode", "anchors", name: value}; anchors: count evaluated;
-    seconds: sampling wall time; files: {"json", "md", "png", "rrd": [...]}."""
+    seconds: sampling wall time; files: {"json", "md", "png"} (the ``evaluate`` stage adds "rrd":
+    [...]); worst_anchors: the ``worst`` anchors' records (``eval.json``'s "worst_anchors")."""
 
     metrics: dict[str, dict]
     per_step: dict[str, list[float]]
@@ -117,6 +118,7 @@ class EvalResult:
     anchors: int
     seconds: float
     files: dict[str, object] = field(default_factory=dict)
+    worst_anchors: list[dict] = field(default_factory=list)
 
     @property
     def anchors_per_s(self) -> float:
@@ -385,17 +387,7 @@ def evaluate(cfg: EvaluateConfig, progress: Callable[[str, int, int], None] | No
               "step_axis": step_axis(mcfg, per_step),
               "metrics": metrics, "per_step": per_step, "per_episode": per_episode, "worst_anchors": worst}
     files = write_report(report, out)
-    if cfg.rrd:
-        files["rrd"] = [record_anchor(cfg, w, out / "worst") for w in worst]
-    return EvalResult(metrics, per_step, per_episode, len(per_anchor), seconds, files)
-
-
-def record_anchor(cfg: EvaluateConfig, anchor: dict, folder: Path) -> Path:
-    """predict's files (.rrd beside .npz / .json / video) for one evaluated anchor, with its own seed."""
-    name = f"{Path(anchor['dataset']).name}_ep{anchor['episode']}_t{anchor['anchor']}.rrd"
-    seed = anchor_seed(cfg.seed, anchor["dataset_index"], anchor["episode"], anchor["anchor"])
-    return predict(PredictConfig(cfg.run, Path(anchor["dataset"]), anchor["episode"], anchor["anchor"], folder / name,
-                                 seed=seed, steps=cfg.steps, quiet=True)).files["rrd"]
+    return EvalResult(metrics, per_step, per_episode, len(per_anchor), seconds, files, worst)
 
 
 def worst_anchors(per_anchor: list[dict], k: int) -> list[dict]:

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from skelpipe.robot.actions import ROT6D_NAMES, rotation_from_6d
+from skelpipe.rotation6d import ROT6D_NAMES, rotation_from_6d
 
 EE_POSITION = ("x", "y", "z")
 

@@ -28,7 +28,7 @@ from skelpipe.dataset.stats import ActionNorm, KeypointStats
 from skelpipe.errors import BadConfig, BadInput
 from skelpipe.keypoints import denormalise, normalise
 
-from ..training.cache import EncoderSpec, build_text_encoder, build_vae, resize_frame, state_dict_digest
+from ..training.cache import EncoderSpec, build_text_encoder, build_vae, state_dict_digest
 from ..training.checkpoints import load_model
 from ..training.data import (
     EpisodeData,
@@ -40,7 +40,7 @@ from ..training.data import (
     invalid_keypoints,
 )
 from ..training.timebase import control_length, iter_resampled, nearest_frames
-from ..vae import TinyVideoVAE, frames_to_tensor, tensor_to_frames
+from ..vae import TinyVideoVAE, frames_to_tensor, resize_frame, tensor_to_frames
 from .sampler import Observation, Steps, sample
 
 

@@ -27,7 +27,6 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 import torch
 from safetensors import safe_open
@@ -40,9 +39,10 @@ from skelpipe.hashing import canonical_json, file_sha256
 
 from ..config import ClipConfig
 from ..text import HashTextEncoder, PrecomputedT5
-from ..vae import TinyVideoVAE, WanVAE, frames_to_tensor
+from ..vae import TinyVideoVAE, WanVAE, frames_to_tensor, resize_frame
 from .data import clip_frame_indices, episode_task, latent_valid_from_frames
 from .timebase import control_length, iter_resampled, nearest_frames, needs_resampling
+from .vae_train import is_vae_dir, load_trained_vae
 
 CACHE_VERSION = 1
 _DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16, "float16": torch.float16}
@@ -91,7 +91,6 @@ def build_vae(spec: EncoderSpec, latent_channels: int) -> tuple[torch.nn.Module,
         vae = TinyVideoVAE.seeded(latent_channels, spec.vae_seed).requires_grad_(False)
         return vae, "tiny:" + state_dict_digest(vae)
     folder = Path(spec.vae)
-    from .vae_train import is_vae_dir, load_trained_vae
     if is_vae_dir(folder):                     # a `skelpipe train-vae` folder: the trained tiny VAE
         vae = load_trained_vae(folder, latent_channels)
         return vae, "tiny:" + state_dict_digest(vae)
@@ -119,13 +118,6 @@ def build_text_encoder(spec: EncoderSpec, text_dim: int, text_len: int):
 
 
 # ---- pure window arithmetic --------------------------------------------------------------------
-
-def resize_frame(rgb: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """(H, W, 3) uint8 -> (h, w, 3) uint8 at ``size`` = (h, w) (area filter; no-op if equal)."""
-    if rgb.shape[:2] == tuple(size):
-        return rgb
-    return cv2.resize(rgb, (size[1], size[0]), interpolation=cv2.INTER_AREA)
-
 
 def iter_clip_windows(frames: Iterator[np.ndarray], length: int, clip: ClipConfig,
                       anchor_stride: int = 1) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:

@@ -14,7 +14,7 @@ from safetensors import SafetensorError, safe_open
 from safetensors.torch import load_file, save_file
 from torch import nn
 
-from skelpipe.dataset.work import atomic_write_text as atomic_text
+from skelpipe.dataset.files import atomic_write_text as atomic_text
 from skelpipe.errors import BadInput
 
 from ..config import (

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from skelpipe.dataset.work import atomic_write_text as atomic_text
+from skelpipe.dataset.files import atomic_write_text as atomic_text
 
 
 def read_metrics(run: Path) -> list[dict]:

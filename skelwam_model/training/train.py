@@ -48,9 +48,9 @@ import torch
 from safetensors.torch import save_file
 from torch import nn
 
+from skelpipe.dataset.files import atomic_write_text as atomic_text
 from skelpipe.dataset.reader import DatasetReader
 from skelpipe.dataset.stats import ActionNorm, KeypointStats, keypoint_stats_of
-from skelpipe.dataset.work import atomic_write_text as atomic_text
 from skelpipe.errors import BadConfig, BadDataset, BadInput
 from skelpipe.hashing import canonical_json
 from skelpipe.progress import echo, progress_bar

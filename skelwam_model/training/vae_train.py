@@ -27,15 +27,14 @@ import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
 
+from skelpipe.dataset.files import atomic_write_text
 from skelpipe.dataset.reader import DatasetReader
 from skelpipe.dataset.schema import OVERLAY_FEATURE, RGB_FEATURE
-from skelpipe.dataset.work import atomic_write_text
 from skelpipe.errors import BadConfig, BadInput
 from skelpipe.hashing import file_sha256
 
 from ..config import SkelWAMConfig
-from ..vae import TinyVideoVAE, frames_to_tensor, tensor_to_frames
-from .cache import resize_frame
+from ..vae import TinyVideoVAE, frames_to_tensor, resize_frame, tensor_to_frames
 
 VAE_FORMAT = "skelwam-tiny-vae"
 WEIGHTS, INFO = "vae.safetensors", "vae.json"

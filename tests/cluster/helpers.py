@@ -7,9 +7,9 @@ from pathlib import Path
 
 from skelpipe.cluster.work import StageWork, episode_work
 from skelpipe.dataset import Dataset
-from skelpipe.dataset.synthetic import SyntheticEpisode, synthetic_spec, write_synthetic_episode
 from skelpipe.hashing import identity_key
 from skelpipe.parallel import EpisodeJob, run_jobs
+from skelpipe.synthetic import SyntheticEpisode, synthetic_spec, write_synthetic_episode
 
 
 def synthetic_jobs(episodes: list[SyntheticEpisode]) -> list[EpisodeJob]:

@@ -16,8 +16,8 @@ import pytest
 
 from skelpipe.cluster import ExecutorOptions, run_stage
 from skelpipe.cluster.options import load_executor_options
-from skelpipe.dataset.synthetic import SyntheticEpisode
 from skelpipe.errors import BadConfig, MissingDependency
+from skelpipe.synthetic import SyntheticEpisode
 
 from .helpers import episode_mtimes, local_pool_dataset, synthetic_work, tree_digest
 
@@ -89,7 +89,7 @@ sys.path.insert(0, {here!r})
 from pathlib import Path
 from helpers import synthetic_work
 from skelpipe.cluster import ExecutorOptions, run_stage
-from skelpipe.dataset.synthetic import SyntheticEpisode
+from skelpipe.synthetic import SyntheticEpisode
 if __name__ == "__main__":
     eps = [SyntheticEpisode(300, i) for i in range(4)]
     run_stage(synthetic_work(Path(sys.argv[1]), eps), ExecutorOptions("datatrove", tasks=2, workers=2), quiet=True)

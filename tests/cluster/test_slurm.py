@@ -7,7 +7,7 @@ from __future__ import annotations
 import pytest
 
 from skelpipe.cluster import ExecutorOptions, run_stage
-from skelpipe.dataset.synthetic import SyntheticEpisode
+from skelpipe.synthetic import SyntheticEpisode
 
 from . import slurm_cluster
 from .helpers import episode_mtimes, local_pool_dataset, synthetic_work, tree_digest

@@ -4,7 +4,7 @@ it cannot be installed beside this stack, see docs/format.md)."""
 import numpy as np
 import pytest
 
-from skelpipe.dataset.synthetic import SyntheticEpisode, synthetic_keypoints, write_synthetic
+from skelpipe.synthetic import SyntheticEpisode, synthetic_keypoints, write_synthetic
 
 
 @pytest.mark.lerobot

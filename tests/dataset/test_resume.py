@@ -5,9 +5,9 @@ import hashlib
 from pathlib import Path
 
 from skelpipe.dataset import Dataset
-from skelpipe.dataset.synthetic import SyntheticEpisode, synthetic_spec, write_synthetic_episode
 from skelpipe.hashing import identity_key
 from skelpipe.parallel import EpisodeJob, run_jobs
+from skelpipe.synthetic import SyntheticEpisode, synthetic_spec, write_synthetic_episode
 
 
 def jobs_for(episodes):

@@ -9,8 +9,8 @@ import pytest
 from rerun.experimental import LeRobotReader
 
 from skelpipe.dataset import DatasetReader
-from skelpipe.dataset.synthetic import SyntheticEpisode, synthetic_keypoints, write_synthetic
 from skelpipe.dataset.validate import validate
+from skelpipe.synthetic import SyntheticEpisode, synthetic_keypoints, write_synthetic
 
 EPISODES = [SyntheticEpisode(12, 0, "wave"), SyntheticEpisode(9, 1, "clap"), SyntheticEpisode(15, 2, "wave")]
 
@@ -82,8 +82,8 @@ def test_av1_dataset_validates_and_reads(tmp_path):
     from dataclasses import replace
 
     from skelpipe.dataset import Dataset, VideoSettings
-    from skelpipe.dataset.synthetic import synthetic_spec, write_synthetic_episode
     from skelpipe.parallel import EpisodeJob, run_jobs
+    from skelpipe.synthetic import synthetic_spec, write_synthetic_episode
 
     ds = Dataset.create_or_open(tmp_path / "av1", replace(synthetic_spec(), video=VideoSettings.av1()))
     run_jobs(ds, [EpisodeJob(f"e{i}", str(i), SyntheticEpisode(6, i)) for i in range(2)],

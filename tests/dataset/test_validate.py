@@ -7,8 +7,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from skelpipe.dataset.synthetic import SyntheticEpisode, write_synthetic
 from skelpipe.dataset.validate import validate
+from skelpipe.synthetic import SyntheticEpisode, write_synthetic
 
 
 @pytest.fixture

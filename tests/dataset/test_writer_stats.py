@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from skelpipe.dataset.stats import MAX_SAMPLES, ImageStats, VectorStats
-from skelpipe.dataset.synthetic import HEIGHT, STATE_NAMES, WIDTH, synthetic_spec
 from skelpipe.dataset.work import BURST_BUFFER_BYTES, IMAGES_IN_FLIGHT, Dataset
 from skelpipe.keypoints import empty, to_flat, validity_gate
+from skelpipe.synthetic import HEIGHT, STATE_NAMES, WIDTH, synthetic_spec
 
 
 def _one_by_one(dim: int, gate: np.ndarray | None, frames: np.ndarray) -> dict:

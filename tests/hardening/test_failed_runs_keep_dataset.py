@@ -8,11 +8,11 @@ from pathlib import Path
 import pyarrow.parquet as pq
 
 from skelpipe.dataset import Dataset, DatasetReader
-from skelpipe.dataset.synthetic import SyntheticEpisode, write_synthetic, write_synthetic_episode
 from skelpipe.dataset.validate import validate
 from skelpipe.hashing import identity_key
 from skelpipe.parallel import EpisodeJob, run_jobs
 from skelpipe.robot.synth import SynthSpec, write_synthetic_bag
+from skelpipe.synthetic import SyntheticEpisode, write_synthetic, write_synthetic_episode
 
 from .helpers import assert_one_line_exit_2, skelpipe, small_robot_dataset, snapshot
 

@@ -12,8 +12,8 @@ import pytest
 from typer.testing import CliRunner
 
 from skelpipe.cli import app
-from skelpipe.dataset.synthetic import SyntheticEpisode, write_synthetic
 from skelpipe.errors import BadInput
+from skelpipe.synthetic import SyntheticEpisode, write_synthetic
 from skelpipe.video import VideoWriter, iter_frames, probe
 
 from .helpers import assert_one_line_exit_2, skelpipe

@@ -14,12 +14,12 @@ import pytest
 
 from skelpipe.dataset import Dataset, DatasetReader
 from skelpipe.dataset import work as work_module
-from skelpipe.dataset.synthetic import SyntheticEpisode, write_synthetic
 from skelpipe.dataset.validate import validate
 from skelpipe.errors import BadDataset
+from skelpipe.synthetic import SyntheticEpisode, write_synthetic
 
 EPISODES = [SyntheticEpisode(600, i) for i in range(8)]
-WRITE = ("import sys; from skelpipe.dataset.synthetic import SyntheticEpisode, write_synthetic; "
+WRITE = ("import sys; from skelpipe.synthetic import SyntheticEpisode, write_synthetic; "
          "write_synthetic(sys.argv[1], [SyntheticEpisode(600, i) for i in range(8)], workers=2)")
 
 

@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 from robot_helpers import SHARED_DATA
 
-from skelpipe.robot.kinematics import KinematicChain, quiet_parser, urdf_facts
+from skelpipe.robot.kinematics import KinematicChain, quiet_parser
+from skelpipe.robot.urdf import urdf_facts
 
 BUNDLED = Path(__file__).resolve().parents[2] / "skelpipe" / "embodiments" / "urdf"
 URDFS = sorted(BUNDLED.glob("*.urdf")) + sorted((SHARED_DATA / "urdf").glob("*/*.urdf"))

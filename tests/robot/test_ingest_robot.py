@@ -12,9 +12,9 @@ from robot_helpers import cv_project, joints_at, reference_ee, reference_keypoin
 
 from skelpipe.dataset import DatasetReader
 from skelpipe.errors import BadConfig, BadInput
-from skelpipe.robot.actions import rotation_6d
 from skelpipe.robot.embodiment import load_embodiment
 from skelpipe.robot.synth import SynthSpec, write_synthetic_bag
+from skelpipe.rotation6d import rotation_6d
 from skelpipe.stages.ingest_robot import IngestRobotConfig, make_demo_bag, run
 
 EMB = "fr3_xhand"

@@ -7,8 +7,8 @@ from scipy.spatial.transform import Rotation
 
 from skelpipe.camera import make_transform, rpy_to_matrix
 from skelpipe.robot import sync as S
-from skelpipe.robot.actions import rotation_6d, rotation_from_6d
 from skelpipe.robot.images import stored_frame_transform
+from skelpipe.rotation6d import rotation_6d, rotation_from_6d
 
 MS = 1_000_000
 

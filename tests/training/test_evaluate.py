@@ -17,7 +17,7 @@ from safetensors.torch import save_file
 
 from skelpipe.dataset import DatasetReader
 from skelpipe.errors import BadConfig
-from skelpipe.robot.actions import rotation_6d
+from skelpipe.rotation6d import rotation_6d
 from skelwam_model.inference import metrics as M
 from skelwam_model.inference.evaluate import EvaluateConfig, clip_errors, evaluate, parse_episodes
 from skelwam_model.model import SkelWAM
@@ -73,7 +73,7 @@ def test_metrics_measure_known_errors_in_their_units(robot_split):
     angle = np.radians(30.0)
     rz = np.array([[np.cos(angle), -np.sin(angle), 0], [np.sin(angle), np.cos(angle), 0], [0, 0, 1]])
     for rot in parts.rotation:
-        from skelpipe.robot.actions import rotation_from_6d
+        from skelpipe.rotation6d import rotation_from_6d
         pred[:, list(rot)] = rotation_6d(rotation_from_6d(gt[:, list(rot)]) @ rz)  # 30 deg about z
     pred[:, list(parts.joints)] += 0.1
     valid = np.arange(10) < 7

@@ -132,7 +132,7 @@ def test_bad_options_name_the_problem(datasets, tmp_path):
 
 
 def test_an_unusable_dataset_is_refused_before_anything_is_written(tmp_path):
-    from skelpipe.dataset.synthetic import SyntheticEpisode, write_synthetic
+    from skelpipe.synthetic import SyntheticEpisode, write_synthetic
     root = tmp_path / "no_actions"                       # a robot-kind dataset without actions
     write_synthetic(root, [SyntheticEpisode(8, 0)])
     with pytest.raises(BadInput, match="action"):

@@ -11,11 +11,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..camera import Intrinsics
-from ..hashing import identity_key
-from ..keypoints import from_uvd, to_flat
-from .schema import RGB_FEATURE, DatasetSpec, Feature
-from .work import Dataset, EpisodeWriter
+from .camera import Intrinsics
+from .dataset.schema import RGB_FEATURE, DatasetSpec, Feature
+from .dataset.work import Dataset, EpisodeWriter
+from .hashing import identity_key
+from .keypoints import from_uvd, to_flat
+from .parallel import EpisodeJob, run_jobs
 
 WIDTH, HEIGHT, FPS = 64, 48, 30
 INTRINSICS = Intrinsics(60.0, 60.0, 31.5, 23.5, WIDTH, HEIGHT)
@@ -69,8 +70,6 @@ def write_synthetic_episode(writer: EpisodeWriter, ep: SyntheticEpisode) -> dict
 def write_synthetic(root: str | Path, episodes: list[SyntheticEpisode], workers: int = 1,
                     quiet: bool = True) -> Dataset:
     """Write (or resume) and pack a synthetic dataset; returns it."""
-    from ..parallel import EpisodeJob, run_jobs
-
     ds = Dataset.create_or_open(root, synthetic_spec())
     jobs = [EpisodeJob(f"synthetic-{ep.seed:03d}", identity_key([str(ep.seed)], ep.__dict__, "synthetic"), ep)
             for ep in episodes]

@@ -1,0 +1,59 @@
+"""Atomic file writes and episode frame reads, shared by the work area (:mod:`.work`) and
+:mod:`.pack`. ``ds`` arguments are :class:`.work.Dataset` objects (only ``episode_dir`` is used)."""
+
+from __future__ import annotations
+
+import json
+import os
+import uuid
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from ..errors import BadDataset
+
+#: rows per parquet batch: frames buffered before a flush, and read per streamed batch
+FRAME_BATCH = 256
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write a text file under a temporary name, fsync, then rename into place."""
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
+    try:
+        with open(tmp, "w") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)  # only still there when something failed
+
+
+def write_json(path: Path, obj: Any) -> None:
+    atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=False) + "\n")
+
+
+def _unreadable_frames(path: Path, exc: BaseException) -> BadDataset:
+    text = " ".join(str(exc).split())[:160] or exc.__class__.__name__
+    return BadDataset(path, f"episode frames unreadable ({text}); rerun the stage that made the episode")
+
+
+def read_episode_frames(ds, key: str) -> pa.Table:
+    """The episode's ``frames.parquet`` as one table; BadDataset if it is missing or corrupt."""
+    path = ds.episode_dir(key) / "frames.parquet"
+    try:
+        return pq.read_table(path)
+    except (OSError, pa.ArrowException) as exc:
+        raise _unreadable_frames(path, exc) from None
+
+
+def iter_episode_batches(ds, key: str) -> Iterator[pa.RecordBatch]:
+    """Stream the episode's frames in batches of ``FRAME_BATCH`` rows; BadDataset if corrupt."""
+    path = ds.episode_dir(key) / "frames.parquet"
+    try:
+        yield from pq.ParquetFile(path).iter_batches(FRAME_BATCH)
+    except (OSError, pa.ArrowException) as exc:
+        raise _unreadable_frames(path, exc) from None
