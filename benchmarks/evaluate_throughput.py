@@ -31,9 +31,9 @@ ROOT = Path(__file__).resolve().parents[1]
 def make_dataset(root: Path) -> Path:
     from skelpipe.robot.synth import SynthSpec, write_synthetic_bag
     from skelpipe.stages.ingest_robot import IngestRobotConfig
-    from skelpipe.stages.ingest_robot import run as ingest
+    from skelpipe.stages.ingest_robot import run_ingest_robot as ingest
     from skelpipe.stages.render_overlay import RenderOverlayConfig
-    from skelpipe.stages.render_overlay import run as render
+    from skelpipe.stages.render_overlay import run_render_overlay as render
 
     bags = [write_synthetic_bag(root / f"bag{s}", SynthSpec(embodiment="fr3_xhand", fmt="ros2_mcap", duration_s=2.0,
                                                             width=480, height=360, seed=s)).path for s in (1, 2, 3)]

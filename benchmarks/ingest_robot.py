@@ -57,11 +57,11 @@ def _child_ingest(bags: list[str], out: str, width: int, height: int, workers: i
 
     cv2.setNumThreads(1)
     t_import = time.perf_counter()
-    from skelpipe.stages.ingest_robot import IngestRobotConfig, run
+    from skelpipe.stages.ingest_robot import IngestRobotConfig, run_ingest_robot
 
     warm_imports()
     t0, c0 = time.perf_counter(), time.process_time()
-    res = run(IngestRobotConfig(bags=tuple(Path(b) for b in bags), embodiment="fr3_xhand", out=Path(out), quiet=True,
+    res = run_ingest_robot(IngestRobotConfig(bags=tuple(Path(b) for b in bags), embodiment="fr3_xhand", out=Path(out), quiet=True,
                                 workers=workers, overrides=_resize_override(width, height)))
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     cpu += sum(getattr(resource.getrusage(resource.RUSAGE_CHILDREN), f) for f in ("ru_utime", "ru_stime"))
@@ -106,14 +106,14 @@ def _child_fixed(short: str, long: str, out: str, width: int, height: int, repea
     import numpy as np
 
     cv2.setNumThreads(1)
-    from skelpipe.stages.ingest_robot import IngestRobotConfig, run
+    from skelpipe.stages.ingest_robot import IngestRobotConfig, run_ingest_robot
 
     warm_imports()
 
     def one(bag: str, k: int) -> tuple[int, float]:
         dest = Path(out) / f"d{k}"
         t0 = time.perf_counter()
-        res = run(IngestRobotConfig(bags=(Path(bag),), embodiment="fr3_xhand", out=dest, quiet=True, workers=1,
+        res = run_ingest_robot(IngestRobotConfig(bags=(Path(bag),), embodiment="fr3_xhand", out=dest, quiet=True, workers=1,
                                     overrides=_resize_override(width, height)))
         wall = time.perf_counter() - t0
         shutil.rmtree(dest)

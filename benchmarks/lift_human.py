@@ -30,7 +30,7 @@ import numpy as np
 
 from common import cpu_steal_s, machine, warm_imports, write_section
 from skelpipe.human.stream import FitWindow
-from skelpipe.stages.lift_human import HandSize, LiftHumanConfig, demo_clip, run
+from skelpipe.stages.lift_human import HandSize, LiftHumanConfig, demo_clip, run_lift_human
 from skelpipe.video import VideoWriter, iter_frames, probe
 
 REPO = Path(__file__).resolve().parents[1]
@@ -77,7 +77,7 @@ def bench_clip(name: str, clip: Path, workdir: Path) -> dict:
     est_frames, est_s = estimator_only(clip)
     est_steal = (cpu_steal_s() - steal0) / (time.perf_counter() - t0)
     steal0, c0, t0 = cpu_steal_s(), time.process_time(), time.perf_counter()
-    result = run(LiftHumanConfig(clips=(clip,), out=out, hand_size=HandSize(0.18, 0.18), quiet=True))
+    result = run_lift_human(LiftHumanConfig(clips=(clip,), out=out, hand_size=HandSize(0.18, 0.18), quiet=True))
     total, cpu = time.perf_counter() - t0, time.process_time() - c0
     stage_steal = (cpu_steal_s() - steal0) / total
     rep = result.episodes[0].report
@@ -94,8 +94,8 @@ def bench_clip(name: str, clip: Path, workdir: Path) -> dict:
 PEAK_RUN = """
 import json, resource, sys
 from pathlib import Path
-from skelpipe.stages.lift_human import HandSize, LiftHumanConfig, run
-r = run(LiftHumanConfig(clips=(Path(sys.argv[1]),), out=Path(sys.argv[2]), hand_size=HandSize(0.18, 0.18),
+from skelpipe.stages.lift_human import HandSize, LiftHumanConfig, run_lift_human
+r = run_lift_human(LiftHumanConfig(clips=(Path(sys.argv[1]),), out=Path(sys.argv[2]), hand_size=HandSize(0.18, 0.18),
                         quiet=True, workers=1))
 print(json.dumps({"frames": r.episodes[0].report["frames"],
                   "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))

@@ -51,10 +51,10 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def make_datasets(root: Path) -> tuple[Path, Path]:
     from skelpipe.stages.ingest_robot import IngestRobotConfig, make_demo_bag
-    from skelpipe.stages.ingest_robot import run as ingest
+    from skelpipe.stages.ingest_robot import run_ingest_robot as ingest
     from skelpipe.stages.lift_human import lift_demo
     from skelpipe.stages.render_overlay import RenderOverlayConfig
-    from skelpipe.stages.render_overlay import run as render
+    from skelpipe.stages.render_overlay import run_render_overlay as render
 
     bag = make_demo_bag(root / "bag", duration_s=3.0)
     ingest(IngestRobotConfig(bags=(bag,), embodiment="fr3_xhand", out=root / "robot", task="stack cups", quiet=True))

@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 from common import machine, write_section
-from skelpipe.bench.protocol import TransferConfig, run
+from skelpipe.bench.protocol import TransferConfig, run_transfer
 from skelpipe.bench.report import groups, label, markdown_table
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -116,7 +116,7 @@ def main() -> None:
         cfg, results = TransferConfig.from_json(saved["config"], out), saved
     else:
         cfg = make(out=out)
-        results = run(cfg)
+        results = run_transfer(cfg)
     name = "transfer_quick" if args.quick else "transfer"
     text = section(cfg, results, out, 0.0 if args.existing else time.perf_counter() - t0, name)
     print(text)

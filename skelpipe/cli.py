@@ -209,7 +209,7 @@ def ingest_robot_cmd(
         workers: Workers = None, quiet: Quiet = False, executor=None) -> None:
     """Robot recordings -> 2.5-D hand keypoints (FK + camera projection), actions, state and RGB video, one episode per recording."""
     from .parallel import parse_shard
-    from .stages.ingest_robot import IngestRobotConfig, run
+    from .stages.ingest_robot import IngestRobotConfig, run_ingest_robot
     from .video import VideoSettings
 
     video = VideoSettings.av1() if codec == "av1" else VideoSettings() if codec == "h264" else None
@@ -217,7 +217,7 @@ def ingest_robot_cmd(
         from .errors import BadConfig
 
         raise BadConfig(None, f"--codec must be h264 or av1, got {codec!r}")
-    run(IngestRobotConfig(bags=tuple(bags), embodiment=embodiment, out=out, task=task,
+    run_ingest_robot(IngestRobotConfig(bags=tuple(bags), embodiment=embodiment, out=out, task=task,
                           overrides=tuple(set_ or ()), fps=fps, workers=workers, quiet=quiet,
                           video=video, shard=parse_shard(shard), allow_damaged=allow_damaged,
                           executor=executor))
@@ -246,9 +246,9 @@ def lift_human_cmd(
     from .human.estimators import EstimatorOptions
     from .human.lift import LiftSettings
     from .parallel import parse_shard
-    from .stages.lift_human import HandSize, LiftHumanConfig, run
+    from .stages.lift_human import HandSize, LiftHumanConfig, run_lift_human
 
-    r = run(LiftHumanConfig(clips=tuple(clips), out=out, hand_size=HandSize.parse(hand_size),
+    r = run_lift_human(LiftHumanConfig(clips=tuple(clips), out=out, hand_size=HandSize.parse(hand_size),
                             intrinsics=intrinsics, fov_deg=fov_deg, estimator=estimator,
                             estimator_options=EstimatorOptions(model=model, detections=detections, num_hands=num_hands,
                                                                extra=(("allow_unmatched", True),) if allow_unmatched else ()),
@@ -271,9 +271,9 @@ def render_overlay_cmd(
         force: Annotated[bool, typer.Option("--force", help="Re-render episodes whose overlay is already up to date.")] = False,
         workers: Workers = None, quiet: Quiet = False, executor=None) -> None:
     """Draw each frame's 2.5-D keypoints onto its RGB frame and add the video observation.images.overlay (repacked atomically)."""
-    from .stages.render_overlay import RenderOverlayConfig, run
+    from .stages.render_overlay import RenderOverlayConfig, run_render_overlay
 
-    r = run(RenderOverlayConfig(dataset, size, size, style, frame_transform, workers, force, quiet, executor))
+    r = run_render_overlay(RenderOverlayConfig(dataset, size, size, style, frame_transform, workers, force, quiet, executor))
     if not quiet:
         typer.echo(f"{dataset}: overlays {r.width}x{r.height} ({r.frame_transform}): {r.rendered} rendered, "
                    f"{r.skipped} up to date", err=True)
@@ -295,12 +295,12 @@ def synth_world_cmd(
         no_datasets: Annotated[bool, typer.Option("--no-datasets", help="Only write the bags and clips, skip ingest-robot / lift-human / render-overlay.")] = False,
         workers: Workers = 1, quiet: Quiet = False) -> None:
     """Generate the transfer benchmark's world: robot bags and human clips of scripted demos, then the robot and human datasets with overlays through the real stages."""
-    from .bench.generate import SynthWorldConfig, run
+    from .bench.generate import SynthWorldConfig, run_synth_world
 
     def names(text: str) -> tuple[str, ...]:
         return tuple(n.strip() for n in text.split(",") if n.strip())
 
-    run(SynthWorldConfig(out=out, rig=rig, embodiment=embodiment, world_seed=world_seed,
+    run_synth_world(SynthWorldConfig(out=out, rig=rig, embodiment=embodiment, world_seed=world_seed,
                          tasks=tuple(task or ("pick_place",)), robot_variations=names(robot_variations),
                          human_variations=names(human_variations), episodes=episodes, human_episodes=human_episodes,
                          hand_size_m=hand_size, datasets=not no_datasets, workers=workers, quiet=quiet))
@@ -320,9 +320,9 @@ def encode_cmd(datasets: Annotated[list[Path], typer.Argument(help="Dataset fold
                condition: Annotated[str, typer.Option("--condition", help="The training condition whose video is encoded: skeleton/overlay (overlay video) or keypoints/rgb (raw RGB video).")] = "skeleton",
                quiet: Quiet = False) -> None:
     """Encode video clips with the frozen VAE and task strings with the text encoder, once, into content-keyed caches."""
-    from .stages.encode import EncodeConfig, run
+    from .stages.encode import EncodeConfig, run_encode
 
-    run(EncodeConfig(tuple(datasets), preset, vae, text_embeddings, latent_dtype, anchor_stride, cache_dir, None, quiet,
+    run_encode(EncodeConfig(tuple(datasets), preset, vae, text_embeddings, latent_dtype, anchor_stride, cache_dir, None, quiet,
                      condition))
 
 
@@ -340,10 +340,10 @@ def train_vae_cmd(datasets: Annotated[list[Path], typer.Argument(help="Dataset f
                   threads: Annotated[int | None, typer.Option("--threads", min=1, help="Torch intra-op threads (default 1, as train).")] = None,
                   quiet: Quiet = False) -> None:
     """Train the tiny video VAE on the datasets' overlay (and RGB) frames, streaming; prints and stores the held-out reconstruction PSNR (dB)."""
-    from .stages.train_vae import VAETrainConfig, run
+    from .stages.train_vae import VAETrainConfig, run_train_vae
 
     features = tuple(video) if video else VAETrainConfig.__dataclass_fields__["features"].default
-    run(VAETrainConfig(tuple(datasets), out, preset, features, tuple(heldout or ()), steps, batch_size, lr,
+    run_train_vae(VAETrainConfig(tuple(datasets), out, preset, features, tuple(heldout or ()), steps, batch_size, lr,
                        seed=seed, threads=threads or 1, quiet=quiet))
 
 
@@ -390,10 +390,10 @@ def train_cmd(robot: Annotated[list[Path], typer.Option("--robot", help="Robot d
               flow_weighting: Annotated[str | None, typer.Option("--flow-weighting", help="Loss weight omega(tau) of the keypoint and action flows: bump (Fast-WAM's, 0 at tau = 0 and 1) or uniform (default: the preset's).")] = None,
               quiet: Quiet = False) -> None:
     """Train Skel-WAM on skelpipe datasets (one CPU process by default; several GPUs under torchrun)."""
-    from .stages.train import DEFAULT_THREADS, EncoderSpec, TrainConfig, run
+    from .stages.train import DEFAULT_THREADS, EncoderSpec, TrainConfig, run_train
 
     mode = mode or ("cotrain" if human else "joint")
-    run(TrainConfig(robot=tuple(robot), human=tuple(human or ()), out=out, preset=preset, mode=mode,
+    run_train(TrainConfig(robot=tuple(robot), human=tuple(human or ()), out=out, preset=preset, mode=mode,
                     steps=steps, action_steps=action_steps, ratio=_ratio(ratio), batch_size=batch_size,
                     lr=lr, warmup=warmup, seed=seed, anchor_stride=anchor_stride,
                     checkpoint_every=checkpoint_every, resume=resume, stop_after=stop_after,
@@ -413,9 +413,9 @@ def predict_cmd(run_dir: Annotated[Path, typer.Argument(help="Training run folde
                 seed: Annotated[int, typer.Option("--seed", help="Sampler noise seed.")] = 0,
                 quiet: Quiet = False) -> None:
     """Sample V -> K -> A at one frame: predicted keypoints (u, v, d [m]), the action chunk (dataset units) and the decoded overlay video, logged beside ground truth to Rerun."""
-    from .stages.predict import PredictConfig, run
+    from .stages.predict import PredictConfig, run_predict
 
-    run(PredictConfig(run_dir, dataset, episode, frame, out, seed, None, quiet))
+    run_predict(PredictConfig(run_dir, dataset, episode, frame, out, seed, None, quiet))
 
 
 @app.command("evaluate")
@@ -432,9 +432,9 @@ def evaluate_cmd(run_dir: Annotated[Path, typer.Argument(help="Training run fold
                  threads: Annotated[int | None, typer.Option("--threads", min=1, help="Torch intra-op threads (default 1, as train).")] = None,
                  quiet: Quiet = False) -> None:
     """Open-loop evaluation: sample every anchor, compare with the recorded future (actions mm / deg / rad, keypoints px / mm, latent MSE), with bootstrap intervals over episodes."""
-    from .stages.evaluate import EvaluateConfig, parse_episodes, run
+    from .stages.evaluate import EvaluateConfig, parse_episodes, run_evaluate
 
-    run(EvaluateConfig(run_dir, tuple(dataset), episodes=parse_episodes(episodes), anchor_stride=anchor_stride,
+    run_evaluate(EvaluateConfig(run_dir, tuple(dataset), episodes=parse_episodes(episodes), anchor_stride=anchor_stride,
                        batch_size=batch_size, seed=seed, out=out, rrd=rrd, worst=worst, threads=threads or 1,
                        quiet=quiet))
 
@@ -465,7 +465,7 @@ def bench_transfer_cmd(
         workers: Annotated[int, typer.Option("--workers", "-j", min=1, help="Parallel processes, one torch thread each.")] = 2,
         quiet: Quiet = False) -> None:
     """The human-to-robot transfer benchmark: world, one stats file and VAE, the block probe, every variant x seed trained, open-loop rows with baselines, closed-loop SR / PSR with the sanity and oracle-keypoint rows, preconditions and the claim table."""
-    from .bench.protocol import TransferConfig, run
+    from .bench.protocol import TransferConfig, run_transfer
 
     def names(text: str) -> tuple[str, ...]:
         return tuple(n.strip() for n in text.split(",") if n.strip())
@@ -479,7 +479,7 @@ def bench_transfer_cmd(
     if smoke and quick:
         raise typer.BadParameter("give --smoke or --quick, not both")
     make = TransferConfig.smoke_config if smoke else TransferConfig.quick_config if quick else TransferConfig
-    run(make(out=out, **kw))
+    run_transfer(make(out=out, **kw))
 
 
 @bench_app.command("view-rollout")
@@ -517,9 +517,9 @@ def bench_view_rollout_cmd(
 def demo_cmd(out: Annotated[Path, typer.Option("--out", "-o", help="Folder for the demo datasets and .rrd files.")] = Path("demo_out"),
              workers: Workers = None, quiet: Quiet = False) -> None:
     """Run the pipeline end-to-end on bundled fixtures (bag -> robot dataset, clip -> human dataset, overlays, training)."""
-    from .stages.demo import DemoConfig, run
+    from .stages.demo import DemoConfig, run_demo
 
-    run(DemoConfig(out, workers, quiet))
+    run_demo(DemoConfig(out, workers, quiet))
 
 
 def main() -> None:  # pragma: no cover - console entry

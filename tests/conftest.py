@@ -33,7 +33,7 @@ def _stage_datasets(tmp_path_factory) -> dict[str, Path]:
     bimanual FR3 + XHand ROS 2 MCAP -> ingest-robot) and ``human`` (the bundled clip -> lift-human
     with MediaPipe). Tests get copies (see ``stage_datasets``), never these."""
     from skelpipe.stages.ingest_robot import IngestRobotConfig, make_demo_bag
-    from skelpipe.stages.ingest_robot import run as ingest
+    from skelpipe.stages.ingest_robot import run_ingest_robot as ingest
     from skelpipe.stages.lift_human import lift_demo
 
     root = tmp_path_factory.mktemp("stage-datasets")

@@ -11,12 +11,12 @@ import torch
 
 from skelpipe.dataset.reader import DatasetReader
 from skelpipe.dataset.validate import validate
-from skelpipe.stages.demo import DemoConfig, run
+from skelpipe.stages.demo import DemoConfig, run_demo
 
 
 def test_demo_makes_valid_datasets_and_evaluates_on_a_held_out_episode(tmp_path):
     torch.set_num_threads(1)
-    made = run(DemoConfig(tmp_path / "demo", workers=1, quiet=True, train_steps=3))
+    made = run_demo(DemoConfig(tmp_path / "demo", workers=1, quiet=True, train_steps=3))
     for name in ("robot", "robot_heldout", "human"):
         assert validate(made[name]) == [], name
         assert (tmp_path / "demo" / f"{name}.rrd").stat().st_size > 0

@@ -91,7 +91,7 @@ def episode_keys(tasks, variations, count: int) -> list[tuple[str, str, str]]:
     return [(t, v, f"{t}-{v}-{i:03d}") for t in tasks for v in variations for i in range(count)]
 
 
-def run(cfg: SynthWorldConfig) -> SynthWorldResult:
+def run_synth_world(cfg: SynthWorldConfig) -> SynthWorldResult:
     """Generate the world's demos and (``cfg.datasets``) the datasets through the real stages."""
     out = Path(cfg.out)
     rig = load_rig(cfg.rig) if cfg.rig else default_rig()  # bad inputs fail before anything is written
@@ -178,7 +178,7 @@ def _build_datasets(cfg, out, bags, clips, calibration, timings):
     for task in cfg.tasks:
         mine = [b for b in bags if b.parent.name.startswith(f"{task}-")]
         if mine:
-            ingest_robot.run(ingest_robot.IngestRobotConfig(bags=tuple(mine), embodiment=cfg.embodiment, out=robot_ds,
+            ingest_robot.run_ingest_robot(ingest_robot.IngestRobotConfig(bags=tuple(mine), embodiment=cfg.embodiment, out=robot_ds,
                                                             task=INSTRUCTIONS[task], workers=cfg.workers, quiet=True))
     timings["ingest_robot"] = time.perf_counter() - t0
     t0 = time.perf_counter()
@@ -186,7 +186,7 @@ def _build_datasets(cfg, out, bags, clips, calibration, timings):
     for task in cfg.tasks:
         mine = [c for c in clips if c.name.startswith(f"{task}-")]
         if mine:
-            lift_human.run(lift_human.LiftHumanConfig(clips=tuple(mine), out=human_ds, hand_size=size,
+            lift_human.run_lift_human(lift_human.LiftHumanConfig(clips=tuple(mine), out=human_ds, hand_size=size,
                                                       intrinsics=calibration, estimator="replay",
                                                       task=INSTRUCTIONS[task], workers=cfg.workers,
                                                       lift=LiftSettings(), quiet=True))
@@ -195,7 +195,7 @@ def _build_datasets(cfg, out, bags, clips, calibration, timings):
     built = [d for d in (robot_ds, human_ds) if d.is_dir()]
     if cfg.overlay_size:
         for d in built:
-            render_overlay.run(render_overlay.RenderOverlayConfig(d, cfg.overlay_size, cfg.overlay_size,
+            render_overlay.run_render_overlay(render_overlay.RenderOverlayConfig(d, cfg.overlay_size, cfg.overlay_size,
                                                                   workers=cfg.workers, quiet=True))
     timings["render_overlay"] = time.perf_counter() - t0
     return (robot_ds if robot_ds.is_dir() else None), (human_ds if human_ds.is_dir() else None)
@@ -228,4 +228,4 @@ def _json_default(v):
     raise TypeError(type(v))
 
 
-__all__ = ["SynthWorldConfig", "SynthWorldResult", "run", "INSTRUCTIONS", "episode_keys", "plan_events"]
+__all__ = ["SynthWorldConfig", "SynthWorldResult", "run_synth_world", "INSTRUCTIONS", "episode_keys", "plan_events"]

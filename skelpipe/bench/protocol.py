@@ -179,7 +179,7 @@ def _parallel_cmds(jobs: list[tuple[list[str], Path]], workers: int, label: str,
 def generate_worlds(cfg: TransferConfig) -> tuple[Path, Path]:
     """The training world (robot: seen; human: every variation) and the held-out robot demos."""
     from .generate import SynthWorldConfig
-    from .generate import run as synth
+    from .generate import run_synth_world as synth
 
     out = Path(cfg.out)
     common = dict(rig=cfg.rig, embodiment=cfg.embodiment, tasks=tuple(cfg.tasks), workers=cfg.workers, quiet=True)
@@ -519,7 +519,7 @@ def closed_loop(cfg: TransferConfig) -> None:
     _pool(run_rollout_job, [(cfg, j) for j in todo], cfg.workers, "rollouts", cfg.quiet)
 
 
-def run(cfg: TransferConfig) -> dict:
+def run_transfer(cfg: TransferConfig) -> dict:
     """The whole protocol; returns the results record (also ``OUT/results.json``)."""
     from ..robot.embodiment import load_embodiment
     from .world import load_rig
@@ -551,5 +551,5 @@ def run(cfg: TransferConfig) -> dict:
     return results
 
 
-__all__ = ["TransferConfig", "VARIANTS", "SANITY", "ORACLE_KP", "run", "run_rollout_job", "RolloutJob",
+__all__ = ["TransferConfig", "VARIANTS", "SANITY", "ORACLE_KP", "run_transfer", "run_rollout_job", "RolloutJob",
            "rollout_states", "validation_seed", "has_keypoints"]

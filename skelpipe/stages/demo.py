@@ -36,15 +36,15 @@ def _check(root: Path) -> None:
         raise SkelpipeError(root, "demo dataset failed validation: " + "; ".join(errors))
 
 
-def run(cfg: DemoConfig) -> dict[str, Path]:
+def run_demo(cfg: DemoConfig) -> dict[str, Path]:
     """Make the demo datasets and run under ``cfg.out``; returns name -> path."""
     from .evaluate import EvaluateConfig
-    from .evaluate import run as evaluate
+    from .evaluate import run_evaluate as evaluate
     from .ingest_robot import IngestRobotConfig, make_demo_bag
-    from .ingest_robot import run as ingest_robot
+    from .ingest_robot import run_ingest_robot as ingest_robot
     from .lift_human import lift_demo
     from .render_overlay import RenderOverlayConfig
-    from .render_overlay import run as render_overlay
+    from .render_overlay import run_render_overlay as render_overlay
     from .train import demo as train_demo
 
     out = Path(cfg.out)

@@ -38,7 +38,7 @@ class EncodeConfig:
     condition: str = "skeleton"
 
 
-def run(cfg: EncodeConfig) -> list:
+def run_encode(cfg: EncodeConfig) -> list:
     """Encode every missing episode / prompt; returns one EncodeReport per dataset."""
     import torch
 

@@ -13,12 +13,12 @@ from skelwam_model.inference.evaluate import EvalResult, EvaluateConfig, anchor_
 
 from ..progress import echo, progress_bar
 from .predict import PredictConfig
-from .predict import run as predict
+from .predict import run_predict as predict
 
-__all__ = ["EvaluateConfig", "EvalResult", "parse_episodes", "run"]
+__all__ = ["EvaluateConfig", "EvalResult", "parse_episodes", "run_evaluate"]
 
 
-def run(cfg: EvaluateConfig) -> EvalResult:
+def run_evaluate(cfg: EvaluateConfig) -> EvalResult:
     """Evaluate with a progress bar; print each metric's mean and interval and the files."""
     with progress_bar(cfg.quiet) as bar:
         tasks: dict[str, int] = {}              # added when a phase starts: input errors print alone

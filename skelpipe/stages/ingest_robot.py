@@ -145,7 +145,7 @@ def ingest_worker(writer: EpisodeWriter, job: _Job) -> dict:
             "timings_s": result.timings_s}
 
 
-def run(cfg: IngestRobotConfig) -> IngestRobotResult:
+def run_ingest_robot(cfg: IngestRobotConfig) -> IngestRobotResult:
     """Ingest every recording of ``cfg.bags`` into the dataset ``cfg.out`` and pack it."""
     if not cfg.bags:
         raise BadConfig(None, "bags: give at least one recording")
@@ -206,4 +206,4 @@ def make_demo_bag(path: str | Path, duration_s: float = 3.0, seed: int = 0) -> P
     return truth.path
 
 
-__all__ = ["IngestRobotConfig", "IngestRobotResult", "run", "make_demo_bag", "dataset_spec"]
+__all__ = ["IngestRobotConfig", "IngestRobotResult", "run_ingest_robot", "make_demo_bag", "dataset_spec"]

@@ -173,7 +173,7 @@ def dataset_spec(width: int, height: int, fps: int, video: VideoSettings) -> Dat
                        video=video)
 
 
-def run(cfg: LiftHumanConfig) -> LiftHumanResult:
+def run_lift_human(cfg: LiftHumanConfig) -> LiftHumanResult:
     """Lift every clip (or this shard's) into ``cfg.out``, resuming finished episodes, and pack."""
     if cfg.executor is not None and cfg.executor.executor != "local":
         return _run_on_executor(cfg)
@@ -221,8 +221,8 @@ def demo_clip() -> Path:
 
 def lift_demo(out: Path, quiet: bool = True, hand_size_m: float = 0.18) -> LiftHumanResult:
     """Lift the bundled clip with MediaPipe and an assumed 69-degree FOV into ``out``."""
-    return run(LiftHumanConfig(clips=(demo_clip(),), out=Path(out), hand_size=HandSize(hand_size_m, hand_size_m),
-                               task="raise a hand", quiet=quiet))
+    return run_lift_human(LiftHumanConfig(clips=(demo_clip(),), out=Path(out), hand_size=HandSize(hand_size_m, hand_size_m),
+                                          task="raise a hand", quiet=quiet))
 
 
 # ---- planning (main process) --------------------------------------------------------------------
@@ -412,5 +412,5 @@ def lift_clip(writer, job: ClipJob) -> dict[str, Any]:
     return report
 
 
-__all__ = ["HandSize", "LiftHumanConfig", "LiftHumanResult", "ClipJob", "run", "demo_clip", "lift_demo",
+__all__ = ["HandSize", "LiftHumanConfig", "LiftHumanResult", "ClipJob", "run_lift_human", "demo_clip", "lift_demo",
            "lift_clip", "detect_clip", "dataset_spec"]

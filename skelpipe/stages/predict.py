@@ -21,14 +21,14 @@ from ..progress import echo
 from ..video import VideoWriter
 from ..viz import log_prediction, video_name
 
-__all__ = ["PredictConfig", "PredictResult", "run", "write_prediction"]
+__all__ = ["PredictConfig", "PredictResult", "run_predict", "write_prediction"]
 
 
 def default_out(cfg: PredictConfig) -> Path:
     return Path(cfg.run) / "predictions" / f"{Path(cfg.dataset).name}_ep{cfg.episode}_t{cfg.frame}.rrd"
 
 
-def run(cfg: PredictConfig) -> PredictResult:
+def run_predict(cfg: PredictConfig) -> PredictResult:
     """Predict and write the files; prints one line per file unless quiet."""
     result = predict(cfg)
     files = write_prediction(result, Path(cfg.out) if cfg.out else default_out(cfg), cfg)

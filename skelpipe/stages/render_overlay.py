@@ -107,7 +107,7 @@ class _EpisodeTask:
     meta: dict[str, Any]  # the overlay record written into the episode metadata
 
 
-def run(cfg: RenderOverlayConfig) -> RenderOverlayResult:
+def run_render_overlay(cfg: RenderOverlayConfig) -> RenderOverlayResult:
     """Render overlays for every finished episode of ``cfg.dataset`` and repack."""
     style = cfg.checked_style()
     ds = Dataset.open(cfg.dataset)

@@ -16,12 +16,12 @@ from skelwam_model.training.train import DEFAULT_THREADS, Parallel, TrainConfig,
 from ..dataset.reader import DatasetReader
 from ..errors import BadDataset
 from ..progress import echo
-from .predict import run as predict
+from .predict import run_predict as predict
 
-__all__ = ["TrainConfig", "TrainResult", "TrainingMode", "Parallel", "EncoderSpec", "DEFAULT_THREADS", "run", "demo"]
+__all__ = ["TrainConfig", "TrainResult", "TrainingMode", "Parallel", "EncoderSpec", "DEFAULT_THREADS", "run_train", "demo"]
 
 
-def run(cfg: TrainConfig) -> TrainResult:
+def run_train(cfg: TrainConfig) -> TrainResult:
     """Train (or resume) and report, per stage, the fixed-batch eval loss at its first and last check."""
     for root in (*cfg.robot, *cfg.human):
         if Path(root).is_dir() and (Path(root) / "meta" / "info.json").is_file() and DatasetReader(root).num_episodes == 0:
@@ -48,7 +48,7 @@ def demo(robot: Path, human: Path | None, out: Path, steps: int = 20, quiet: boo
                       mode=TrainingMode.COTRAIN if human else TrainingMode.JOINT, steps=steps,
                       action_steps=steps, batch_size=2, lr=1e-3, checkpoint_every=max(steps, 1),
                       resume=(out / "run.json").is_file(), quiet=quiet)
-    result = run(cfg)
+    result = run_train(cfg)
     pred = predict(PredictConfig(out, Path(robot), 0, 0, out / "prediction.rrd", quiet=True))  # one line below
     echo(f"prediction: {pred.files['rrd']} (keypoints {tuple(pred.keypoints.shape)}, actions "
          f"{tuple(pred.actions.shape)})", quiet)

@@ -10,10 +10,10 @@ from skelwam_model.training.vae_train import VAETrainConfig, VAETrainResult, tra
 
 from ..progress import echo, progress_bar
 
-__all__ = ["VAETrainConfig", "VAETrainResult", "run"]
+__all__ = ["VAETrainConfig", "VAETrainResult", "run_train_vae"]
 
 
-def run(cfg: VAETrainConfig) -> VAETrainResult:
+def run_train_vae(cfg: VAETrainConfig) -> VAETrainResult:
     with progress_bar(cfg.quiet) as bar:
         tasks = []                             # added at the first step: input errors print alone
 

@@ -23,8 +23,8 @@ MAX_BYTES_PER_FRAME = 64 * 1024
 RUN = """
 import json, resource, sys
 from pathlib import Path
-from skelpipe.stages.lift_human import HandSize, LiftHumanConfig, run
-r = run(LiftHumanConfig(clips=(Path(sys.argv[1]),), out=Path(sys.argv[2]), hand_size=HandSize(0.18, 0.18),
+from skelpipe.stages.lift_human import HandSize, LiftHumanConfig, run_lift_human
+r = run_lift_human(LiftHumanConfig(clips=(Path(sys.argv[1]),), out=Path(sys.argv[2]), hand_size=HandSize(0.18, 0.18),
                         quiet=True, workers=1))
 print(json.dumps({"frames": r.episodes[0].report["frames"],
                   "peak_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}))

@@ -26,9 +26,11 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 #: the last commit before the issue-22 restructuring (its behaviour: every earlier stage's bytes)
 BASELINE_COMMIT = "76753131f04280d10238d2a60b69539ea9bbf38f"
+#: the demo's entry point is ``run`` at the baseline commit, ``run_demo`` after it
 DEMO = ("import sys, torch; torch.set_num_threads(1); from pathlib import Path; "
-        "from skelpipe.stages.demo import DemoConfig, run; "
-        "run(DemoConfig(Path(sys.argv[1]), workers=1, quiet=True, train_steps=3))")
+        "import skelpipe.stages.demo as demo; "
+        "entry = getattr(demo, 'run_demo', None) or demo.run; "
+        "entry(demo.DemoConfig(Path(sys.argv[1]), workers=1, quiet=True, train_steps=3))")
 
 
 def baseline_source(dest: Path) -> Path:

@@ -12,7 +12,7 @@ from skelpipe.dataset import DatasetReader
 from skelpipe.errors import BadInput
 from skelpipe.human.estimators import EstimatorOptions, create_estimator
 from skelpipe.human.estimators.mediapipe import MODEL_ENV, find_model
-from skelpipe.stages.lift_human import HandSize, LiftHumanConfig, demo_clip, lift_demo, run
+from skelpipe.stages.lift_human import HandSize, LiftHumanConfig, demo_clip, lift_demo, run_lift_human
 from skelpipe.video import VideoWriter, iter_frames, probe
 
 pytest.importorskip("mediapipe", reason="the `hands` extra (mediapipe) is not installed")
@@ -90,7 +90,7 @@ def test_mirrored_two_hand_clip_has_two_hands_that_never_swap(human, tmp_path):
             half = cv2.resize(frame, (640, 360), interpolation=cv2.INTER_AREA)
             vw.write(np.ascontiguousarray(np.concatenate([half, half[:, ::-1]], axis=1)))
     out = tmp_path / "ds"
-    result = run(LiftHumanConfig(clips=(clip,), out=out, hand_size=HandSize.parse("left=0.18,right=0.18"),
+    result = run_lift_human(LiftHumanConfig(clips=(clip,), out=out, hand_size=HandSize.parse("left=0.18,right=0.18"),
                                  quiet=True))
     report = result.episodes[0].report
     assert report["hand_swaps"] == []

@@ -14,7 +14,7 @@ from skelpipe.dataset import DatasetReader
 from skelpipe.errors import BadConfig, BadInput
 from skelpipe.human.estimators import EstimatorOptions
 from skelpipe.human.estimators.replay import save_detections
-from skelpipe.stages.lift_human import HandSize, LiftHumanConfig, run
+from skelpipe.stages.lift_human import HandSize, LiftHumanConfig, run_lift_human
 
 FRAMES = 24
 
@@ -47,7 +47,7 @@ def config(clip: Path, out: Path, **kw) -> LiftHumanConfig:
 def test_replay_clip_becomes_a_metric_episode(tmp_path, clip_and_truth):
     clip, truth = clip_and_truth
     out = tmp_path / "ds"
-    result = run(config(clip, out, intrinsics=write_calibration(tmp_path / "cam.yaml")))
+    result = run_lift_human(config(clip, out, intrinsics=write_calibration(tmp_path / "cam.yaml")))
     assert result.packed and not result.episodes[0].skipped
     reader = DatasetReader(out)
     assert reader.num_episodes == 1 and reader.tasks() == ["pour water"]
@@ -75,13 +75,13 @@ def test_replay_clip_becomes_a_metric_episode(tmp_path, clip_and_truth):
     frames = list(reader.iter_video(0))
     assert len(frames) == FRAMES and frames[0].shape == (HEIGHT, WIDTH, 3)
     # a rerun skips the finished episode
-    again = run(config(clip, out, intrinsics=tmp_path / "cam.yaml"))
+    again = run_lift_human(config(clip, out, intrinsics=tmp_path / "cam.yaml"))
     assert again.episodes[0].skipped
 
 
 def test_assumed_fov_is_recorded(tmp_path, clip_and_truth, capsys):
     clip, _ = clip_and_truth
-    run(config(clip, tmp_path / "ds", fov_deg=60.0))
+    run_lift_human(config(clip, tmp_path / "ds", fov_deg=60.0))
     assert "depth then scales with the FOV error" in " ".join(capsys.readouterr().err.split())
     meta = DatasetReader(tmp_path / "ds").episode_meta(0)
     assert meta["intrinsics_source"] == "assumed-fov:60"
@@ -105,7 +105,7 @@ def test_not_a_video(tmp_path):
     fake = tmp_path / "notes.mp4"
     fake.write_text("this is not a video\n")
     with pytest.raises(BadInput, match="not a readable video|no video stream"):
-        run(config(fake, tmp_path / "ds"))
+        run_lift_human(config(fake, tmp_path / "ds"))
     assert not (tmp_path / "ds").exists()
 
 
@@ -118,15 +118,15 @@ def test_zero_frame_video(tmp_path):
     container.close()
     assert path.stat().st_size > 0
     with pytest.raises(BadInput, match="no frames|not a readable video|no video stream"):
-        run(config(path, tmp_path / "ds"))
+        run_lift_human(config(path, tmp_path / "ds"))
 
 
 def test_clip_without_hands(tmp_path):
     clip = write_clip(tmp_path / "empty_scene.mp4", 10)
     save_detections(tmp_path / "empty_scene.detections.npz", [[] for _ in range(10)])
     with pytest.raises(BadInput, match="no hands found.*--allow-empty"):
-        run(config(clip, tmp_path / "ds"))
-    run(config(clip, tmp_path / "ds", allow_empty=True))
+        run_lift_human(config(clip, tmp_path / "ds"))
+    run_lift_human(config(clip, tmp_path / "ds", allow_empty=True))
     kp = DatasetReader(tmp_path / "ds").keypoints(0)
     assert kp.shape == (10, 2, 21, 4) and not kp.any()
 
@@ -134,10 +134,10 @@ def test_clip_without_hands(tmp_path):
 def test_finished_episodes_survive_a_failing_clip(tmp_path, clip_and_truth):
     clip, _ = clip_and_truth
     out = tmp_path / "ds"
-    run(config(clip, out))
+    run_lift_human(config(clip, out))
     other = write_clip(tmp_path / "other.mp4", 8)
     with pytest.raises(BadInput, match="no replay detections"):
-        run(config(clip, out, clips=(clip, other)))
+        run_lift_human(config(clip, out, clips=(clip, other)))
     assert DatasetReader(out).num_episodes == 1
 
 
@@ -146,7 +146,7 @@ def test_unknown_estimator_is_a_config_error(tmp_path, clip_and_truth):
     with pytest.raises(BadConfig, match="estimator"):
         config(clip, tmp_path / "ds", estimator="openpose")
     with pytest.raises(BadInput, match="replay detections not found"):
-        run(config(clip, tmp_path / "ds", estimator_options=EstimatorOptions(detections=tmp_path / "x.json")))
+        run_lift_human(config(clip, tmp_path / "ds", estimator_options=EstimatorOptions(detections=tmp_path / "x.json")))
 
 
 def test_two_clips_in_parallel_workers(tmp_path, clip_and_truth):
@@ -154,7 +154,7 @@ def test_two_clips_in_parallel_workers(tmp_path, clip_and_truth):
     second = write_clip(tmp_path / "second.mp4", 12)
     save_detections(tmp_path / "second.detections.npz",
                     detections_from_truth(two_hand_motion(12, seed=3), INTR), image_size=(WIDTH, HEIGHT))
-    result = run(config(clip, tmp_path / "ds", clips=(clip, second), workers=2))
+    result = run_lift_human(config(clip, tmp_path / "ds", clips=(clip, second), workers=2))
     assert [e.key for e in result.episodes] == ["pour", "second"]
     reader = DatasetReader(tmp_path / "ds")
     assert reader.num_episodes == 2 and reader.keypoints(1).shape == (12, 2, 21, 4)
@@ -170,13 +170,13 @@ def test_shards_then_pack_equal_one_run(tmp_path, clip_and_truth):
                     detections_from_truth(two_hand_motion(12, seed=3), INTR), image_size=(WIDTH, HEIGHT))
     out = tmp_path / "sharded"
     for i in (1, 0):
-        result = run(config(clip, out, clips=(clip, second), shard=(i, 2)))
+        result = run_lift_human(config(clip, out, clips=(clip, second), shard=(i, 2)))
         assert not result.packed and [e.key for e in result.episodes] == [["pour", "second"][i]]
     ds = Dataset.open(out)
     with ds.lock():
         ds.pack()
     single = tmp_path / "single"
-    run(config(clip, single, clips=(clip, second)))
+    run_lift_human(config(clip, single, clips=(clip, second)))
     a, b = DatasetReader(out), DatasetReader(single)
     assert a.num_episodes == b.num_episodes == 2
     for ep in range(2):
@@ -272,8 +272,8 @@ def test_executors_give_the_local_dataset(tmp_path, clip_and_truth, executor):
         return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
                 for sub in ("meta", "data", "videos") for p in sorted((root / sub).rglob("*")) if p.is_file()}
 
-    run(config(clip, tmp_path / "local", clips=(clip, second)))
-    result = run(config(clip, tmp_path / executor, clips=(clip, second),
+    run_lift_human(config(clip, tmp_path / "local", clips=(clip, second)))
+    result = run_lift_human(config(clip, tmp_path / executor, clips=(clip, second),
                         executor=ExecutorOptions(executor, tasks=2, workers=2)))
     assert result.packed and [e.key for e in result.episodes] == ["pour", "second"]
     assert digest(tmp_path / executor) == digest(tmp_path / "local") and len(digest(tmp_path / "local")) >= 7

@@ -22,7 +22,7 @@ from skelpipe.stages.render_overlay import (
     OVERLAY_FEATURE,
     RenderOverlayConfig,
     assert_overlay_correct,
-    run,
+    run_render_overlay,
     verify_overlay,
 )
 from skelpipe.video import iter_frames
@@ -74,7 +74,7 @@ def make_dataset(root: Path, kind: str = "human", episodes: int = 2, record_intr
 @pytest.mark.parametrize("kind", ["human", "robot"])
 def test_overlay_video_has_one_frame_per_frame_and_matches_a_fresh_render(tmp_path, kind):
     root = make_dataset(tmp_path / kind, kind)
-    result = run(RenderOverlayConfig(dataset=root, quiet=True))
+    result = run_render_overlay(RenderOverlayConfig(dataset=root, quiet=True))
     assert (result.episodes, result.rendered, result.skipped, result.frames) == (2, 2, 0, 2 * T)
     assert result.packed
     reader = DatasetReader(root)
@@ -94,7 +94,7 @@ def test_overlay_video_has_one_frame_per_frame_and_matches_a_fresh_render(tmp_pa
 
 def test_drawn_wrist_lands_on_its_resized_uv(tmp_path):
     root = make_dataset(tmp_path / "ds", episodes=1)
-    run(RenderOverlayConfig(dataset=root, quiet=True))
+    run_render_overlay(RenderOverlayConfig(dataset=root, quiet=True))
     reader = DatasetReader(root)
     keypoints = reader.keypoints(0)
     transform = FrameTransform.create("resize", W, H, 384, 384)
@@ -106,12 +106,12 @@ def test_drawn_wrist_lands_on_its_resized_uv(tmp_path):
 
 def test_rerun_skips_up_to_date_episodes_and_a_new_style_rerenders(tmp_path):
     root = make_dataset(tmp_path / "ds")
-    run(RenderOverlayConfig(dataset=root, quiet=True))
+    run_render_overlay(RenderOverlayConfig(dataset=root, quiet=True))
     pack_before = (root / "meta" / "info.json").resolve()
-    again = run(RenderOverlayConfig(dataset=root, quiet=True))
+    again = run_render_overlay(RenderOverlayConfig(dataset=root, quiet=True))
     assert (again.rendered, again.skipped, again.packed) == (0, 2, False)
     assert (root / "meta" / "info.json").resolve() == pack_before
-    bold = run(RenderOverlayConfig(dataset=root, style="bold", quiet=True, workers=2))
+    bold = run_render_overlay(RenderOverlayConfig(dataset=root, style="bold", quiet=True, workers=2))
     assert (bold.rendered, bold.skipped, bold.packed) == (2, 0, True)
     assert DatasetReader(root).episode_meta(1)["overlay"]["style"] == "bold"
     assert_overlay_correct(root)
@@ -119,7 +119,7 @@ def test_rerun_skips_up_to_date_episodes_and_a_new_style_rerenders(tmp_path):
 
 def test_centre_crop_is_recorded_and_consistent(tmp_path):
     root = make_dataset(tmp_path / "ds", episodes=1)
-    run(RenderOverlayConfig(dataset=root, width=256, height=256, frame_transform="centre_crop", quiet=True))
+    run_render_overlay(RenderOverlayConfig(dataset=root, width=256, height=256, frame_transform="centre_crop", quiet=True))
     reader = DatasetReader(root)
     transform = FrameTransform.from_json(reader.episode_meta(0)["overlay"]["frame_transform"])
     assert (transform.mode, transform.crop_x0, transform.crop_width) == ("centre_crop", 40, 240)
@@ -129,7 +129,7 @@ def test_centre_crop_is_recorded_and_consistent(tmp_path):
 
 def test_verify_catches_a_wrong_overlay(tmp_path):
     root = make_dataset(tmp_path / "ds", episodes=1)
-    run(RenderOverlayConfig(dataset=root, quiet=True))
+    run_render_overlay(RenderOverlayConfig(dataset=root, quiet=True))
     # swap the recorded style for another one: the stored video no longer matches a fresh render
     skelpipe_json = root / "meta" / "skelpipe.json"
     obj = json.loads(skelpipe_json.read_text())
@@ -142,19 +142,19 @@ def test_verify_catches_a_wrong_overlay(tmp_path):
 def test_bad_options_and_datasets_raise_user_errors(tmp_path):
     root = make_dataset(tmp_path / "ds", episodes=1)
     with pytest.raises(BadConfig, match="style"):
-        run(RenderOverlayConfig(dataset=root, style="neon"))
+        run_render_overlay(RenderOverlayConfig(dataset=root, style="neon"))
     with pytest.raises(BadConfig, match="size"):
-        run(RenderOverlayConfig(dataset=root, width=383, height=383))
+        run_render_overlay(RenderOverlayConfig(dataset=root, width=383, height=383))
     with pytest.raises(BadConfig, match="frame_transform"):
-        run(RenderOverlayConfig(dataset=root, frame_transform="stretch"))
+        run_render_overlay(RenderOverlayConfig(dataset=root, frame_transform="stretch"))
     with pytest.raises(BadDataset):
-        run(RenderOverlayConfig(dataset=tmp_path / "missing"))
+        run_render_overlay(RenderOverlayConfig(dataset=tmp_path / "missing"))
     (tmp_path / "plain").mkdir()
     with pytest.raises(BadDataset):
-        run(RenderOverlayConfig(dataset=tmp_path / "plain"))
+        run_render_overlay(RenderOverlayConfig(dataset=tmp_path / "plain"))
     bare = make_dataset(tmp_path / "bare", episodes=1, record_intrinsics=False)
     with pytest.raises(BadDataset, match="intrinsics"):
-        run(RenderOverlayConfig(dataset=bare, quiet=True))
+        run_render_overlay(RenderOverlayConfig(dataset=bare, quiet=True))
     assert OVERLAY_FEATURE not in DatasetReader(bare).info["features"]  # nothing half-written
 
 
@@ -191,7 +191,7 @@ def test_real_video_with_reference_keypoints(tmp_path):
     run_jobs(ds, [EpisodeJob("asl", "asl-8", (str(ASL_VIDEO), str(ASL_KEYPOINTS), intr.to_json()))],
              asl_episode, workers=1, quiet=True)
     ds.pack()
-    result = run(RenderOverlayConfig(dataset=ds.root, quiet=True))
+    result = run_render_overlay(RenderOverlayConfig(dataset=ds.root, quiet=True))
     assert result.frames == ASL_FRAMES
     report = assert_overlay_correct(ds.root)
     # on real footage even the RGB PSNR, chroma subsampling included, stays above 35 dB
@@ -211,12 +211,12 @@ def test_real_video_with_reference_keypoints(tmp_path):
 
 def test_a_failing_run_keeps_the_live_dataset(tmp_path):
     root = make_dataset(tmp_path / "ds")
-    run(RenderOverlayConfig(dataset=root, quiet=True))
+    run_render_overlay(RenderOverlayConfig(dataset=root, quiet=True))
     ds = Dataset.open(root)
     broken = ds.video_path("ep1", "observation.images.rgb")
     broken.write_bytes(broken.read_bytes()[:200])  # the stored RGB video of episode 1 is now unreadable
     with pytest.raises(SkelpipeError):
-        run(RenderOverlayConfig(dataset=root, style="bold", quiet=True))
+        run_render_overlay(RenderOverlayConfig(dataset=root, style="bold", quiet=True))
     reader = DatasetReader(root)
     assert [reader.episode_meta(ep)["overlay"]["style"] for ep in range(2)] == ["default", "default"]
     assert_overlay_correct(root)  # the live pack is the complete earlier one

@@ -63,7 +63,7 @@ def test_rosbag2_all_types_both_storages(bags, folder):
 
 def test_all_types_bag_through_the_stage_counts_bad_frames(bags, tmp_path):
     """A 3-joint arm config on the all-types bag: every frame is undecodable -> one-line error."""
-    from skelpipe.stages.ingest_robot import IngestRobotConfig, run
+    from skelpipe.stages.ingest_robot import IngestRobotConfig, run_ingest_robot
 
     urdf = tmp_path / "arm3.urdf"
     joints = "".join(
@@ -84,7 +84,7 @@ camera:
 sync: {{max_gap_periods: 1000}}
 """)
     with pytest.raises(BadInput, match="no usable frames.*undecodable_image 2") as info:
-        run(IngestRobotConfig(bags=(bags / "ros2_all_types_sqlite3",), embodiment=str(cfg), out=tmp_path / "ds",
+        run_ingest_robot(IngestRobotConfig(bags=(bags / "ros2_all_types_sqlite3",), embodiment=str(cfg), out=tmp_path / "ds",
                               quiet=True))
     assert "\n" not in info.value.one_line()
     assert not (tmp_path / "ds").exists()

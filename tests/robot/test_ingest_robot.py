@@ -15,7 +15,7 @@ from skelpipe.errors import BadConfig, BadInput
 from skelpipe.robot.embodiment import load_embodiment
 from skelpipe.robot.synth import SynthSpec, write_synthetic_bag
 from skelpipe.rotation6d import rotation_6d
-from skelpipe.stages.ingest_robot import IngestRobotConfig, make_demo_bag, run
+from skelpipe.stages.ingest_robot import IngestRobotConfig, make_demo_bag, run_ingest_robot
 
 EMB = "fr3_xhand"
 
@@ -23,7 +23,7 @@ EMB = "fr3_xhand"
 def _ingest(bags, out, **kw):
     cfg = IngestRobotConfig(bags=tuple(Path(b) for b in bags), embodiment=kw.pop("embodiment", EMB),
                             out=out, task="stack cups", quiet=True, **kw)
-    return run(cfg)
+    return run_ingest_robot(cfg)
 
 
 @pytest.fixture(scope="module")
@@ -306,7 +306,7 @@ def test_two_workers_give_the_same_bytes_as_one(tmp_path):
     digests = []
     for workers in (1, 2):
         out = tmp_path / f"w{workers}"
-        run(IngestRobotConfig(bags=tuple(bags), embodiment=EMB, out=out, quiet=True, workers=workers))
+        run_ingest_robot(IngestRobotConfig(bags=tuple(bags), embodiment=EMB, out=out, quiet=True, workers=workers))
         digests.append({str(p.relative_to(out)): hashlib.sha256(p.read_bytes()).hexdigest()
                         for sub in ("meta", "data", "videos") for p in sorted((out / sub).rglob("*")) if p.is_file()})
     assert digests[0] == digests[1]

@@ -42,7 +42,7 @@ def datasets(_stage_datasets, tmp_path_factory) -> dict[str, Path]:
     import shutil
 
     from skelpipe.stages.render_overlay import RenderOverlayConfig
-    from skelpipe.stages.render_overlay import run as render
+    from skelpipe.stages.render_overlay import run_render_overlay as render
 
     root = tmp_path_factory.mktemp("train_data")
     for name in ("robot", "human"):
@@ -72,9 +72,9 @@ def robot_split(tmp_path_factory) -> dict[str, Path]:
     -> render-overlay at 128 x 128): ``train`` (seeds 1, 2) and ``heldout`` (seed 3)."""
     from skelpipe.robot.synth import SynthSpec, write_synthetic_bag
     from skelpipe.stages.ingest_robot import IngestRobotConfig
-    from skelpipe.stages.ingest_robot import run as ingest
+    from skelpipe.stages.ingest_robot import run_ingest_robot as ingest
     from skelpipe.stages.render_overlay import RenderOverlayConfig
-    from skelpipe.stages.render_overlay import run as render
+    from skelpipe.stages.render_overlay import run_render_overlay as render
 
     root = tmp_path_factory.mktemp("robot_split")
     out = {}

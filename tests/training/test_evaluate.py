@@ -218,9 +218,9 @@ def test_a_dataset_of_another_fps_is_evaluated_at_the_control_rate(eval_run, rob
     """A 15 fps recording of the held-out motion: anchors and steps count 30 Hz control steps."""
     from skelpipe.robot.synth import SynthSpec, write_synthetic_bag
     from skelpipe.stages.ingest_robot import IngestRobotConfig
-    from skelpipe.stages.ingest_robot import run as ingest
+    from skelpipe.stages.ingest_robot import run_ingest_robot as ingest
     from skelpipe.stages.render_overlay import RenderOverlayConfig
-    from skelpipe.stages.render_overlay import run as render
+    from skelpipe.stages.render_overlay import run_render_overlay as render
     from skelwam_model.training.timebase import control_length
 
     bag = write_synthetic_bag(tmp_path / "bag", SynthSpec(embodiment="fr3_xhand", fmt="ros2_mcap", duration_s=2.0,

@@ -13,7 +13,7 @@ from safetensors.torch import load_file, save_file
 from skelpipe.dataset.stats import KeypointStats
 from skelpipe.errors import BadConfig, BadInput
 from skelpipe.stages.predict import PredictConfig
-from skelpipe.stages.predict import run as predict
+from skelpipe.stages.predict import run_predict as predict
 from skelwam_model.config import Condition
 from skelwam_model.experts import VideoExpert
 from skelwam_model.training.checkpoints import load_model, run_condition

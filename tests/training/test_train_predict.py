@@ -11,7 +11,7 @@ from rerun.chunk import RrdReader
 
 from skelpipe.dataset import DatasetReader
 from skelpipe.errors import BadConfig
-from skelpipe.stages.predict import PredictConfig, run
+from skelpipe.stages.predict import PredictConfig, run_predict
 from skelpipe.video import probe
 
 FRAME = 10
@@ -20,7 +20,7 @@ FRAME = 10
 @pytest.fixture(scope="module")
 def prediction(joint_run, datasets, tmp_path_factory):
     out = tmp_path_factory.mktemp("pred") / "p.rrd"
-    return run(PredictConfig(joint_run.run, datasets["robot"], 0, FRAME, out, quiet=True))
+    return run_predict(PredictConfig(joint_run.run, datasets["robot"], 0, FRAME, out, quiet=True))
 
 
 def test_prediction_shapes_and_units(prediction, datasets, joint_run):
@@ -78,13 +78,13 @@ def test_cotrained_run_predicts_on_a_human_episode_near_its_end(cotrain_run, dat
     from skelwam_model.training.timebase import control_length
     reader = DatasetReader(datasets["human"])                  # 25 fps: predicted at 30 Hz control steps
     last = control_length(int(reader.episodes[0]["length"]), reader.fps, 30) - 1
-    p = run(PredictConfig(cotrain_run.run, datasets["human"], 0, last - 7, tmp_path / "h.rrd", quiet=True))
+    p = run_predict(PredictConfig(cotrain_run.run, datasets["human"], 0, last - 7, tmp_path / "h.rrd", quiet=True))
     assert p.gt_keypoint_valid.tolist() == [True, True] + [False] * 11
     assert p.gt_actions is None and p.actions.shape == (73, 42)
 
 
 def test_out_of_range_requests_are_config_errors(joint_run, datasets, tmp_path):
     with pytest.raises(BadConfig, match="episode"):
-        run(PredictConfig(joint_run.run, datasets["robot"], 3, 0, tmp_path / "x.rrd", quiet=True))
+        run_predict(PredictConfig(joint_run.run, datasets["robot"], 3, 0, tmp_path / "x.rrd", quiet=True))
     with pytest.raises(BadConfig, match="frame"):
-        run(PredictConfig(joint_run.run, datasets["robot"], 0, 10_000, tmp_path / "x.rrd", quiet=True))
+        run_predict(PredictConfig(joint_run.run, datasets["robot"], 0, 10_000, tmp_path / "x.rrd", quiet=True))
