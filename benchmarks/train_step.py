@@ -33,6 +33,7 @@ from common import write_section
 from skelpipe.dataset import DatasetReader
 from skelpipe.dataset.stats import ActionNorm
 from skelwam_model import SkelWAM, SkelWAMConfig, TrainMode
+from skelwam_model.config import DEFAULT_THREADS
 from skelwam_model.training.cache import DatasetCache, EncoderSpec, build_text_encoder, build_vae
 from skelwam_model.training.data import (
     BatchSource,
@@ -44,7 +45,7 @@ from skelwam_model.training.data import (
     invalid_keypoints,
     load_episodes,
 )
-from skelwam_model.training.train import DEFAULT_THREADS, keypoint_stats_over
+from skelwam_model.training.train import keypoint_stats_over
 
 ROOT = Path(__file__).resolve().parents[1]
 

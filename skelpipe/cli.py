@@ -121,6 +121,11 @@ def user_errors(fn: Callable) -> Callable:
     return wrapper
 
 
+def names(text: str) -> tuple[str, ...]:
+    """A comma-separated option (``workspace,pad_moved``) as a tuple of names."""
+    return tuple(n.strip() for n in text.split(",") if n.strip())
+
+
 # ---- dataset tools --------------------------------------------------------------------------
 
 @app.command("validate")
@@ -297,9 +302,6 @@ def synth_world_cmd(
     """Generate the transfer benchmark's world: robot bags and human clips of scripted demos, then the robot and human datasets with overlays through the real stages."""
     from .bench.generate import SynthWorldConfig, run_synth_world
 
-    def names(text: str) -> tuple[str, ...]:
-        return tuple(n.strip() for n in text.split(",") if n.strip())
-
     run_synth_world(SynthWorldConfig(out=out, rig=rig, embodiment=embodiment, world_seed=world_seed,
                          tasks=tuple(task or ("pick_place",)), robot_variations=names(robot_variations),
                          human_variations=names(human_variations), episodes=episodes, human_episodes=human_episodes,
@@ -466,9 +468,6 @@ def bench_transfer_cmd(
         quiet: Quiet = False) -> None:
     """The human-to-robot transfer benchmark: world, one stats file and VAE, the block probe, every variant x seed trained, open-loop rows with baselines, closed-loop SR / PSR with the sanity and oracle-keypoint rows, preconditions and the claim table."""
     from .bench.protocol import TransferConfig, run_transfer
-
-    def names(text: str) -> tuple[str, ...]:
-        return tuple(n.strip() for n in text.split(",") if n.strip())
 
     given = dict(seeds=seeds, rig=rig, embodiment=embodiment, world_seed=world_seed,
                  tasks=tuple(task) if task else None, seen=names(seen) if seen else None,

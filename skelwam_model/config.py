@@ -22,6 +22,14 @@ KEYPOINT_VALUES_PER_HAND = NUM_KEYPOINTS * len(CHANNELS)  # 84 = 21 joints x (u,
 HEAD_NORM_DOF = 2
 
 
+#: the model presets, by name (each a ``SkelWAMConfig`` static constructor of the same name)
+PRESETS = ("tiny", "tiny128", "small", "paper_real", "paper_sim")
+#: torch intra-op threads per process for training and evaluation. On the 2-core CI machine one
+#: thread is fastest (a tiny step: 0.037 s with one thread, 0.33 s with torch's default of two;
+#: docs/benchmarks.md, train_step)
+DEFAULT_THREADS = 1
+
+
 class VideoTimeAnchor(enum.Enum):
     """Which frame of a latent's 4-frame window stamps its control time in the Action Expert."""
 
@@ -320,9 +328,7 @@ class SkelWAMConfig:
 
     @staticmethod
     def preset(name: str) -> SkelWAMConfig:
-        """Look a preset up by name (``tiny``, ``tiny128``, ``small``, ``paper_real``, ``paper_sim``)."""
-        presets = {"tiny": SkelWAMConfig.tiny, "tiny128": SkelWAMConfig.tiny128, "small": SkelWAMConfig.small,
-                   "paper_real": SkelWAMConfig.paper_real, "paper_sim": SkelWAMConfig.paper_sim}
-        if name not in presets:
-            raise KeyError(f"unknown preset {name!r}; choose one of {sorted(presets)}")
-        return presets[name]()
+        """Look a preset up by name (one of :data:`PRESETS`)."""
+        if name not in PRESETS:
+            raise KeyError(f"unknown preset {name!r}; choose one of {sorted(PRESETS)}")
+        return getattr(SkelWAMConfig, name)()

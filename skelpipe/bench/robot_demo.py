@@ -5,7 +5,7 @@ Topics (the embodiment's): arm joints and hand joints as ``sensor_msgs/JointStat
 ``JOINT_RATE_FACTOR`` x the camera rate (linear interpolation between control steps, one sample
 before the first and after the last frame so every frame is bracketed), ``CompressedImage``
 JPEG frames at the control rate, ``CameraInfo`` at 2 Hz and ``/tf_static`` base -> optical frame.
-Messages are built with :class:`skelpipe.robot.synth._Msgs` (the same code as the synthetic test
+Messages are built with :class:`skelpipe.robot.synth.Messages` (the same code as the synthetic test
 bags), written with the rosbags MCAP writer to a temporary folder that is renamed when complete.
 """
 
@@ -18,7 +18,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..robot.synth import NS, _Msgs
+from ..robot.synth import NS, Messages
 from .episode import EpisodeTrace, robot_frames, simulate_plan
 from .robot import WorldRobot
 from .script import Planner
@@ -77,7 +77,7 @@ def write_robot_bag(folder: str | Path, robot: WorldRobot, rig: Rig, demo: Robot
         shutil.rmtree(tmp)
     emb = robot.emb
     names = emb.recorded_joint_names()
-    m = _Msgs(ros1=False)
+    m = Messages(ros1=False)
     T = len(demo.rows)
     t0 = int(T0_S * NS)
     frame_ns = t0 + (np.arange(T) * NS // fps).astype(np.int64)

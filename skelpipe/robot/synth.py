@@ -119,7 +119,7 @@ def camera_for(spec: SynthSpec) -> tuple[Intrinsics, np.ndarray]:
     return intr, look_at(spec.camera_eye, spec.camera_target)
 
 
-class _Msgs:
+class Messages:
     """Builds ROS messages for one typestore (ROS 1 or ROS 2 field names)."""
 
     def __init__(self, ros1: bool):
@@ -280,7 +280,7 @@ def write_synthetic_bag(path: str | Path, spec: SynthSpec = SynthSpec(), emb: Em
 
     fmt = spec.fmt
     ros1 = fmt == "ros1"
-    m = _Msgs(ros1)
+    m = Messages(ros1)
     image_type = "sensor_msgs/msg/CompressedImage" if spec.compressed else "sensor_msgs/msg/Image"
     image_topic = emb.camera.image_topic if spec.compressed else emb.camera.image_topic.replace("/compressed", "")
     if ros1:

@@ -34,7 +34,7 @@ from skelpipe.dataset.stats import ActionNorm, KeypointStats
 from skelpipe.errors import BadConfig, BadInput
 from skelpipe.keypoints import normalise
 
-from ..config import Condition
+from ..config import DEFAULT_THREADS, Condition
 from ..training.cache import DatasetCache, EncoderSpec, build_text_encoder, cache_dir_for
 from ..training.checkpoints import load_model
 from ..training.data import (
@@ -48,7 +48,6 @@ from ..training.data import (
     take,
 )
 from ..training.timebase import control_length
-from ..training.train import DEFAULT_THREADS
 from . import metrics as M
 from .predict import load_vae
 from .sampler import Observation, Steps, sample

@@ -55,7 +55,7 @@ from skelpipe.errors import BadConfig, BadDataset, BadInput
 from skelpipe.hashing import canonical_json
 from skelpipe.progress import echo, progress_bar
 
-from ..config import Condition, SkelWAMConfig
+from ..config import DEFAULT_THREADS, PRESETS, Condition, SkelWAMConfig
 from ..flow import LossWeighting
 from ..model import SkelWAM, TrainMode
 from .cache import (
@@ -80,12 +80,6 @@ from .distributed import Dist, all_mean, barrier, init_distributed
 from .init import InitSource, apply_init, check_init
 from .metrics import log_row, plot_losses, read_metrics, truncate_metrics
 from .timebase import needs_resampling, resampling_note
-
-PRESETS = ("tiny", "tiny128", "small", "paper_real", "paper_sim")
-
-#: Default torch intra-op threads. On the 2-core CI machine one thread is fastest (a tiny step:
-#: 0.037 s with one thread, 0.33 s with torch's default of two; docs/benchmarks.md, train_step).
-DEFAULT_THREADS = 1
 
 
 class TrainingMode(enum.Enum):
