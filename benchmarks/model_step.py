@@ -26,7 +26,7 @@ import torch
 
 from common import DOC, write_section
 from skelwam_model import Observation, SkelWAM, SkelWAMConfig, TrainMode, sample
-from skelwam_model.blocks import param_count
+from skelwam_model.modeling.blocks import param_count
 
 ROOT = Path(__file__).resolve().parents[1]
 

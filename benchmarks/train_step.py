@@ -33,9 +33,8 @@ from common import write_section
 from skelpipe.dataset import DatasetReader
 from skelpipe.dataset.stats import ActionNorm
 from skelwam_model import SkelWAM, SkelWAMConfig, TrainMode
-from skelwam_model.config import DEFAULT_THREADS
-from skelwam_model.training.cache import DatasetCache, EncoderSpec, build_text_encoder, build_vae
-from skelwam_model.training.data import (
+from skelwam_model.data.cache import DatasetCache, EncoderSpec, build_text_encoder, build_vae
+from skelwam_model.data.clips import (
     BatchSource,
     ClipSampler,
     DatasetSource,
@@ -45,6 +44,7 @@ from skelwam_model.training.data import (
     invalid_keypoints,
     load_episodes,
 )
+from skelwam_model.modeling.config import DEFAULT_THREADS
 from skelwam_model.training.train import keypoint_stats_over
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -4,7 +4,8 @@ Entry points: :class:`SkelWAMConfig` (presets ``tiny``, ``small``, ``paper_real`
 ``paper_sim``), :class:`SkelWAM` (``losses(batch)``), :func:`sample` (V -> K -> A).
 """
 
-from .config import (
+from .inference.sampler import Observation, Prediction, Steps, sample
+from .modeling.config import (
                      ActionExpertConfig,
                      ClipConfig,
                      Condition,
@@ -14,10 +15,9 @@ from .config import (
                      VideoExpertConfig,
                      VideoTimeAnchor,
 )
-from .flow import FlowScheduler, LossTerms
-from .inference.sampler import Observation, Prediction, Steps, sample
-from .model import SkelWAM, TrainMode
-from .mot import MoT, MoTInputs, MoTOutputs
+from .modeling.flow import FlowScheduler, LossTerms
+from .modeling.model import SkelWAM, TrainMode
+from .modeling.mot import MoT, MoTInputs, MoTOutputs
 
 __all__ = ["ActionExpertConfig", "ClipConfig", "Condition", "FlowConfig", "KeypointExpertConfig", "SkelWAMConfig",
            "VideoExpertConfig", "VideoTimeAnchor", "FlowScheduler", "LossTerms", "SkelWAM", "TrainMode",

@@ -1,6 +1,7 @@
 import numpy as np
 
 from skelpipe import keypoints as K
+from skelpipe.dataset.stats import KeypointStats
 
 
 def random_keypoints(rng, T=7):
@@ -33,7 +34,7 @@ def test_depth_not_positive_is_invalid_and_zeroed():
 def test_normalisation_round_trip_and_encoding():
     rng = np.random.default_rng(1)
     kp = random_keypoints(rng)
-    stats = K.KeypointStats.from_points(K.valid_points(kp))
+    stats = KeypointStats.from_points(K.valid_points(kp))
     x = K.normalise(kp, stats)
     valid = kp[..., 3] > 0.5
     assert set(np.unique(x[..., 3])) <= {-0.5, 0.5}
@@ -48,7 +49,7 @@ def test_normalisation_round_trip_and_encoding():
 def test_no_clipping_of_out_of_frame_points():
     kp = np.zeros((1, 2, 21, 4), np.float32)
     kp[..., 0], kp[..., 1], kp[..., 2], kp[..., 3] = 1.7, -0.4, 0.5, 1
-    stats = K.KeypointStats((0.5, 0.5, 0.5), (0.25, 0.25, 0.1))
+    stats = KeypointStats((0.5, 0.5, 0.5), (0.25, 0.25, 0.1))
     x = K.normalise(kp, stats)
     assert np.allclose(x[..., 0], 4.8) and np.allclose(x[..., 1], -3.6)
     assert np.allclose(K.denormalise(x, stats), kp)
@@ -57,7 +58,7 @@ def test_no_clipping_of_out_of_frame_points():
 def test_stats_combine_is_exact():
     rng = np.random.default_rng(2)
     a, b = rng.normal(size=(100, 3)), rng.normal(3, 2, size=(50, 3))
-    pooled = K.KeypointStats.combine([K.KeypointStats.from_points(a), K.KeypointStats.from_points(b)])
-    ref = K.KeypointStats.from_points(np.concatenate([a, b]))
+    pooled = KeypointStats.combine([KeypointStats.from_points(a), KeypointStats.from_points(b)])
+    ref = KeypointStats.from_points(np.concatenate([a, b]))
     assert pooled.count == 150
     assert np.allclose(pooled.mean, ref.mean) and np.allclose(pooled.std, ref.std)

@@ -63,11 +63,11 @@ class RunPolicy:
                  steps: tuple[int, int, int] | None = None, oracle_keypoints=None):
         import torch
 
+        from skelwam_model.data.cache import EncoderSpec, build_text_encoder
+        from skelwam_model.data.clips import invalid_keypoints
         from skelwam_model.inference.predict import load_vae
         from skelwam_model.inference.sampler import Steps
-        from skelwam_model.training.cache import EncoderSpec, build_text_encoder
-        from skelwam_model.training.checkpoints import load_model
-        from skelwam_model.training.data import invalid_keypoints
+        from skelwam_model.weights.checkpoints import load_model
 
         self.torch = torch
         self.model, self.info = load_model(Path(run_dir))
@@ -139,7 +139,7 @@ class RunPolicy:
 
     def frame(self, obs: Observation) -> np.ndarray:
         """The run condition's video frame at the preset size, (h, w, 3) uint8."""
-        from skelwam_model.vae import resize_frame
+        from skelwam_model.weights.vae import resize_frame
 
         from ..overlay import FrameTransform, draw_overlay
 
@@ -170,7 +170,7 @@ class RunPolicy:
         torch = self.torch
         from skelwam_model.inference.sampler import Observation as ModelObservation
         from skelwam_model.inference.sampler import sample
-        from skelwam_model.vae import frames_to_tensor
+        from skelwam_model.weights.vae import frames_to_tensor
 
         with torch.no_grad():
             anchor = self.vae.encode(frames_to_tensor(self.frame(obs)[None]))   # (1, C, 1, h, w)

@@ -176,9 +176,9 @@ def run_open_loop(run: Path, heldout_world: Path, train_dataset: Path, rig: Rig,
     """Score one run on every held-out demo (see the module docstring) with the sampler's (V, K, A)
     Euler ``steps`` (default: the preset's); writes ``out`` (JSON) atomically and returns
     {"variations": aggregate_rows(...), "anchors": n}."""
-    from skelwam_model.config import Condition
+    from skelwam_model.data.clips import columns_at_rate
     from skelwam_model.inference.evaluate import EvaluateConfig, evaluate
-    from skelwam_model.training.data import columns_at_rate
+    from skelwam_model.modeling.config import Condition
 
     from ..dataset.files import atomic_write_text
     from ..dataset.reader import DatasetReader

@@ -58,9 +58,8 @@ def probe_block_position(vae_dir: Path, preset: str, embodiment: str, rig, overl
     (three quarters train, one quarter test), plus the block's size in the preset's frames (px)."""
     import torch
 
-    from skelwam_model.config import SkelWAMConfig
-    from skelwam_model.training.vae_train import load_trained_vae
-    from skelwam_model.vae import frames_to_tensor, resize_frame
+    from skelwam_model.modeling.config import SkelWAMConfig
+    from skelwam_model.weights.vae import frames_to_tensor, load_trained_vae, resize_frame
 
     from ..overlay import FrameTransform, OverlayStyle, draw_overlay
     from ..robot.embodiment import load_embodiment

@@ -196,7 +196,7 @@ def generate_worlds(cfg: TransferConfig) -> tuple[Path, Path]:
 
 def has_keypoints(variant: str) -> bool:
     """Whether a variant's runs have keypoint streams (conditions skeleton / keypoints)."""
-    from skelwam_model.config import Condition
+    from skelwam_model.modeling.config import Condition
 
     return Condition(VARIANTS[variant][1]).has_keypoints
 

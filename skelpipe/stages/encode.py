@@ -43,8 +43,8 @@ def run_encode(cfg: EncodeConfig) -> list:
     import torch
 
     from skelwam_model import SkelWAMConfig
-    from skelwam_model.config import PRESETS, Condition
-    from skelwam_model.training.cache import EncoderSpec, encode_datasets
+    from skelwam_model.data.cache import EncoderSpec, encode_datasets
+    from skelwam_model.modeling.config import PRESETS, Condition
 
     if not cfg.datasets:
         raise BadConfig(None, "datasets: give at least one dataset")

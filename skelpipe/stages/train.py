@@ -9,9 +9,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from skelwam_model.config import DEFAULT_THREADS
+from skelwam_model.data.cache import EncoderSpec
 from skelwam_model.inference.predict import PredictConfig
-from skelwam_model.training.cache import EncoderSpec
+from skelwam_model.modeling.config import DEFAULT_THREADS
 from skelwam_model.training.train import Parallel, TrainConfig, TrainingMode, TrainResult, train
 
 from ..dataset.reader import DatasetReader

@@ -34,10 +34,8 @@ from skelpipe.dataset.stats import ActionNorm, KeypointStats
 from skelpipe.errors import BadConfig, BadInput
 from skelpipe.keypoints import normalise
 
-from ..config import DEFAULT_THREADS, Condition
-from ..training.cache import DatasetCache, EncoderSpec, build_text_encoder, cache_dir_for
-from ..training.checkpoints import load_model
-from ..training.data import (
+from ..data.cache import DatasetCache, EncoderSpec, build_text_encoder, cache_dir_for
+from ..data.clips import (
     EpisodeData,
     action_indices,
     build_clip,
@@ -47,7 +45,9 @@ from ..training.data import (
     invalid_keypoints,
     take,
 )
-from ..training.timebase import control_length
+from ..data.timebase import control_length
+from ..modeling.config import DEFAULT_THREADS, Condition
+from ..weights.checkpoints import load_model
 from . import metrics as M
 from .predict import load_vae
 from .sampler import Observation, Steps, sample

@@ -28,9 +28,8 @@ from skelpipe.dataset.stats import ActionNorm, KeypointStats
 from skelpipe.errors import BadConfig, BadInput
 from skelpipe.keypoints import denormalise, normalise
 
-from ..training.cache import EncoderSpec, build_text_encoder, build_vae, state_dict_digest
-from ..training.checkpoints import load_model
-from ..training.data import (
+from ..data.cache import EncoderSpec, build_text_encoder, build_vae, state_dict_digest
+from ..data.clips import (
     EpisodeData,
     action_indices,
     build_clip,
@@ -39,8 +38,9 @@ from ..training.data import (
     episode_task,
     invalid_keypoints,
 )
-from ..training.timebase import control_length, iter_resampled, nearest_frames
-from ..vae import TinyVideoVAE, frames_to_tensor, resize_frame, tensor_to_frames
+from ..data.timebase import control_length, iter_resampled, nearest_frames
+from ..weights.checkpoints import load_model
+from ..weights.vae import TinyVideoVAE, frames_to_tensor, resize_frame, tensor_to_frames
 from .sampler import Observation, Steps, sample
 
 

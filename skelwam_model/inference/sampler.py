@@ -14,9 +14,9 @@ from dataclasses import dataclass
 
 import torch
 
-from ..flow import euler_step
-from ..masks import Stream
-from ..model import SkelWAM
+from ..modeling.flow import euler_step
+from ..modeling.masks import Stream
+from ..modeling.model import SkelWAM
 
 
 @dataclass(frozen=True)

@@ -24,9 +24,9 @@ from safetensors import safe_open
 from skelpipe.errors import BadConfig, BadInput
 from skelpipe.hashing import file_sha256
 
-from ..config import SkelWAMConfig
-from ..model import SkelWAM
-from ..wan_io import check_wan_checkpoint, checkpoint_sha256
+from ..modeling.config import SkelWAMConfig
+from ..modeling.model import SkelWAM
+from ..weights.wan_io import check_wan_checkpoint, checkpoint_sha256
 
 WAN_PREFIX = "wan2.2="
 
@@ -51,7 +51,7 @@ class InitSource:
 
     def run_weights(self) -> Path:
         """The source run's final weights, else its latest checkpoint."""
-        from .checkpoints import latest_checkpoint
+        from ..weights.checkpoints import latest_checkpoint
         weights = self.path / "model.safetensors"
         if weights.is_file():
             return weights

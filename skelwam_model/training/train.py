@@ -6,7 +6,7 @@
   freezes the MoT and trains the Action Expert on robot clips with ``L_a``.
 - action: stage ``action`` alone, on the MoT of ``--init RUN_DIR`` (or ``wan2.2=DIR``).
 
-``condition`` (the paper's ablations, :class:`skelwam_model.config.Condition`) picks the video
+``condition`` (the paper's ablations, :class:`skelwam_model.modeling.config.Condition`) picks the video
 that is encoded and predicted and whether keypoint streams exist; ``init`` where weights start
 (:mod:`.init`); ``stats`` / ``action_stats`` fix the normalisation; ``threads`` the torch
 intra-op threads, set before any torch work.
@@ -55,10 +55,7 @@ from skelpipe.errors import BadConfig, BadDataset, BadInput
 from skelpipe.hashing import canonical_json
 from skelpipe.progress import echo, progress_bar
 
-from ..config import DEFAULT_THREADS, PRESETS, Condition, SkelWAMConfig
-from ..flow import LossWeighting
-from ..model import SkelWAM, TrainMode
-from .cache import (
+from ..data.cache import (
     DatasetCache,
     EncodeReport,
     EncoderSpec,
@@ -67,7 +64,21 @@ from .cache import (
     cache_dir_for,
     encode_datasets,
 )
-from .checkpoints import (
+from ..data.clips import (
+    BatchSource,
+    ClipSampler,
+    DatasetSource,
+    Domain,
+    batches,
+    clip_refs,
+    invalid_keypoints,
+    load_episodes,
+)
+from ..data.timebase import needs_resampling, resampling_note
+from ..modeling.config import DEFAULT_THREADS, PRESETS, Condition, SkelWAMConfig
+from ..modeling.flow import LossWeighting
+from ..modeling.model import SkelWAM, TrainMode
+from ..weights.checkpoints import (
     latest_checkpoint,
     load_optimizer,
     load_weights,
@@ -75,11 +86,9 @@ from .checkpoints import (
     read_checkpoint_state,
     write_checkpoint,
 )
-from .data import BatchSource, ClipSampler, DatasetSource, Domain, batches, clip_refs, invalid_keypoints, load_episodes
 from .distributed import Dist, all_mean, barrier, init_distributed
 from .init import InitSource, apply_init, check_init
 from .metrics import log_row, plot_losses, read_metrics, truncate_metrics
-from .timebase import needs_resampling, resampling_note
 
 
 class TrainingMode(enum.Enum):

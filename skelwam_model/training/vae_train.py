@@ -1,4 +1,4 @@
-"""Train the tiny video VAE (:class:`skelwam_model.vae.TinyVideoVAE`) on datasets' video frames.
+"""Train the tiny video VAE (:class:`skelwam_model.weights.vae.TinyVideoVAE`) on datasets' video frames.
 
 At CPU scale the seeded tiny VAE is a random projection (its decodes are flat grey); training it
 makes the video latents carry the overlay. Training windows are 5-frame clips at the preset's
@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from safetensors.torch import load_file, save_file
+from safetensors.torch import save_file
 
 from skelpipe.dataset.files import atomic_write_text
 from skelpipe.dataset.reader import DatasetReader
@@ -33,11 +33,9 @@ from skelpipe.dataset.schema import OVERLAY_FEATURE, RGB_FEATURE
 from skelpipe.errors import BadConfig, BadInput
 from skelpipe.hashing import file_sha256
 
-from ..config import SkelWAMConfig
-from ..vae import TinyVideoVAE, frames_to_tensor, resize_frame, tensor_to_frames
+from ..modeling.config import SkelWAMConfig
+from ..weights.vae import INFO, VAE_FORMAT, WEIGHTS, TinyVideoVAE, frames_to_tensor, resize_frame, tensor_to_frames
 
-VAE_FORMAT = "skelwam-tiny-vae"
-WEIGHTS, INFO = "vae.safetensors", "vae.json"
 WINDOW = 5                      # frames per training window (1 + one 4-frame latent group)
 
 
@@ -245,22 +243,3 @@ def write_vae_dir(cfg: VAETrainConfig, vae: TinyVideoVAE, psnr: dict, loss: floa
             "heldout": heldout, "steps": cfg.steps, "batch_size": cfg.batch_size, "lr": cfg.lr, "seed": cfg.seed,
             "final_loss": loss, "psnr_db": psnr, "weights_sha256": file_sha256(out / WEIGHTS)}
     atomic_write_text(out / INFO, json.dumps(info, indent=2) + "\n")
-
-
-def is_vae_dir(path: str | Path) -> bool:
-    p = Path(path) / INFO
-    return p.is_file() and json.loads(p.read_text()).get("format") == VAE_FORMAT
-
-
-def load_trained_vae(folder: str | Path, latent_channels: int) -> TinyVideoVAE:
-    """The frozen tiny VAE of a ``train-vae`` folder (weights checked against vae.json)."""
-    folder = Path(folder)
-    info = json.loads((folder / INFO).read_text())
-    if info["latent_channels"] != latent_channels:
-        raise BadConfig(folder, f"vae: {info['latent_channels']} latent channels, the preset needs {latent_channels}")
-    weights = folder / WEIGHTS
-    if not weights.is_file() or file_sha256(weights) != info["weights_sha256"]:
-        raise BadInput(weights, "missing or not the weights vae.json describes (sha256 differs)")
-    vae = TinyVideoVAE(latent_channels, info["width"])
-    vae.load_state_dict(load_file(str(weights)))
-    return vae.eval().requires_grad_(False)

@@ -177,7 +177,7 @@ def _fake_run(tmp_path):
     """A run folder with a real run.json and real safetensors weights of the tiny preset."""
     from safetensors.torch import save_file
 
-    from skelwam_model.model import SkelWAM
+    from skelwam_model.modeling.model import SkelWAM
     from skelwam_model.training.train import build_model_config, to_json
 
     cfg = build_model_config("tiny", 8)

@@ -4,9 +4,9 @@ import pytest
 import torch
 
 from skelwam_model import SkelWAM, SkelWAMConfig, TrainMode
-from skelwam_model.config import Condition
 from skelwam_model.inference.sampler import Observation, sample
-from skelwam_model.masks import Stream, joint_meta, mot_streams, stream_mask, stream_meta
+from skelwam_model.modeling.config import Condition
+from skelwam_model.modeling.masks import Stream, joint_meta, mot_streams, stream_mask, stream_meta
 
 from .conftest import make_batch
 

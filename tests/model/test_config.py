@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from skelwam_model import SkelWAM, SkelWAMConfig
-from skelwam_model.blocks import param_count
+from skelwam_model.modeling.blocks import param_count
 
 
 def test_paper_presets_derived_sizes():

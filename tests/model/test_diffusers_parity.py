@@ -9,9 +9,9 @@ import torch
 from safetensors.torch import save_file
 
 from skelwam_model import ClipConfig, SkelWAMConfig
-from skelwam_model.masks import Stream
-from skelwam_model.mot import MoT
-from skelwam_model.wan_io import load_wan_checkpoint
+from skelwam_model.modeling.masks import Stream
+from skelwam_model.modeling.mot import MoT
+from skelwam_model.weights.wan_io import load_wan_checkpoint
 
 diffusers = pytest.importorskip("diffusers")
 

@@ -1,9 +1,9 @@
-"""Flow-matching scheduler, Euler step and masked losses (skelwam_model/flow.py)."""
+"""Flow-matching scheduler, Euler step and masked losses (skelwam_model/modeling/flow.py)."""
 
 import pytest
 import torch
 
-from skelwam_model.flow import (
+from skelwam_model.modeling.flow import (
     FlowScheduler,
     add_noise,
     euler_step,

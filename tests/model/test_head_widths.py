@@ -1,4 +1,4 @@
-"""Every stream's velocity head can represent any velocity (skelwam_model/config.py head_widths).
+"""Every stream's velocity head can represent any velocity (skelwam_model/modeling/config.py head_widths).
 
 A velocity head is ``Linear(LayerNorm(x) * (1 + scale) + shift)``. The non-affine LayerNorm takes
 two degrees of freedom from its input (the mean and the scale), so at one flow time the head
@@ -14,8 +14,8 @@ import pytest
 import torch
 
 from skelwam_model import SkelWAM, SkelWAMConfig
-from skelwam_model.blocks import Head
-from skelwam_model.config import HEAD_NORM_DOF, KEYPOINT_VALUES_PER_HAND
+from skelwam_model.modeling.blocks import Head
+from skelwam_model.modeling.config import HEAD_NORM_DOF, KEYPOINT_VALUES_PER_HAND
 
 PRESETS = ("tiny", "tiny128", "small", "paper_real", "paper_sim")
 

@@ -1,4 +1,4 @@
-"""Keypoint-Expert initialisation by interpolation (skelwam_model/init_interp.py)."""
+"""Keypoint-Expert initialisation by interpolation (skelwam_model/weights/init_interp.py)."""
 
 import math
 from dataclasses import replace
@@ -7,8 +7,8 @@ import pytest
 import torch
 
 from skelwam_model import SkelWAMConfig
-from skelwam_model.init_interp import init_keypoint_expert, interpolate_state_dict, resample_tensor
-from skelwam_model.mot import MoT
+from skelwam_model.modeling.mot import MoT
+from skelwam_model.weights.init_interp import init_keypoint_expert, interpolate_state_dict, resample_tensor
 
 
 def test_resample_shapes_and_alpha_rules():

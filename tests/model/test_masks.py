@@ -1,4 +1,4 @@
-"""Stream mask and Action-Expert masks (skelwam_model/masks.py)."""
+"""Stream mask and Action-Expert masks (skelwam_model/modeling/masks.py)."""
 
 from dataclasses import replace
 
@@ -6,8 +6,8 @@ import pytest
 import torch
 
 from skelwam_model import SkelWAMConfig, VideoTimeAnchor
-from skelwam_model.config import ActionExpertConfig
-from skelwam_model.masks import (
+from skelwam_model.modeling.config import ActionExpertConfig
+from skelwam_model.modeling.masks import (
     Stream,
     action_keypoint_mask,
     action_self_mask,

@@ -1,10 +1,10 @@
-"""The MoT: group decomposition, causality, stream isolation, tokenisers (skelwam_model/mot.py)."""
+"""The MoT: group decomposition, causality, stream isolation, tokenisers (skelwam_model/modeling/mot.py)."""
 
 import torch
 
 from skelwam_model import MoTInputs, SkelWAMConfig
-from skelwam_model.experts import KP_NOISY_ROLE
-from skelwam_model.mot import MoT
+from skelwam_model.modeling.experts import KP_NOISY_ROLE
+from skelwam_model.modeling.mot import MoT
 
 from .conftest import make_batch, randomise
 

@@ -1,8 +1,8 @@
-"""3-D RoPE at float positions (skelwam_model/rope.py)."""
+"""3-D RoPE at float positions (skelwam_model/modeling/rope.py)."""
 
 import torch
 
-from skelwam_model.rope import apply_rope, band_sizes, keypoint_positions, rope_cos_sin, video_positions
+from skelwam_model.modeling.rope import apply_rope, band_sizes, keypoint_positions, rope_cos_sin, video_positions
 
 
 def test_wan_band_split():

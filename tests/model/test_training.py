@@ -1,4 +1,4 @@
-"""The training API: losses per mode and overfitting one batch (skelwam_model/model.py)."""
+"""The training API: losses per mode and overfitting one batch (skelwam_model/modeling/model.py)."""
 
 import pytest
 import torch

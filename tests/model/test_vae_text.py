@@ -7,8 +7,8 @@ import pytest
 import torch
 
 from skelpipe.errors import BadInput, MissingDependency
-from skelwam_model.text import HashTextEncoder, PrecomputedT5, write_precomputed
-from skelwam_model.vae import TinyVideoVAE, WanVAE, frames_to_tensor, tensor_to_frames
+from skelwam_model.weights.text import HashTextEncoder, PrecomputedT5, write_precomputed
+from skelwam_model.weights.vae import TinyVideoVAE, WanVAE, frames_to_tensor, tensor_to_frames
 
 
 def test_tiny_vae_geometry_and_causal_first_frame():

@@ -1,4 +1,4 @@
-"""Loading Wan2.2 DiT safetensors into the Video Expert (skelwam_model/wan_io.py)."""
+"""Loading Wan2.2 DiT safetensors into the Video Expert (skelwam_model/weights/wan_io.py)."""
 
 import json
 
@@ -8,8 +8,8 @@ from safetensors.torch import save_file
 
 from skelpipe.errors import BadInput
 from skelwam_model import SkelWAMConfig
-from skelwam_model.experts import VideoExpert
-from skelwam_model.wan_io import diffusers_to_wan_key, load_wan_checkpoint, wan_to_diffusers_key
+from skelwam_model.modeling.experts import VideoExpert
+from skelwam_model.weights.wan_io import diffusers_to_wan_key, load_wan_checkpoint, wan_to_diffusers_key
 
 
 def _checkpoint_sd(cfg, seed=1):

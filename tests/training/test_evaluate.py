@@ -18,12 +18,12 @@ from safetensors.torch import save_file
 from skelpipe.dataset import DatasetReader
 from skelpipe.errors import BadConfig
 from skelpipe.rotation6d import rotation_6d
+from skelwam_model.data.cache import DatasetCache, EncoderSpec, build_text_encoder, build_vae
+from skelwam_model.data.clips import action_indices, clip_frame_indices
 from skelwam_model.inference import metrics as M
 from skelwam_model.inference.evaluate import EvaluateConfig, clip_errors, evaluate, parse_episodes
-from skelwam_model.model import SkelWAM
-from skelwam_model.training.cache import DatasetCache, EncoderSpec, build_text_encoder, build_vae
-from skelwam_model.training.checkpoints import model_config_from_json
-from skelwam_model.training.data import action_indices, clip_frame_indices
+from skelwam_model.modeling.model import SkelWAM
+from skelwam_model.weights.checkpoints import model_config_from_json
 
 
 @pytest.fixture(scope="module")
@@ -221,7 +221,7 @@ def test_a_dataset_of_another_fps_is_evaluated_at_the_control_rate(eval_run, rob
     from skelpipe.stages.ingest_robot import run_ingest_robot as ingest
     from skelpipe.stages.render_overlay import RenderOverlayConfig
     from skelpipe.stages.render_overlay import run_render_overlay as render
-    from skelwam_model.training.timebase import control_length
+    from skelwam_model.data.timebase import control_length
 
     bag = write_synthetic_bag(tmp_path / "bag", SynthSpec(embodiment="fr3_xhand", fmt="ros2_mcap", duration_s=2.0,
                                                           fps=15, width=480, height=360, seed=3)).path

@@ -1,4 +1,4 @@
-"""Time, not frames: resampling datasets to the control rate (skelwam_model/training/timebase.py)."""
+"""Time, not frames: resampling datasets to the control rate (skelwam_model/data/timebase.py)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,7 @@ import pytest
 
 from skelpipe.dataset.reader import DatasetReader
 from skelpipe.dataset.stats import KeypointStats
-from skelwam_model.config import ClipConfig, SkelWAMConfig
-from skelwam_model.training.timebase import (
+from skelwam_model.data.timebase import (
     control_length,
     iter_resampled,
     nearest_frames,
@@ -16,6 +15,7 @@ from skelwam_model.training.timebase import (
     resample_linear,
     source_positions,
 )
+from skelwam_model.modeling.config import ClipConfig, SkelWAMConfig
 
 
 def test_strides_and_horizons_are_seconds_at_the_control_rate():
@@ -54,8 +54,8 @@ def test_frames_are_streamed_once_with_repeats_and_skips():
 
 
 def test_a_25_fps_dataset_is_cut_at_30_hz_in_episodes_and_cache(datasets):
-    from skelwam_model.training.cache import DatasetCache
-    from skelwam_model.training.data import load_episodes
+    from skelwam_model.data.cache import DatasetCache
+    from skelwam_model.data.clips import load_episodes
     human = datasets["human"]
     reader = DatasetReader(human)
     assert reader.fps == 25

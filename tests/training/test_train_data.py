@@ -1,5 +1,5 @@
 """Clip cutting, masks, the deterministic mixed sampler, streamed clip windows and the latent /
-text caches (skelwam_model/training/data.py, skelwam_model/training/cache.py)."""
+text caches (skelwam_model/data/clips.py, skelwam_model/data/cache.py)."""
 
 from __future__ import annotations
 
@@ -12,8 +12,7 @@ import torch
 from skelpipe.dataset import OVERLAY_FEATURE, DatasetReader
 from skelpipe.dataset.stats import ActionNorm, KeypointStats
 from skelpipe.keypoints import normalise
-from skelwam_model.config import ClipConfig, SkelWAMConfig
-from skelwam_model.training.cache import (
+from skelwam_model.data.cache import (
     DatasetCache,
     EncoderSpec,
     build_text_encoder,
@@ -22,7 +21,7 @@ from skelwam_model.training.cache import (
     iter_clip_windows,
     resize_frame,
 )
-from skelwam_model.training.data import (
+from skelwam_model.data.clips import (
     BatchSource,
     ClipRef,
     ClipSampler,
@@ -35,7 +34,8 @@ from skelwam_model.training.data import (
     latent_valid_from_frames,
     load_episodes,
 )
-from skelwam_model.vae import frames_to_tensor
+from skelwam_model.modeling.config import ClipConfig, SkelWAMConfig
+from skelwam_model.weights.vae import frames_to_tensor
 
 CLIP = ClipConfig()          # 13 frames, history 3, stride 6, 73 actions
 STATS = KeypointStats((0.5, 0.5, 0.8), (0.2, 0.2, 0.1), 1)

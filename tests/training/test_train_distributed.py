@@ -41,8 +41,8 @@ def _torchrun(tmp_path: Path, datasets, parallel: str) -> Path:
 @pytest.mark.skipif(not torch.distributed.is_available(), reason="torch.distributed not built")
 def test_ddp_and_fsdp_agree_and_split_the_batch(datasets, tmp_path):
     # warm the caches once in this process, so the two runs only read them
-    from skelwam_model.config import SkelWAMConfig
-    from skelwam_model.training.cache import EncoderSpec, encode_datasets
+    from skelwam_model.data.cache import EncoderSpec, encode_datasets
+    from skelwam_model.modeling.config import SkelWAMConfig
     cfg = SkelWAMConfig.tiny()
     encode_datasets([datasets["robot"], datasets["human"]], cfg.clip, 4, 32, 8, EncoderSpec())
     ddp = _torchrun(tmp_path, datasets, "ddp")

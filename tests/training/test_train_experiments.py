@@ -14,11 +14,11 @@ from skelpipe.dataset.stats import KeypointStats
 from skelpipe.errors import BadConfig, BadInput
 from skelpipe.stages.predict import PredictConfig
 from skelpipe.stages.predict import run_predict as predict
-from skelwam_model.config import Condition
-from skelwam_model.experts import VideoExpert
-from skelwam_model.training.checkpoints import load_model, run_condition
+from skelwam_model.modeling.config import Condition
+from skelwam_model.modeling.experts import VideoExpert
 from skelwam_model.training.train import build_model_config, stats_sha256, train
-from skelwam_model.wan_io import wan_to_diffusers_key
+from skelwam_model.weights.checkpoints import load_model, run_condition
+from skelwam_model.weights.wan_io import wan_to_diffusers_key
 
 FEW = dict(steps=3, batch_size=2, checkpoint_every=3)
 
@@ -38,7 +38,7 @@ def test_condition_is_stored_and_honoured_by_cache_model_and_predict(condition, 
     model, _ = load_model(result.run)
     assert (model.mot.keypoint is not None) == has_kp
     # the cache holds latents of the raw RGB video (the condition's video)
-    from skelwam_model.training.cache import DatasetCache
+    from skelwam_model.data.cache import DatasetCache
     ids = (info["encoders"]["vae"], info["encoders"]["text"])
     assert DatasetCache(datasets["robot"], model.cfg.clip, *ids, video_key="observation.images.rgb").missing() == ([], [])
     pred = predict(PredictConfig(out, datasets["robot"], 0, 3, tmp_path / f"{condition}.rrd", quiet=True))
@@ -51,7 +51,7 @@ def test_condition_is_stored_and_honoured_by_cache_model_and_predict(condition, 
 
 
 def test_cache_key_follows_the_condition_video(datasets):
-    from skelwam_model.training.cache import DatasetCache
+    from skelwam_model.data.cache import DatasetCache
     cfg = build_model_config("tiny", 42)
     overlay = DatasetCache(datasets["robot"], cfg.clip, "tiny:x", "hash", video_key="observation.images.overlay")
     rgb = DatasetCache(datasets["robot"], cfg.clip, "tiny:x", "hash", video_key="observation.images.rgb")
@@ -105,7 +105,7 @@ def _wan_checkpoint(folder, cfg, diffusers: bool, seed: int = 7, corrupt: str | 
 
 @pytest.mark.parametrize("diffusers", [False, True])
 def test_init_wan22_loads_the_video_expert_and_interpolates_the_keypoint_expert(diffusers, datasets, tmp_path):
-    from skelwam_model.wan_io import diffusers_to_wan_key
+    from skelwam_model.weights.wan_io import diffusers_to_wan_key
     cfg = build_model_config("tiny", 42)
     sd = _wan_checkpoint(tmp_path / "wan", cfg, diffusers)
     sd = {diffusers_to_wan_key(k): v for k, v in sd.items()}
@@ -119,7 +119,7 @@ def test_init_wan22_loads_the_video_expert_and_interpolates_the_keypoint_expert(
     for key, value in sd.items():
         assert torch.equal(weights[f"mot.video.{key}"], value.float()), key
     # Keypoint Expert from the Video Expert by interpolation (the wider tensors resampled)
-    from skelwam_model.init_interp import resample_tensor
+    from skelwam_model.weights.init_interp import resample_tensor
     want, _ = resample_tensor(sd["blocks.0.ffn.2.bias"].float(), (cfg.keypoint.dim,))
     assert torch.allclose(weights["mot.keypoint.blocks.0.ffn.2.bias"], want)
     assert torch.equal(weights["action_expert.video_patch_embedding.weight"], sd["patch_embedding.weight"].float())

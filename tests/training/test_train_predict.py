@@ -75,7 +75,7 @@ def test_prediction_files_and_rerun_log(prediction):
 
 
 def test_cotrained_run_predicts_on_a_human_episode_near_its_end(cotrain_run, datasets, tmp_path):
-    from skelwam_model.training.timebase import control_length
+    from skelwam_model.data.timebase import control_length
     reader = DatasetReader(datasets["human"])                  # 25 fps: predicted at 30 Hz control steps
     last = control_length(int(reader.episodes[0]["length"]), reader.fps, 30) - 1
     p = run_predict(PredictConfig(cotrain_run.run, datasets["human"], 0, last - 7, tmp_path / "h.rrd", quiet=True))

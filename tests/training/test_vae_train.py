@@ -14,16 +14,15 @@ import torch
 
 from skelpipe.dataset import OVERLAY_FEATURE, DatasetReader
 from skelpipe.dataset.schema import RGB_FEATURE
-from skelwam_model.training.cache import EncoderSpec, build_vae, state_dict_digest
+from skelwam_model.data.cache import EncoderSpec, build_vae, state_dict_digest
 from skelwam_model.training.vae_train import (
     VAETrainConfig,
     iter_windows,
-    load_trained_vae,
     psnr_db,
     split_streams,
     train_vae,
 )
-from skelwam_model.vae import TinyVideoVAE, frames_to_tensor, resize_frame, tensor_to_frames
+from skelwam_model.weights.vae import TinyVideoVAE, frames_to_tensor, load_trained_vae, resize_frame, tensor_to_frames
 
 
 @pytest.fixture(scope="module")

@@ -17,7 +17,7 @@ from torch import nn
 from skelpipe.dataset.files import atomic_write_text as atomic_text
 from skelpipe.errors import BadInput
 
-from ..config import (
+from ..modeling.config import (
     ActionExpertConfig,
     ClipConfig,
     Condition,
@@ -27,8 +27,8 @@ from ..config import (
     VideoExpertConfig,
     VideoTimeAnchor,
 )
-from ..model import SkelWAM
-from .distributed import Dist
+from ..modeling.model import SkelWAM
+from ..training.distributed import Dist
 
 
 def _tuples(obj: dict) -> dict:

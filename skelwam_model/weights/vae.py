@@ -8,15 +8,22 @@ frame 0 only, latent l sees frames 4l-3..4l.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Protocol
 
 import cv2
 import numpy as np
 import torch
+from safetensors.torch import load_file
 from torch import nn
 
-from skelpipe.errors import BadInput, MissingDependency
+from skelpipe.errors import BadConfig, BadInput, MissingDependency
+from skelpipe.hashing import file_sha256
+
+#: a `skelpipe train-vae` folder: VAE_DIR/vae.safetensors + VAE_DIR/vae.json (format, sha256, sizes)
+VAE_FORMAT = "skelwam-tiny-vae"
+WEIGHTS, INFO = "vae.safetensors", "vae.json"
 
 
 class VideoVAE(Protocol):
@@ -153,3 +160,22 @@ def resize_frame(rgb: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     if rgb.shape[:2] == tuple(size):
         return rgb
     return cv2.resize(rgb, (size[1], size[0]), interpolation=cv2.INTER_AREA)
+
+
+def is_vae_dir(path: str | Path) -> bool:
+    p = Path(path) / INFO
+    return p.is_file() and json.loads(p.read_text()).get("format") == VAE_FORMAT
+
+
+def load_trained_vae(folder: str | Path, latent_channels: int) -> TinyVideoVAE:
+    """The frozen tiny VAE of a ``train-vae`` folder (weights checked against vae.json)."""
+    folder = Path(folder)
+    info = json.loads((folder / INFO).read_text())
+    if info["latent_channels"] != latent_channels:
+        raise BadConfig(folder, f"vae: {info['latent_channels']} latent channels, the preset needs {latent_channels}")
+    weights = folder / WEIGHTS
+    if not weights.is_file() or file_sha256(weights) != info["weights_sha256"]:
+        raise BadInput(weights, "missing or not the weights vae.json describes (sha256 differs)")
+    vae = TinyVideoVAE(latent_channels, info["width"])
+    vae.load_state_dict(load_file(str(weights)))
+    return vae.eval().requires_grad_(False)

@@ -149,8 +149,8 @@ class SkelWAM(nn.Module):
     def load_wan(self, checkpoint_dir) -> dict:
         """Load the Wan2.2 checkpoint into the Video Expert, interpolate the Keypoint Expert from it
         and refresh the Action Expert's frozen P_v copy. Returns both reports."""
-        from .init_interp import init_keypoint_expert
-        from .wan_io import load_wan_checkpoint
+        from ..weights.init_interp import init_keypoint_expert
+        from ..weights.wan_io import load_wan_checkpoint
         load_report = load_wan_checkpoint(self.mot.video, checkpoint_dir)
         interp_report = init_keypoint_expert(self.mot) if self.mot.keypoint is not None else None
         self.action_expert.copy_video_projection(self.mot.video.patch_embedding)

@@ -34,7 +34,7 @@ from skelpipe.dataset.reader import DatasetReader
 from skelpipe.dataset.stats import ActionNorm, KeypointStats
 from skelpipe.keypoints import normalise
 
-from ..config import ClipConfig
+from ..modeling.config import ClipConfig
 from .timebase import control_length, needs_resampling, resample_keypoints, resample_linear, source_positions
 
 
@@ -277,7 +277,7 @@ def collate(clips: Sequence[Clip], latents: Sequence[tuple[np.ndarray, np.ndarra
 @dataclass
 class DatasetSource:
     """One dataset ready for training: its episodes' small columns and its encoder caches
-    (a :class:`skelwam_model.training.cache.DatasetCache`: ``latents(ep, anchor)``, ``text(prompts)``)."""
+    (a :class:`skelwam_model.data.cache.DatasetCache`: ``latents(ep, anchor)``, ``text(prompts)``)."""
 
     episodes: list[EpisodeData]
     cache: object

@@ -37,12 +37,11 @@ from skelpipe.dataset.schema import OVERLAY_FEATURE, WORK_DIR
 from skelpipe.errors import BadConfig, BadInput
 from skelpipe.hashing import canonical_json, file_sha256
 
-from ..config import ClipConfig
-from ..text import HashTextEncoder, PrecomputedT5
-from ..vae import TinyVideoVAE, WanVAE, frames_to_tensor, resize_frame
-from .data import clip_frame_indices, episode_task, latent_valid_from_frames
+from ..modeling.config import ClipConfig
+from ..weights.text import HashTextEncoder, PrecomputedT5
+from ..weights.vae import TinyVideoVAE, WanVAE, frames_to_tensor, is_vae_dir, load_trained_vae, resize_frame
+from .clips import clip_frame_indices, episode_task, latent_valid_from_frames
 from .timebase import control_length, iter_resampled, nearest_frames, needs_resampling
-from .vae_train import is_vae_dir, load_trained_vae
 
 CACHE_VERSION = 1
 _DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16, "float16": torch.float16}
