@@ -2,7 +2,7 @@
 or diffusers names) or ``--init RUN_DIR`` (the MoT of another training run).
 
 - wan2.2: the Video Expert is loaded one to one, the Keypoint Expert is interpolated from it
-  (:mod:`skelwam_model.init_interp`), the Action Expert's frozen P_v copy is refreshed; the
+  (:mod:`skelwam_model.weights.init_interp`), the Action Expert's frozen P_v copy is refreshed; the
   Action Expert itself keeps its initialisation.
 - run: the source run's MoT (Video and Keypoint Expert) is copied; the Action Expert starts
   fresh with P_v copied from that MoT (e.g. a cotrained MoT into a new ``--mode action`` stage).
