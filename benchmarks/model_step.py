@@ -27,6 +27,7 @@ import torch
 from common import DOC, write_section
 from skelwam_model import Observation, SkelWAM, SkelWAMConfig, TrainMode, sample
 from skelwam_model.modeling.blocks import param_count
+from skelwam_model.presets import load_preset
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -50,7 +51,7 @@ def random_batch(cfg: SkelWAMConfig, batch: int, dtype=torch.float32, device="cp
 
 def cpu_step(name: str, steps: int, batch: int = 2) -> dict:
     """Median train-step and sampling time of a preset on CPU."""
-    cfg = SkelWAMConfig.preset(name)
+    cfg = load_preset(name)
     torch.manual_seed(0)
     model = SkelWAM(cfg)
     opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=1e-4,
@@ -80,7 +81,7 @@ def cpu_step(name: str, steps: int, batch: int = 2) -> dict:
 
 def meta_sizes(name: str) -> dict:
     """Parameter counts and bf16 saved-activation bytes (batch 1) on the meta device."""
-    cfg = SkelWAMConfig.preset(name)
+    cfg = load_preset(name)
     with torch.device("meta"):
         model = SkelWAM(cfg).to(torch.bfloat16)
         data = random_batch(cfg, 1, torch.bfloat16, "meta")
@@ -106,7 +107,7 @@ def gpu_smoke() -> dict | None:
     """bf16 forward + backward of paper_real at full width with 2 layers; None without CUDA."""
     if not torch.cuda.is_available():
         return None
-    base = SkelWAMConfig.paper_real()
+    base = load_preset("paper_real")
     cfg = base.with_(video=replace(base.video, num_layers=2))
     device = torch.device("cuda")
     torch.manual_seed(0)

@@ -45,6 +45,7 @@ from skelwam_model.data.clips import (
     load_episodes,
 )
 from skelwam_model.modeling.config import DEFAULT_THREADS
+from skelwam_model.presets import load_preset
 from skelwam_model.training.train import keypoint_stats_over
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -136,7 +137,7 @@ def main() -> None:
     ap.add_argument("--human", type=Path)
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args()
-    tiny = SkelWAMConfig.tiny()
+    tiny = load_preset("tiny")
     all_cores = torch.get_num_threads()                 # torch's default: one per core
     sweep = []
     for n in sorted({1, all_cores}):
@@ -155,10 +156,10 @@ def main() -> None:
                      loader_rate(robot, human, caches, tiny, args.batch, 20 * args.steps, 2)))
     rows.append(("model step, tiny (CPU)", f"JOINT, batch {args.batch}", model_rate(tiny, args.batch, args.steps)))
     rows.append(("model step, small (CPU)", f"JOINT, batch {args.batch}",
-                 model_rate(SkelWAMConfig.small(), args.batch, max(3, args.steps // 2))))
+                 model_rate(load_preset("small"), args.batch, max(3, args.steps // 2))))
     gpu = "GPU: skipped (no CUDA device here; no GPU machine was lent to this task)."
     if torch.cuda.is_available():
-        base = SkelWAMConfig.paper_real()
+        base = load_preset("paper_real")
         cfg = base.with_(video=replace(base.video, num_layers=2))
         rate = model_rate(cfg, 1, 3, "cuda", torch.bfloat16)
         rows.append((f"model step, paper_real 2 layers ({torch.cuda.get_device_name()})", "JOINT bf16, batch 1", rate))

@@ -1,7 +1,7 @@
 """Skel-WAM model: the Video-Keypoint Mixture-of-Transformers and the causal Action Expert.
 
-Entry points: :class:`SkelWAMConfig` (presets ``tiny``, ``small``, ``paper_real``,
-``paper_sim``), :class:`SkelWAM` (``losses(batch)``), :func:`sample` (V -> K -> A).
+Entry points: :class:`SkelWAMConfig` (presets by name: :func:`skelwam_model.presets.load_preset`),
+:class:`SkelWAM` (``losses(batch)``), :func:`sample` (V -> K -> A).
 """
 
 from .inference.sampler import Observation, Prediction, Steps, sample

@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from skelwam_model.presets import load_preset
+
 PENALTIES = (0.1, 1.0, 10.0, 100.0)
 
 
@@ -58,7 +60,6 @@ def probe_block_position(vae_dir: Path, preset: str, embodiment: str, rig, overl
     (three quarters train, one quarter test), plus the block's size in the preset's frames (px)."""
     import torch
 
-    from skelwam_model.modeling.config import SkelWAMConfig
     from skelwam_model.weights.vae import frames_to_tensor, load_trained_vae, resize_frame
 
     from ..overlay import FrameTransform, OverlayStyle, draw_overlay
@@ -69,7 +70,7 @@ def probe_block_position(vae_dir: Path, preset: str, embodiment: str, rig, overl
     from .script import Planner
     from .world import WorldConfig, episode_rng, sample_scene
 
-    mcfg = SkelWAMConfig.preset(preset)
+    mcfg = load_preset(preset)
     size = mcfg.clip.image_size
     vae = load_trained_vae(vae_dir, mcfg.video.latent_channels)
     robot = WorldRobot(load_embodiment(embodiment))

@@ -12,6 +12,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from skelwam_model.presets import load_preset
+
 from ..dataset import OVERLAY_FEATURE, DatasetReader
 from ..errors import BadConfig, BadDataset
 from ..progress import echo, progress_bar
@@ -42,9 +44,9 @@ def run_encode(cfg: EncodeConfig) -> list:
     """Encode every missing episode / prompt; returns one EncodeReport per dataset."""
     import torch
 
-    from skelwam_model import SkelWAMConfig
     from skelwam_model.data.cache import EncoderSpec, encode_datasets
-    from skelwam_model.modeling.config import PRESETS, Condition
+    from skelwam_model.modeling.config import Condition
+    from skelwam_model.presets import PRESETS
 
     if not cfg.datasets:
         raise BadConfig(None, "datasets: give at least one dataset")
@@ -61,7 +63,7 @@ def run_encode(cfg: EncodeConfig) -> list:
         if video not in DatasetReader(d).video_keys:
             hint = f"; run `skelpipe render-overlay {d}` first" if video == OVERLAY_FEATURE else ""
             raise BadDataset(d, f"has no video {video!r}{hint}")
-    model_cfg = SkelWAMConfig.preset(cfg.preset)
+    model_cfg = load_preset(cfg.preset)
     spec = EncoderSpec(cfg.vae, 0, cfg.text_embeddings, cfg.latent_dtype)
     device = cfg.device or ("cuda" if torch.cuda.is_available() else "cpu")
     v = model_cfg.video

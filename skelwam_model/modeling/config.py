@@ -22,8 +22,6 @@ KEYPOINT_VALUES_PER_HAND = NUM_KEYPOINTS * len(CHANNELS)  # 84 = 21 joints x (u,
 HEAD_NORM_DOF = 2
 
 
-#: the model presets, by name (each a ``SkelWAMConfig`` static constructor of the same name)
-PRESETS = ("tiny", "tiny128", "small", "paper_real", "paper_sim")
 #: torch intra-op threads per process for training and evaluation. On the 2-core CI machine one
 #: thread is fastest (a tiny step: 0.037 s with one thread, 0.33 s with torch's default of two;
 #: docs/benchmarks.md, train_step)
@@ -276,59 +274,3 @@ class SkelWAMConfig:
     def with_(self, **parts) -> SkelWAMConfig:
         """A copy with some parts replaced, e.g. ``cfg.with_(video=replace(cfg.video, num_layers=2))``."""
         return replace(self, **parts)
-
-    # ---- presets -------------------------------------------------------------------------
-    @staticmethod
-    def tiny() -> SkelWAMConfig:
-        """CPU tests: 64 px frames, 4x4 latents, 2 layers (S = 64)."""
-        return SkelWAMConfig(
-            clip=ClipConfig(image_size=(64, 64)),
-            video=VideoExpertConfig(latent_channels=4, dim=64, ffn_dim=256, num_heads=2, head_dim=32,
-                                    num_layers=2, text_dim=32, text_len=8, freq_dim=32),
-            keypoint=KeypointExpertConfig(dim=96, ffn_dim=384),
-            action=ActionExpertConfig(dim=64, ffn_dim=256, num_blocks=2, num_heads=2, freq_dim=32),
-            flow=FlowConfig(steps_video=2, steps_keypoint=2, steps_action=2),
-        )
-
-    @staticmethod
-    def tiny128() -> SkelWAMConfig:
-        """The tiny model at 128 px frames with 8-channel 8x8 latents (S = 160): the transfer
-        benchmark's preset, where a 4.5 cm block must be found to about a centimetre. Its Action
-        Expert sees 2 keypoint frames past each step (docs/model.md, "keypoint look-ahead")."""
-        base = SkelWAMConfig.tiny()
-        return base.with_(clip=replace(base.clip, image_size=(128, 128)),
-                          video=replace(base.video, latent_channels=8),
-                          action=replace(base.action, keypoint_lookahead=2))
-
-    @staticmethod
-    def small() -> SkelWAMConfig:
-        """A mid-size CPU preset for benchmarks: 128 px frames, 8x8 latents, 4 layers (S = 160)."""
-        return SkelWAMConfig(
-            clip=ClipConfig(image_size=(128, 128)),
-            video=VideoExpertConfig(latent_channels=16, dim=256, ffn_dim=1024, num_heads=4, head_dim=64,
-                                    num_layers=4, text_dim=64, text_len=16, freq_dim=64),
-            keypoint=KeypointExpertConfig(dim=128, ffn_dim=512),
-            action=ActionExpertConfig(dim=128, ffn_dim=512, num_blocks=2, num_heads=4, freq_dim=64),
-            flow=FlowConfig(steps_video=2, steps_keypoint=2, steps_action=2),
-        )
-
-    @staticmethod
-    def paper_real() -> SkelWAMConfig:
-        """Real robot: 384x384, stride 6, history 3, 42-D actions, 3/3/5 sampler steps."""
-        return SkelWAMConfig()
-
-    @staticmethod
-    def paper_sim() -> SkelWAMConfig:
-        """Simulation: stride 3, history 4, 38-D actions, 10/10/5 sampler steps."""
-        return SkelWAMConfig(
-            clip=ClipConfig(history=4, stride=3),
-            action=ActionExpertConfig(action_dim=38),
-            flow=FlowConfig(steps_video=10, steps_keypoint=10, steps_action=5),
-        )
-
-    @staticmethod
-    def preset(name: str) -> SkelWAMConfig:
-        """Look a preset up by name (one of :data:`PRESETS`)."""
-        if name not in PRESETS:
-            raise KeyError(f"unknown preset {name!r}; choose one of {sorted(PRESETS)}")
-        return getattr(SkelWAMConfig, name)()

@@ -75,9 +75,10 @@ from ..data.clips import (
     load_episodes,
 )
 from ..data.timebase import needs_resampling, resampling_note
-from ..modeling.config import DEFAULT_THREADS, PRESETS, Condition, SkelWAMConfig
+from ..modeling.config import DEFAULT_THREADS, Condition, SkelWAMConfig
 from ..modeling.flow import LossWeighting
 from ..modeling.model import SkelWAM, TrainMode
+from ..presets import PRESETS, load_preset
 from ..weights.checkpoints import (
     latest_checkpoint,
     load_optimizer,
@@ -311,7 +312,7 @@ def build_model_config(preset: str, action_dim: int, condition: Condition = Cond
                        flow_weighting: LossWeighting | None = None) -> SkelWAMConfig:
     """The preset with the datasets' action dimension, the condition and (if given) the loss
     weighting of the keypoint and action flows."""
-    base = SkelWAMConfig.preset(preset)
+    base = load_preset(preset)
     flow = base.flow if flow_weighting is None else dataclasses.replace(
         base.flow, weighting_keypoint=flow_weighting, weighting_action=flow_weighting)
     return base.with_(action=dataclasses.replace(base.action, action_dim=action_dim), condition=condition, flow=flow)

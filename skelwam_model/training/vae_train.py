@@ -33,7 +33,7 @@ from skelpipe.dataset.schema import OVERLAY_FEATURE, RGB_FEATURE
 from skelpipe.errors import BadConfig, BadInput
 from skelpipe.hashing import file_sha256
 
-from ..modeling.config import SkelWAMConfig
+from ..presets import load_preset
 from ..weights.vae import INFO, VAE_FORMAT, WEIGHTS, TinyVideoVAE, frames_to_tensor, resize_frame, tensor_to_frames
 
 WINDOW = 5                      # frames per training window (1 + one 4-frame latent group)
@@ -192,7 +192,7 @@ def train_vae(cfg: VAETrainConfig, progress: Callable[[int, float], None] | None
     """Train, measure held-out PSNR, write VAE_DIR; ``progress(step, loss)`` after every step."""
     torch.set_num_threads(cfg.threads)
     try:
-        mcfg = SkelWAMConfig.preset(cfg.preset)
+        mcfg = load_preset(cfg.preset)
     except KeyError as exc:
         raise BadConfig(None, f"preset: {exc.args[0]}") from None
     channels, size, stride = mcfg.video.latent_channels, mcfg.clip.image_size, mcfg.clip.stride

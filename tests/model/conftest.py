@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from skelwam_model import SkelWAM, SkelWAMConfig
+from skelwam_model.presets import load_preset
 
 torch.set_num_threads(1)  # the CI box is shared; 2 threads under contention are slower
 
@@ -41,7 +42,7 @@ def randomise(module: torch.nn.Module, std: float = 0.3, seed: int = 0) -> None:
 
 @pytest.fixture
 def cfg() -> SkelWAMConfig:
-    return SkelWAMConfig.tiny()
+    return load_preset("tiny")
 
 
 @pytest.fixture

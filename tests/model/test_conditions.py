@@ -7,6 +7,7 @@ from skelwam_model import SkelWAM, SkelWAMConfig, TrainMode
 from skelwam_model.inference.sampler import Observation, sample
 from skelwam_model.modeling.config import Condition
 from skelwam_model.modeling.masks import Stream, joint_meta, mot_streams, stream_mask, stream_meta
+from skelwam_model.presets import load_preset
 
 from .conftest import make_batch
 
@@ -15,7 +16,7 @@ WITHOUT_KP = (Condition.OVERLAY, Condition.RGB)
 
 
 def _cfg(condition: Condition) -> SkelWAMConfig:
-    return SkelWAMConfig.tiny().with_(condition=condition)
+    return load_preset("tiny").with_(condition=condition)
 
 
 def test_condition_picks_the_video_and_the_streams():
@@ -55,7 +56,7 @@ def test_a_removed_stream_has_no_parameters_in_the_loss(condition):
     cfg = _cfg(condition)
     torch.manual_seed(0)
     model = SkelWAM(cfg)
-    full = SkelWAM(SkelWAMConfig.tiny())
+    full = SkelWAM(load_preset("tiny"))
     assert model.mot.keypoint is None
     names = {n for n, _ in model.named_parameters()}
     assert not any("keypoint" in n or "hand_embedding" in n for n in names), sorted(names)

@@ -8,16 +8,17 @@ import pytest
 import torch
 from safetensors.torch import save_file
 
-from skelwam_model import ClipConfig, SkelWAMConfig
+from skelwam_model import ClipConfig
 from skelwam_model.modeling.masks import Stream
 from skelwam_model.modeling.mot import MoT
+from skelwam_model.presets import load_preset
 from skelwam_model.weights.wan_io import load_wan_checkpoint
 
 diffusers = pytest.importorskip("diffusers")
 
 
 def test_video_expert_matches_diffusers_wan(tmp_path):
-    cfg = SkelWAMConfig.tiny().with_(clip=ClipConfig(num_frames=1, image_size=(128, 128)))
+    cfg = load_preset("tiny").with_(clip=ClipConfig(num_frames=1, image_size=(128, 128)))
     v = cfg.video
     torch.manual_seed(0)
     reference = diffusers.WanTransformer3DModel(

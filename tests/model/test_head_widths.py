@@ -13,11 +13,10 @@ from dataclasses import replace
 import pytest
 import torch
 
-from skelwam_model import SkelWAM, SkelWAMConfig
+from skelwam_model import SkelWAM
 from skelwam_model.modeling.blocks import Head
 from skelwam_model.modeling.config import HEAD_NORM_DOF, KEYPOINT_VALUES_PER_HAND
-
-PRESETS = ("tiny", "tiny128", "small", "paper_real", "paper_sim")
+from skelwam_model.presets import PRESETS, load_preset
 
 
 def velocity_rank(head: Head, seed: int = 0) -> int:
@@ -39,7 +38,7 @@ def velocity_rank(head: Head, seed: int = 0) -> int:
 
 @pytest.mark.parametrize("preset", PRESETS)
 def test_every_velocity_head_has_full_rank_over_its_outputs(preset):
-    cfg = SkelWAMConfig.preset(preset)
+    cfg = load_preset(preset)
     streams = cfg.head_widths()
     assert [s for s, _, _ in streams] == ["video.dim", "keypoint.dim", "action.dim"]
     for stream, width, values in streams:
@@ -48,7 +47,7 @@ def test_every_velocity_head_has_full_rank_over_its_outputs(preset):
 
 @pytest.mark.parametrize("preset", ("tiny", "tiny128", "small"))
 def test_the_models_heads_are_the_checked_widths(preset):
-    cfg = SkelWAMConfig.preset(preset)
+    cfg = load_preset(preset)
     model = SkelWAM(cfg)
     heads = {"video.dim": model.mot.video.head, "keypoint.dim": model.mot.keypoint.head,
              "action.dim": model.action_expert.head}
@@ -65,7 +64,7 @@ def test_a_narrow_head_loses_exactly_the_missing_directions():
 @pytest.mark.parametrize("part,field,width", [("keypoint", "dim", 32), ("keypoint", "dim", 85),
                                               ("action", "dim", 42), ("video", "dim", 16)])
 def test_a_config_narrower_than_its_outputs_is_refused_in_one_line(part, field, width):
-    cfg = SkelWAMConfig.tiny()
+    cfg = load_preset("tiny")
     sub = getattr(cfg, part)
     changes = {field: width}
     if part == "action":
@@ -78,6 +77,6 @@ def test_a_config_narrower_than_its_outputs_is_refused_in_one_line(part, field, 
 
 
 def test_a_stream_that_does_not_exist_is_not_checked():
-    cfg = SkelWAMConfig.tiny().with_(condition="overlay")
+    cfg = load_preset("tiny").with_(condition="overlay")
     assert [s for s, _, _ in cfg.head_widths()] == ["video.dim", "action.dim"]
     cfg.with_(keypoint=replace(cfg.keypoint, dim=32))   # no keypoint streams: nothing to refuse

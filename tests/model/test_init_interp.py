@@ -6,8 +6,8 @@ from dataclasses import replace
 import pytest
 import torch
 
-from skelwam_model import SkelWAMConfig
 from skelwam_model.modeling.mot import MoT
+from skelwam_model.presets import load_preset
 from skelwam_model.weights.init_interp import init_keypoint_expert, interpolate_state_dict, resample_tensor
 
 
@@ -47,7 +47,7 @@ def test_variance_preserving_scale_on_a_matmul():
 
 
 def test_identity_at_equal_width_and_report():
-    cfg = SkelWAMConfig.tiny()      # keypoint 96 wide (>= 84 + 2); the video stream widened to match
+    cfg = load_preset("tiny")      # keypoint 96 wide (>= 84 + 2); the video stream widened to match
     same = cfg.with_(video=replace(cfg.video, dim=cfg.keypoint.dim, ffn_dim=cfg.keypoint.ffn_dim, num_heads=3))
     mot = MoT(same)
     src = mot.video.state_dict()
@@ -63,7 +63,7 @@ def test_identity_at_equal_width_and_report():
 
 
 def test_in_place_init_resamples_and_keeps_the_keypoint_head_zero():
-    mot = MoT(SkelWAMConfig.tiny())                          # video 64 wide, keypoint 96 wide
+    mot = MoT(load_preset("tiny"))                          # video 64 wide, keypoint 96 wide
     before = {k: v.clone() for k, v in mot.video.state_dict().items()}
     report = init_keypoint_expert(mot)
     assert all(torch.equal(v, before[k]) for k, v in mot.video.state_dict().items())   # source untouched

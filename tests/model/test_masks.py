@@ -5,7 +5,7 @@ from dataclasses import replace
 import pytest
 import torch
 
-from skelwam_model import SkelWAMConfig, VideoTimeAnchor
+from skelwam_model import VideoTimeAnchor
 from skelwam_model.modeling.config import ActionExpertConfig
 from skelwam_model.modeling.masks import (
     Stream,
@@ -16,6 +16,7 @@ from skelwam_model.modeling.masks import (
     stream_mask,
     stream_meta,
 )
+from skelwam_model.presets import load_preset
 
 
 def _blocks(cfg):
@@ -56,12 +57,12 @@ def test_within_stream_attention_is_block_causal_by_frame(cfg):
 
 
 def test_paper_sequence_lengths():
-    assert SkelWAMConfig.paper_real().seq_len == 1184
-    assert SkelWAMConfig.paper_sim().seq_len == 1186
+    assert load_preset("paper_real").seq_len == 1184
+    assert load_preset("paper_sim").seq_len == 1186
 
 
 def test_action_masks_real_timing():
-    cfg = SkelWAMConfig.paper_real()
+    cfg = load_preset("paper_real")
     video = action_video_mask(cfg)                  # (73, 4 * 144)
     assert video.shape == (73, 576)
     latent1 = slice(144, 288)
@@ -78,17 +79,17 @@ def test_action_masks_real_timing():
 
 
 def test_action_video_time_anchor_first_and_sim():
-    real = SkelWAMConfig.paper_real()
+    real = load_preset("paper_real")
     assert real.latent_frame_times == (0, 24, 48, 72)
     first = real.with_(action=ActionExpertConfig(video_time_anchor=VideoTimeAnchor.FIRST))
     assert first.latent_frame_times == (0, 6, 30, 54)
-    assert SkelWAMConfig.paper_sim().latent_frame_times == (0, 12, 24, 36)
-    assert SkelWAMConfig.paper_sim().clip.action_len == 37
+    assert load_preset("paper_sim").latent_frame_times == (0, 12, 24, 36)
+    assert load_preset("paper_sim").clip.action_len == 37
 
 
 def test_history_ends_at_the_current_frame():
     """K_hist = {k_{t-s(H-1)}, ..., k_t} (the paper): times -(H-1)..0, oldest first."""
-    cfg = SkelWAMConfig.paper_real()
+    cfg = load_preset("paper_real")
     hist = stream_meta(cfg, Stream.KP_HISTORY)
     assert hist.time.tolist() == [-2, -2, -1, -1, 0, 0]
     kp = action_keypoint_mask(cfg)                   # history k_t is visible from step 0 on
@@ -100,9 +101,9 @@ def test_history_ends_at_the_current_frame():
 def test_keypoint_lookahead_lets_a_step_see_the_next_frames():
     """n = action.keypoint_lookahead: step j sees frame i iff s*(i - n) <= j. The paper presets keep
     the paper's mask (n = 0); tiny128 (the transfer benchmark's) sees 2 frames ahead."""
-    assert SkelWAMConfig.paper_real().action.keypoint_lookahead == 0
-    assert SkelWAMConfig.paper_sim().action.keypoint_lookahead == 0
-    cfg = SkelWAMConfig.tiny128()
+    assert load_preset("paper_real").action.keypoint_lookahead == 0
+    assert load_preset("paper_sim").action.keypoint_lookahead == 0
+    cfg = load_preset("tiny128")
     assert cfg.action.keypoint_lookahead == 2
     s, hist = cfg.clip.stride, 2 * cfg.clip.history
     kp = action_keypoint_mask(cfg)                   # (73, 2 * (3 + 13))
@@ -115,7 +116,7 @@ def test_keypoint_lookahead_lets_a_step_see_the_next_frames():
 
 
 def test_keypoint_lookahead_out_of_range_is_refused():
-    cfg = SkelWAMConfig.tiny()
+    cfg = load_preset("tiny")
     for bad in (-1, cfg.clip.num_frames):
         with pytest.raises(ValueError, match="keypoint_lookahead"):
             cfg.with_(action=replace(cfg.action, keypoint_lookahead=bad))

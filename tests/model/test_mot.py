@@ -2,9 +2,10 @@
 
 import torch
 
-from skelwam_model import MoTInputs, SkelWAMConfig
+from skelwam_model import MoTInputs
 from skelwam_model.modeling.experts import KP_NOISY_ROLE
 from skelwam_model.modeling.mot import MoT
+from skelwam_model.presets import load_preset
 
 from .conftest import make_batch, randomise
 
@@ -85,7 +86,7 @@ def test_hand_level_keypoint_encoder_one_token_per_hand(cfg):
 
 
 def test_unpatchify_inverts_wan_patch_order():
-    cfg = SkelWAMConfig.tiny()
+    cfg = load_preset("tiny")
     mot = MoT(cfg)
     c, f, h, w = cfg.latent_shape
     x = torch.randn(2, c, f, h, w)

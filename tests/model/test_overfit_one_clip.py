@@ -28,8 +28,9 @@ from skelpipe.bench.world import default_rig, episode_rng, sample_scene
 from skelpipe.dataset.stats import KeypointStats
 from skelpipe.keypoints import normalise
 from skelpipe.robot.embodiment import load_embodiment
-from skelwam_model import SkelWAM, SkelWAMConfig, TrainMode
+from skelwam_model import SkelWAM, TrainMode
 from skelwam_model.inference.sampler import Observation, sample
+from skelwam_model.presets import load_preset
 
 STEPS, LR, BATCH, DRAWS = 4000, 3e-3, 8, 4
 ANCHOR = 60          # control step of the clip's first frame (the approach is under way)
@@ -40,7 +41,7 @@ RIGHT = 1            # hand index of the acting hand
 def clip_and_model():
     robot = WorldRobot(load_embodiment("fr3_xhand_right"))
     rig = default_rig()
-    cfg = SkelWAMConfig.tiny()
+    cfg = load_preset("tiny")
     hz = int(cfg.clip.control_hz)
     scene = sample_scene("pick_place", "workspace", episode_rng(0, "overfit"))
     demo = plan_robot_demo(robot, Planner(robot.hand, scene.block.size[0], hz), scene,

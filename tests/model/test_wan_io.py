@@ -7,8 +7,8 @@ import torch
 from safetensors.torch import save_file
 
 from skelpipe.errors import BadInput
-from skelwam_model import SkelWAMConfig
 from skelwam_model.modeling.experts import VideoExpert
+from skelwam_model.presets import load_preset
 from skelwam_model.weights.wan_io import diffusers_to_wan_key, load_wan_checkpoint, wan_to_diffusers_key
 
 
@@ -63,7 +63,7 @@ def test_bad_checkpoints_raise_bad_input(tmp_path, cfg):
         load_wan_checkpoint(VideoExpert(cfg), tmp_path / "absent")
     with pytest.raises(BadInput, match="no diffusion_pytorch_model"):
         load_wan_checkpoint(VideoExpert(cfg), tmp_path)
-    small = SkelWAMConfig.tiny()
+    small = load_preset("tiny")
     sd = _checkpoint_sd(small)
     sd["blocks.0.ffn.0.weight"] = torch.zeros(7, 7)
     save_file(sd, str(tmp_path / "diffusion_pytorch_model.safetensors"))

@@ -15,11 +15,12 @@ from skelwam_model.data.timebase import (
     resample_linear,
     source_positions,
 )
-from skelwam_model.modeling.config import ClipConfig, SkelWAMConfig
+from skelwam_model.modeling.config import ClipConfig
+from skelwam_model.presets import load_preset
 
 
 def test_strides_and_horizons_are_seconds_at_the_control_rate():
-    clip = SkelWAMConfig.paper_real().clip
+    clip = load_preset("paper_real").clip
     assert clip.control_hz == 30 and clip.stride_s == pytest.approx(0.2) and clip.horizon_s == pytest.approx(2.4)
 
 

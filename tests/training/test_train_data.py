@@ -34,7 +34,8 @@ from skelwam_model.data.clips import (
     latent_valid_from_frames,
     load_episodes,
 )
-from skelwam_model.modeling.config import ClipConfig, SkelWAMConfig
+from skelwam_model.modeling.config import ClipConfig
+from skelwam_model.presets import load_preset
 from skelwam_model.weights.vae import frames_to_tensor
 
 CLIP = ClipConfig()          # 13 frames, history 3, stride 6, 73 actions
@@ -124,7 +125,7 @@ def test_clip_windows_stream_every_anchor_with_masked_tails():
 
 
 def test_latent_cache_equals_direct_vae_encoding_and_is_content_keyed(datasets, tmp_path):
-    cfg = SkelWAMConfig.tiny()
+    cfg = load_preset("tiny")
     spec = EncoderSpec()
     vae, vae_id = build_vae(spec, cfg.video.latent_channels)
     text, text_id = build_text_encoder(spec, cfg.video.text_dim, cfg.video.text_len)
@@ -153,7 +154,7 @@ def test_latent_cache_equals_direct_vae_encoding_and_is_content_keyed(datasets, 
 
 
 def test_batches_from_a_stage_made_dataset(datasets, tmp_path):
-    cfg = SkelWAMConfig.tiny()
+    cfg = load_preset("tiny")
     spec = EncoderSpec()
     vae, vae_id = build_vae(spec, 4)
     text, text_id = build_text_encoder(spec, 32, 8)

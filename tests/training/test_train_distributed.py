@@ -13,6 +13,7 @@ import pytest
 import torch
 from safetensors.torch import load_file
 
+from skelwam_model.presets import load_preset
 from skelwam_model.training.metrics import read_metrics
 
 SCRIPT = """
@@ -42,8 +43,7 @@ def _torchrun(tmp_path: Path, datasets, parallel: str) -> Path:
 def test_ddp_and_fsdp_agree_and_split_the_batch(datasets, tmp_path):
     # warm the caches once in this process, so the two runs only read them
     from skelwam_model.data.cache import EncoderSpec, encode_datasets
-    from skelwam_model.modeling.config import SkelWAMConfig
-    cfg = SkelWAMConfig.tiny()
+    cfg = load_preset("tiny")
     encode_datasets([datasets["robot"], datasets["human"]], cfg.clip, 4, 32, 8, EncoderSpec())
     ddp = _torchrun(tmp_path, datasets, "ddp")
     fsdp = _torchrun(tmp_path, datasets, "fsdp")
