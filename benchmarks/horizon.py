@@ -90,11 +90,12 @@ def main() -> None:
         f"Measured {dt.date.today().isoformat()} on {machine()}: the robot-only runs (seeds "
         f"{', '.join(map(str, seeds))}, preset `{cfg.preset}`, {cfg.steps} steps) of `{args.existing.name}`, "
         f"{args.rollouts} rollouts per seed on the validation initial states of {', '.join(cfg.seen)} (their own "
-        f"seed: never the benchmark's rollout states); {time.perf_counter() - t0:.0f} s. Rule fixed before "
+        f"seed: never the benchmark's rollout states); {time.perf_counter() - t0:.0f} s (rollouts already in OUT "
+        "are reused). Rule fixed before "
         "measuring: highest pooled SR, ties to the shorter horizon; cotrain and the robot-missing variations "
         "take no part. SR / PSR: 95 % two-level bootstrap interval (seeds, then rollouts).", "",
         table(headers, body), "",
-        f"Chosen: {best:g} s (the protocol's `execute_s` is {cfg.execute_s:g} s in this folder's settings).", ""])
+        f"Chosen: {best:g} s (the protocol's `execute_s` is {cfg.execute_s:g} s in the settings it read).", ""])
     print(text)
     if not args.no_write:
         write_section("execution_horizon", text)

@@ -35,6 +35,10 @@ from ..keypoints import denormalise, normalise
 from ..video import round_trip
 from .rollout import EpisodeInfo, Observation, fk_keypoints
 
+#: seconds of each sampled chunk executed before the next observation; chosen on robot-only runs
+#: and validation initial states by benchmarks/horizon.py (docs/benchmarks.md, Execution horizon)
+EXECUTE_S = 2.0
+
 
 def camera_frame(rgb: np.ndarray, quality: int = 92) -> np.ndarray:
     """(H, W, 3) uint8 -> the same frame after the bags' JPEG round trip (what ingest decodes)."""
@@ -59,7 +63,7 @@ class RunPolicy:
     whose scripted plan (made at reset from the privileged scene) gives the future keypoints the
     Action Expert acts on instead of the Keypoint Expert's (the oracle-keypoint row)."""
 
-    def __init__(self, run_dir: str | Path, env, seed: int = 0, execute_s: float = 0.8,
+    def __init__(self, run_dir: str | Path, env, seed: int = 0, execute_s: float = EXECUTE_S,
                  steps: tuple[int, int, int] | None = None, oracle_keypoints=None):
         import torch
 

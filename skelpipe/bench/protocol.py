@@ -35,6 +35,7 @@ import numpy as np
 from ..errors import BadConfig, BadInput
 from ..progress import echo, progress_bar
 from .clock import StepClock
+from .learned_policy import EXECUTE_S
 from .report import write_report
 from .rows import ORACLE_KP, SANITY, VARIANTS, run_name
 from .world import TASKS, check_names
@@ -77,9 +78,9 @@ class TransferConfig:
     action_steps: int | None = None
     batch_size: int = 8
     lr: float = 1e-3
-    rollouts: int = 8
+    rollouts: int = 16
     time_limit: float = 1.5
-    execute_s: float = 0.8
+    execute_s: float = EXECUTE_S
     variants: tuple[str, ...] = tuple(VARIANTS)
     oracle_keypoints: bool = True
     probe_scenes: int = 600
