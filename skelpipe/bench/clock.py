@@ -14,6 +14,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from ..dataset.files import atomic_write_text
+from ..errors import BadInput
 
 #: seconds between rewrites of the timings file while a step runs
 HEARTBEAT_S = 30.0
@@ -24,9 +25,12 @@ class StepClock:
 
     def __init__(self, path: Path) -> None:
         self.path = Path(path)
-        saved = json.loads(self.path.read_text()) if self.path.is_file() else {}
-        self.totals: dict[str, float] = {k: float(v) for k, v in saved.get("steps_s", {}).items()}
-        self.invocations = int(saved.get("invocations", 0)) + 1
+        try:
+            saved = json.loads(self.path.read_text()) if self.path.is_file() else {}
+            self.totals: dict[str, float] = {k: float(v) for k, v in saved.get("steps_s", {}).items()}
+            self.invocations = int(saved.get("invocations", 0)) + 1
+        except (ValueError, TypeError, AttributeError):
+            raise BadInput(self.path, "unreadable step timings; delete the file to start the clock afresh") from None
         self._lock = threading.Lock()
         self._save()
 

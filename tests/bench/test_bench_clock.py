@@ -3,8 +3,11 @@
 import json
 import time
 
+import pytest
+
 from skelpipe.bench import clock as clock_module
 from skelpipe.bench.clock import StepClock
+from skelpipe.errors import BadInput
 
 
 def test_times_add_up_over_resumed_invocations(tmp_path):
@@ -32,3 +35,11 @@ def test_a_killed_step_keeps_the_time_it_ran(tmp_path, monkeypatch):
         time.sleep(0.2)
         mid_step = json.loads(path.read_text())["steps_s"]["train"]   # what a kill here would leave
     assert mid_step >= 0.1
+
+
+def test_a_damaged_timings_file_is_one_line_error_and_stays(tmp_path):
+    path = tmp_path / "timings.json"
+    path.write_text("{not json")
+    with pytest.raises(BadInput, match="unreadable step timings"):
+        StepClock(path)
+    assert path.read_text() == "{not json"                 # nothing overwritten
