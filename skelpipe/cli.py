@@ -83,7 +83,7 @@ def executor_options(fn: Callable) -> Callable:
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
-        from .cluster.options import load_executor_options, parse_ray_resources
+        from .execution.options import load_executor_options, parse_ray_resources
 
         flags = {name: kwargs.pop(name, None) for name in _EXECUTOR_FLAGS}
         config = flags.pop("executor_config")
@@ -213,7 +213,7 @@ def ingest_robot_cmd(
         allow_damaged: Annotated[bool, typer.Option("--allow-damaged", help="Convert the readable part of a damaged recording (a warning and a count in the sync report) instead of failing.")] = False,
         workers: Workers = None, quiet: Quiet = False, executor=None) -> None:
     """Robot recordings -> 2.5-D hand keypoints (FK + camera projection), actions, state and RGB video, one episode per recording."""
-    from .parallel import parse_shard
+    from .execution import parse_shard
     from .stages.ingest_robot import IngestRobotConfig, run_ingest_robot
     from .video import VideoSettings
 
@@ -248,9 +248,9 @@ def lift_human_cmd(
         shard: Annotated[str | None, typer.Option("--shard", help="I/N: process clips I, I+N, ... of a shared dataset, without packing (see docs/scaling.md).")] = None,
         workers: Workers = None, quiet: Quiet = False, executor=None) -> None:
     """Human video -> metric 2.5-D hand keypoints (estimator + two-stage metric fit), one episode per clip."""
+    from .execution import parse_shard
     from .human.estimators import EstimatorOptions
     from .human.lift import LiftSettings
-    from .parallel import parse_shard
     from .stages.lift_human import HandSize, LiftHumanConfig, run_lift_human
 
     r = run_lift_human(LiftHumanConfig(clips=tuple(clips), out=out, hand_size=HandSize.parse(hand_size),
@@ -274,11 +274,14 @@ def render_overlay_cmd(
         style: Annotated[str, typer.Option("--style", help="Drawing style: default, thin, bold or joints (markers only).")] = "default",
         frame_transform: Annotated[str, typer.Option("--frame-transform", help="How stored frames reach the overlay size: resize (whole frame) or centre_crop.")] = "resize",
         force: Annotated[bool, typer.Option("--force", help="Re-render episodes whose overlay is already up to date.")] = False,
+        shard: Annotated[str | None, typer.Option("--shard", help="I/N: render episodes I, I+N, ... of a shared dataset, without packing (see docs/scaling.md).")] = None,
         workers: Workers = None, quiet: Quiet = False, executor=None) -> None:
     """Draw each frame's 2.5-D keypoints onto its RGB frame and add the video observation.images.overlay (repacked atomically)."""
+    from .execution import parse_shard
     from .stages.render_overlay import RenderOverlayConfig, run_render_overlay
 
-    r = run_render_overlay(RenderOverlayConfig(dataset, size, size, style, frame_transform, workers, force, quiet, executor))
+    r = run_render_overlay(RenderOverlayConfig(dataset, size, size, style, frame_transform, workers, force, quiet, executor,
+                                               parse_shard(shard)))
     if not quiet:
         typer.echo(f"{dataset}: overlays {r.width}x{r.height} ({r.frame_transform}): {r.rendered} rendered, "
                    f"{r.skipped} up to date", err=True)
@@ -312,6 +315,7 @@ def synth_world_cmd(
 
 @app.command("encode")
 @user_errors
+@executor_options
 def encode_cmd(datasets: Annotated[list[Path], typer.Argument(help="Dataset folders with an overlay video.")],
                preset: Annotated[str, typer.Option("--preset", help="Model preset whose clip geometry is encoded: tiny, tiny128, small, paper_real, paper_sim.")] = "tiny",
                vae: Annotated[str, typer.Option("--vae", help="'tiny' (built-in conv VAE, seeded), a `skelpipe train-vae` folder (the trained tiny VAE) or a local Wan2.2 VAE folder (needs the 'wan' extra).")] = "tiny",
@@ -320,12 +324,15 @@ def encode_cmd(datasets: Annotated[list[Path], typer.Argument(help="Dataset fold
                anchor_stride: Annotated[int, typer.Option("--anchor-stride", min=1, help="Every n-th frame is a clip anchor (frames).")] = 1,
                cache_dir: Annotated[Path | None, typer.Option("--cache-dir", help="Shared cache folder (default: DATASET/.skelpipe/cache).")] = None,
                condition: Annotated[str, typer.Option("--condition", help="The training condition whose video is encoded: skeleton/overlay (overlay video) or keypoints/rgb (raw RGB video).")] = "skeleton",
-               quiet: Quiet = False) -> None:
+               shard: Annotated[str | None, typer.Option("--shard", help="I/N: encode episodes I, I+N, ... of each dataset (see docs/scaling.md).")] = None,
+               workers: Annotated[int | None, typer.Option("--workers", "-j", min=1, help="Episodes encoded at once (processes with one torch thread each; default 1: this process, torch's own thread count).")] = 1,
+               quiet: Quiet = False, executor=None) -> None:
     """Encode video clips with the frozen VAE and task strings with the text encoder, once, into content-keyed caches."""
+    from .execution import parse_shard
     from .stages.encode import EncodeConfig, run_encode
 
     run_encode(EncodeConfig(tuple(datasets), preset, vae, text_embeddings, latent_dtype, anchor_stride, cache_dir, None, quiet,
-                     condition))
+                            condition, workers, executor, parse_shard(shard)))
 
 
 @app.command("train-vae")

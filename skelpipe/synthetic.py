@@ -14,9 +14,9 @@ import numpy as np
 from .camera import Intrinsics
 from .dataset.schema import RGB_FEATURE, DatasetSpec, Feature
 from .dataset.work import Dataset, EpisodeWriter
+from .execution import EpisodeJob, run_jobs
 from .hashing import identity_key
 from .keypoints import from_uvd, to_flat
-from .parallel import EpisodeJob, run_jobs
 
 WIDTH, HEIGHT, FPS = 64, 48, 30
 INTRINSICS = Intrinsics(60.0, 60.0, 31.5, 23.5, WIDTH, HEIGHT)

@@ -4,10 +4,11 @@ A stage, in short::
 
     spec = DatasetSpec(kind="robot", fps=30, image_width=W, image_height=H, robot_type="fr3_xhand",
                        extra_features=(Feature.vector("observation.state", joint_names, unit="rad"),))
-    with stage_dataset(out, spec) as ds:           # lock held; removed again on a user error if new
-        jobs = [EpisodeJob(key, identity_key([file_sha256(bag)], cfg_json, "ingest-robot"), payload)]
-        run_jobs(ds, jobs, worker_fn, workers=cfg.workers, quiet=cfg.quiet)   # skips done episodes
-        ds.pack()                                   # atomic switch to the new v3 layout
+    jobs = [EpisodeJob(key, identity_key([file_sha256(bag)], cfg_json, "ingest-robot"), payload)]
+    work = episode_work("ingest-robot", out, jobs, worker_fn, spec=spec)   # skelpipe.execution
+    run = run_stage(work, cfg.executor, shard=cfg.shard, workers=cfg.workers)
+    # any executor: skips done episodes, then registers the order and packs (atomic switch to
+    # the new v3 layout); run.results hold each made episode's report
 
     def worker_fn(writer: EpisodeWriter, payload) -> dict:   # top-level, runs in a worker process
         writer.set_task("stack cups")

@@ -17,11 +17,10 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from ..cluster import ExecutorOptions, run_episode_jobs
-from ..dataset import DatasetSpec, EpisodeWriter, Feature, stage_dataset
+from ..dataset import DatasetSpec, EpisodeWriter, Feature
 from ..errors import BadConfig, BadInput
+from ..execution import EpisodeJob, ExecutorOptions, episode_work, run_stage
 from ..hashing import file_sha256, identity_key
-from ..parallel import EpisodeJob, run_jobs
 from ..progress import echo, warn
 from ..robot.actions import action_names
 from ..robot.convert import SOURCE_TIME_FEATURE, RecordingConverter, RecordingProbe, dataset_fps, probe_recording
@@ -169,24 +168,14 @@ def run_ingest_robot(cfg: IngestRobotConfig) -> IngestRobotResult:
                                                     cfg.task, cfg.chunk_frames, digest, cfg.allow_damaged,
                                                     replace(probe, path=Path(bag).resolve()))))
     out = Path(cfg.out)
-    if cfg.executor is not None and cfg.executor.executor != "local":
-        if cfg.shard is not None:
-            raise BadConfig(None, "--shard and --executor: the executor makes the shards; give one of them")
-        with stage_dataset(out, spec, shared=True) as ds:  # create (or check) the dataset
-            pass
-        results = run_episode_jobs("ingest-robot", ds, jobs, ingest_worker, cfg.executor, cfg.quiet)
-        return IngestRobotResult(out, [{"key": r.key, "skipped": r.skipped} for r in results])
-    with stage_dataset(out, spec, shared=cfg.shard is not None) as ds:  # no partial dataset on error
-        results = run_jobs(ds, jobs, ingest_worker, workers=cfg.workers, quiet=cfg.quiet,
-                           label="ingest-robot", shard=cfg.shard)
-        if cfg.shard is None:
-            ds.pack()
+    work = episode_work("ingest-robot", out, jobs, ingest_worker, spec=spec)
+    run = run_stage(work, cfg.executor, shard=cfg.shard, workers=cfg.workers, quiet=cfg.quiet)
     episodes = []
-    for r in results:
+    for r in run.results:
         rep = dict(r.report)
         rep.update({"key": r.key, "skipped": r.skipped})
         episodes.append(rep)
-        if not r.skipped:
+        if r.report:
             echo(f"{r.key}: {rep.get('summary', '')}", cfg.quiet)
             for w in rep.get("sync", {}).get("warnings", []):
                 warn(f"{r.key}: {w}")

@@ -26,16 +26,15 @@ from typing import Any
 import numpy as np
 
 from ..camera import Intrinsics, load_intrinsics
-from ..cluster import ExecutorOptions, run_episode_jobs
-from ..dataset import DatasetSpec, Feature, stage_dataset
+from ..dataset import DatasetSpec, Feature
 from ..errors import BadConfig, BadInput
+from ..execution import EpisodeJob, ExecutorOptions, JobResult, episode_work, run_stage
 from ..hashing import file_sha256, identity_key
 from ..human.estimators import EstimatorOptions, available_estimators, create_estimator, estimator_resources
 from ..human.estimators.base import HandDetection
 from ..human.lift import LiftSettings
 from ..human.stream import FitWindow, LiftedFrames, StreamingLift
 from ..keypoints import KEYPOINTS_FEATURE, to_flat
-from ..parallel import EpisodeJob, JobResult, run_jobs
 from ..progress import echo, warn
 from ..skeleton import HANDS, NUM_KEYPOINTS
 from ..threads import prefetch
@@ -175,8 +174,6 @@ def dataset_spec(width: int, height: int, fps: int, video: VideoSettings) -> Dat
 
 def run_lift_human(cfg: LiftHumanConfig) -> LiftHumanResult:
     """Lift every clip (or this shard's) into ``cfg.out``, resuming finished episodes, and pack."""
-    if cfg.executor is not None and cfg.executor.executor != "local":
-        return _run_on_executor(cfg)
     count = len(cfg.clips)
     mine = set(range(count) if cfg.shard is None else range(cfg.shard[0], count, cfg.shard[1]))
     planned = _plan(cfg, sorted(mine | {0}))  # clip 0 fixes the dataset's frame size and rate
@@ -185,31 +182,16 @@ def run_lift_human(cfg: LiftHumanConfig) -> LiftHumanResult:
     # other shards' clips are only registered (episode order), never probed or hashed here
     jobs = [EpisodeJob(keys[i], _identity(planned[i]), planned[i]) if i in mine else EpisodeJob(keys[i], "", None)
             for i in range(count)]
-    with stage_dataset(cfg.out, spec, shared=cfg.shard is not None) as ds:
-        results = run_jobs(ds, jobs, lift_clip, workers=cfg.workers, quiet=cfg.quiet, label="lift-human",
-                           shard=cfg.shard)
-        packed = ds.pack() if cfg.shard is None else False
-    for r in results:
-        if not r.skipped and r.report.get("frames"):
+    gpus = estimator_resources(cfg.estimator, cfg.estimator_options).gpus
+    work = episode_work("lift-human", cfg.out, jobs, lift_clip, spec=spec, gpus=gpus)
+    run = run_stage(work, cfg.executor, shard=cfg.shard, workers=cfg.workers, quiet=cfg.quiet)
+    for r in run.results:
+        if r.report.get("frames"):
             rep = r.report
             echo(f"{r.key}: {rep['frames']} frames, hands found left {rep['detected_fraction']['left']:.0%} "
                  f"right {rep['detected_fraction']['right']:.0%}, fit RMSE median {rep['rmse_px_median']:.2f} px",
                  cfg.quiet)
-    return LiftHumanResult(Path(cfg.out), tuple(results), bool(packed))
-
-
-def _run_on_executor(cfg: LiftHumanConfig) -> LiftHumanResult:
-    """Every clip through ``cfg.executor`` (docs/scaling.md); the pack runs as its last step."""
-    if cfg.shard is not None:
-        raise BadConfig(None, "--shard and --executor: the executor makes the shards; give one of them")
-    planned = _plan(cfg, list(range(len(cfg.clips))))
-    spec = dataset_spec(planned[0].size[0], planned[0].size[1], planned[0].fps, cfg.video)
-    jobs = [EpisodeJob(key, _identity(planned[i]), planned[i]) for i, key in enumerate(_episode_keys(cfg.clips))]
-    with stage_dataset(cfg.out, spec, shared=True) as ds:  # create (or check) the dataset
-        pass
-    gpus = estimator_resources(cfg.estimator, cfg.estimator_options).gpus
-    results = run_episode_jobs("lift-human", ds, jobs, lift_clip, cfg.executor, cfg.quiet, gpus=gpus)
-    return LiftHumanResult(Path(cfg.out), tuple(results), cfg.executor.executor != "slurm")
+    return LiftHumanResult(Path(cfg.out), run.results, run.packed)
 
 
 def demo_clip() -> Path:

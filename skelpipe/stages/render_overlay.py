@@ -24,12 +24,12 @@ import av
 import numpy as np
 
 from ..camera import Intrinsics
-from ..cluster import ExecutorOptions, StageWork, run_stage
 from ..dataset.files import iter_episode_batches
 from ..dataset.reader import DatasetReader
 from ..dataset.schema import OVERLAY_FEATURE, RGB_FEATURE
 from ..dataset.work import Dataset
 from ..errors import BadConfig, BadDataset, BadInput
+from ..execution import ExecutorOptions, StageWork, run_stage
 from ..hashing import identity_key
 from ..keypoints import FLAT_SIZE, KEYPOINTS_FEATURE, from_flat
 from ..overlay import (
@@ -41,8 +41,6 @@ from ..overlay import (
     plan_overlay,
     render_overlay_frames,
 )
-from ..parallel import pool_map
-from ..progress import progress_bar
 from ..video import iter_frames
 
 STAGE = "render_overlay"
@@ -56,7 +54,8 @@ class RenderOverlayConfig:
     style: a name in :data:`skelpipe.overlay.STYLES`. frame_transform: "resize" (whole frame,
     default) or "centre_crop". workers: episodes rendered in parallel (processes; None: one per
     CPU core). force: re-render up-to-date episodes too. executor: where the episodes run (None
-    or ``local``: this machine's process pool; datatrove, slurm, ray: docs/scaling.md)."""
+    or ``local``: this machine's process pool; datatrove, slurm, ray: docs/scaling.md). shard:
+    (i, n) to render only episodes i, i+n, ... of a shared dataset, without packing."""
 
     dataset: Path
     width: int = 384
@@ -67,6 +66,7 @@ class RenderOverlayConfig:
     force: bool = False
     quiet: bool = False
     executor: ExecutorOptions | None = None
+    shard: tuple[int, int] | None = None
 
     def checked_style(self) -> OverlayStyle:
         """The style preset, or BadConfig naming the option; also checks the other options."""
@@ -108,41 +108,22 @@ class _EpisodeTask:
 
 
 def run_render_overlay(cfg: RenderOverlayConfig) -> RenderOverlayResult:
-    """Render overlays for every finished episode of ``cfg.dataset`` and repack."""
+    """Render overlays for every finished episode of ``cfg.dataset`` (or this shard's) and repack."""
     style = cfg.checked_style()
     ds = Dataset.open(cfg.dataset)
-    if cfg.executor is not None and cfg.executor.executor != "local":
-        return _run_on_executor(ds, cfg, style)
-    with ds.lock():
+    with ds.lock(shared=True):
         keys = ds.done_keys()
         if not keys:
             raise BadDataset(ds.root, "has no finished episodes to draw overlays on")
         tasks = [_plan_episode(ds, key, cfg, style) for key in keys]
-        todo = [t for t in tasks if cfg.force or not _is_up_to_date(ds, t)]
-        reports = _run_tasks(ds, todo, cfg)
-        ds.add_video_feature(OVERLAY_FEATURE)  # only once every overlay exists (a failure changes nothing)
-        packed = ds.pack()
-    return RenderOverlayResult(ds.root, len(tasks), len(todo), len(tasks) - len(todo),
-                               sum(r["frames"] for r in reports), cfg.width, cfg.height,
-                               cfg.frame_transform, packed, tuple(reports))
-
-
-def _run_on_executor(ds: Dataset, cfg: RenderOverlayConfig, style: OverlayStyle) -> RenderOverlayResult:
-    """Every episode's overlay through ``cfg.executor`` (docs/scaling.md); the pack step declares
-    the overlay feature and repacks."""
-    with ds.lock():
-        keys = ds.done_keys()
-        if not keys:
-            raise BadDataset(ds.root, "has no finished episodes to draw overlays on")
-        tasks = [_plan_episode(ds, key, cfg, style) for key in keys]
-    done = [not cfg.force and _is_up_to_date(ds, t) for t in tasks]
     work = StageWork("render-overlay", str(ds.root), tuple(tasks), render_episode,
                      functools.partial(_overlay_done, force=cfg.force), _declare_overlay, initializer=_init_worker)
-    run_stage(work, cfg.executor, cfg.quiet)
-    todo = [t for t, d in zip(tasks, done) if not d]
-    return RenderOverlayResult(ds.root, len(tasks), len(todo), len(tasks) - len(todo),
-                               sum(ds.record(t.key)["length"] for t in todo), cfg.width, cfg.height,
-                               cfg.frame_transform, cfg.executor.executor != "slurm")
+    run = run_stage(work, cfg.executor, shard=cfg.shard, workers=cfg.workers, quiet=cfg.quiet)
+    made = {r.key for r in run.results if not r.skipped}
+    frames = sum(ds.record(t.key)["length"] for t in tasks if t.key in made)
+    return RenderOverlayResult(ds.root, len(run.results), len(made), len(run.results) - len(made), frames,
+                               cfg.width, cfg.height, cfg.frame_transform, run.packed,
+                               tuple(r.report for r in run.results if r.report))
 
 
 def _overlay_done(ds: Dataset, task: _EpisodeTask, force: bool = False) -> bool:
@@ -191,20 +172,6 @@ def _is_up_to_date(ds: Dataset, task: _EpisodeTask) -> bool:
 
 
 # ---- rendering ---------------------------------------------------------------------------
-
-def _run_tasks(ds: Dataset, todo: list[_EpisodeTask], cfg: RenderOverlayConfig) -> list[dict]:
-    reports: dict[str, dict] = {}
-    with progress_bar(cfg.quiet) as bar:
-        progress = bar.add_task("render-overlay", total=len(todo))
-
-        def done(i: int, report: dict) -> None:
-            reports[todo[i].key] = report
-            bar.advance(progress)
-
-        pool_map(render_episode, [(str(ds.root), t) for t in todo], cfg.workers, done, initializer=_init_worker,
-                 worker_lock=ds.worker_lock_path)
-    return [reports[t.key] for t in todo if t.key in reports]
-
 
 def _init_worker() -> None:
     import cv2

@@ -193,10 +193,14 @@ def text_key(encoder_id: str, prompt: str) -> str:
 
 
 def _atomic_save(tensors: dict[str, torch.Tensor], path: Path, metadata: dict[str, str]) -> None:
+    """Save under a temporary name and rename. The metadata is one key, ``skelpipe`` (canonical
+    JSON): safetensors writes a map of several keys in the process's hash order, which would make
+    the same cache entry differ in bytes from run to run."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
     try:
-        save_file({k: v.contiguous() for k, v in tensors.items()}, str(tmp), metadata=metadata)
+        save_file({k: v.contiguous() for k, v in tensors.items()}, str(tmp),
+                  metadata={"skelpipe": canonical_json(metadata)})
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
@@ -280,28 +284,40 @@ class DatasetCache:
         """Episodes (of ``episodes``, default all) without cached latents and their prompts without
         cached embeddings."""
         episodes = range(self.reader.num_episodes) if episodes is None else episodes
-        eps = [e for e in episodes if not self.latent_path(e).is_file()]
+        return [e for e in episodes if not self.latent_path(e).is_file()], self.missing_prompts(episodes)
+
+    def missing_prompts(self, episodes: Sequence[int] | None = None) -> list[str]:
+        """The prompts of ``episodes`` (default all) without cached embeddings, sorted."""
+        episodes = range(self.reader.num_episodes) if episodes is None else episodes
         prompts = sorted({episode_task(self.reader, e) for e in episodes})
-        return eps, [p for p in prompts if not self.text_path(p).is_file()]
+        return [p for p in prompts if not self.text_path(p).is_file()]
 
     def encode(self, vae, text_encoder, batch: int = 8, progress=None,
                episodes: Sequence[int] | None = None) -> EncodeReport:
         """Fill what is missing (of ``episodes``, default all): stream each uncached episode's video
         once through the VAE."""
         eps, prompts = self.missing(episodes)
-        dtype = _DTYPES[self.latent_dtype]
         for ep in eps:
-            length, frames = self.control_frames(ep)
-            out = encode_episode(vae, frames, length, self.clip, self.anchor_stride, batch, dtype)
-            _atomic_save(out, self.latent_path(ep), {"dataset": str(self.dataset), "episode": str(ep),
-                                                     "vae": self.vae_id})
+            self.encode_episode(vae, ep, batch)
             if progress is not None:
                 progress()
+        self.encode_prompts(text_encoder, prompts)
+        return EncodeReport(self.dataset, self.reader.num_episodes, len(eps), len(prompts), self.root)
+
+    def encode_episode(self, vae, ep: int, batch: int = 8) -> Path:
+        """Encode episode ``ep``'s clip windows and save them (atomically); returns the file."""
+        length, frames = self.control_frames(ep)
+        out = encode_episode(vae, frames, length, self.clip, self.anchor_stride, batch, _DTYPES[self.latent_dtype])
+        path = self.latent_path(ep)
+        _atomic_save(out, path, {"dataset": str(self.dataset), "episode": str(ep), "vae": self.vae_id})
+        return path
+
+    def encode_prompts(self, text_encoder, prompts: Sequence[str]) -> None:
+        """Embed and save ``prompts`` (atomically, one file each)."""
         if prompts:
-            emb = text_encoder.encode(prompts)
+            emb = text_encoder.encode(list(prompts))
             for p, e in zip(prompts, emb):
                 _atomic_save({"embedding": e}, self.text_path(p), {"prompt": p, "encoder": self.text_id})
-        return EncodeReport(self.dataset, self.reader.num_episodes, len(eps), len(prompts), self.root)
 
     # ---- reads (training) ----------------------------------------------------------------------
     def latents(self, ep: int, anchor: int) -> tuple[np.ndarray, np.ndarray]:
@@ -343,16 +359,20 @@ def encode_datasets(datasets: list[Path], clip: ClipConfig, latent_channels: int
                     video_key: str = OVERLAY_FEATURE) -> list[EncodeReport]:
     """Fill the caches of ``datasets`` for one clip geometry and encoder pair (what training reads);
     ``video_key``: the video encoded (``Condition.video_feature``: overlay or raw RGB)."""
-    vae, vae_id = build_vae(spec, latent_channels)
+    vae, vae_id = vae_on_device(spec, latent_channels, device)
     text, text_id = build_text_encoder(spec, text_dim, text_len)
-    vae = vae.to(device)
-    on_device = _OnDevice(vae, torch.device(device))
     reports = []
     for root in datasets:
         cache = DatasetCache(root, clip, vae_id, text_id, anchor_stride, spec.latent_dtype,
                              cache_dir_for(root, cache_dir), video_key)
-        reports.append(cache.encode(on_device, text, progress=progress))
+        reports.append(cache.encode(vae, text, progress=progress))
     return reports
+
+
+def vae_on_device(spec: EncoderSpec, latent_channels: int, device: str | torch.device = "cpu"):
+    """(the frozen VAE on ``device``, fed CPU tensors and returning CPU latents; its identity)."""
+    vae, vae_id = build_vae(spec, latent_channels)
+    return _OnDevice(vae.to(device), torch.device(device)), vae_id
 
 
 class _OnDevice:

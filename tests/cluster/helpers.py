@@ -5,10 +5,10 @@ from __future__ import annotations
 import hashlib
 from pathlib import Path
 
-from skelpipe.cluster.work import StageWork, episode_work
 from skelpipe.dataset import Dataset
+from skelpipe.execution import EpisodeJob, run_jobs
+from skelpipe.execution.work import StageWork, episode_work
 from skelpipe.hashing import identity_key
-from skelpipe.parallel import EpisodeJob, run_jobs
 from skelpipe.synthetic import SyntheticEpisode, synthetic_spec, write_synthetic_episode
 
 
@@ -19,7 +19,7 @@ def synthetic_jobs(episodes: list[SyntheticEpisode]) -> list[EpisodeJob]:
 def synthetic_work(root: Path, episodes: list[SyntheticEpisode]) -> StageWork:
     """The StageWork of a synthetic stage writing ``episodes`` into the dataset ``root`` (created)."""
     ds = Dataset.create_or_open(root, synthetic_spec())
-    return episode_work("synthetic", ds, synthetic_jobs(episodes), write_synthetic_episode)
+    return episode_work("synthetic", ds.root, synthetic_jobs(episodes), write_synthetic_episode)
 
 
 def local_pool_dataset(root: Path, episodes: list[SyntheticEpisode], workers: int = 1) -> Dataset:

@@ -14,9 +14,9 @@ from pathlib import Path
 import psutil
 import pytest
 
-from skelpipe.cluster import ExecutorOptions, run_stage
-from skelpipe.cluster.options import load_executor_options
 from skelpipe.errors import BadConfig, MissingDependency
+from skelpipe.execution import ExecutorOptions, run_stage
+from skelpipe.execution.options import load_executor_options
 from skelpipe.synthetic import SyntheticEpisode
 
 from .helpers import episode_mtimes, local_pool_dataset, synthetic_work, tree_digest
@@ -43,13 +43,17 @@ def test_executor_gives_the_local_pool_bytes_and_a_rerun_does_no_work(tmp_path, 
     ref = local_pool_dataset(tmp_path / "ref", EPISODES)
     opts = ExecutorOptions(kind, tasks=tasks, workers=workers)
     first = run_stage(synthetic_work(tmp_path / kind, EPISODES), opts, quiet=True)
-    assert first["ranks_to_run"] == list(range(tasks))
+    assert first.ranks_to_run == tuple(range(tasks))
+    # every made episode's report comes back from its rank, in episode order
+    assert [(r.key, r.skipped, r.report) for r in first.results] == [
+        (f"ep-{e.seed:02d}", False, {"frames": e.frames}) for e in EPISODES]
     assert tree_digest(tmp_path / kind) == tree_digest(ref.root) and len(tree_digest(ref.root)) >= 7
-    completions = sorted(p.name for p in (first["logging_dir"] / "episodes" / "completions").iterdir())
+    completions = sorted(p.name for p in (first.logging_dir / "episodes" / "completions").iterdir())
     assert completions == [f"{r:05d}" for r in range(tasks)]          # datatrove agrees with our keys
     before = episode_mtimes(tmp_path / kind)
     again = run_stage(synthetic_work(tmp_path / kind, EPISODES), opts, quiet=True)
-    assert again["ranks_to_run"] == [] and episode_mtimes(tmp_path / kind) == before
+    assert again.ranks_to_run == () and episode_mtimes(tmp_path / kind) == before
+    assert all(r.skipped and r.report == {} for r in again.results)
     assert tree_digest(tmp_path / kind) == tree_digest(ref.root)
     if kind == "ray":
         assert _ray_processes(started) == []                          # the local cluster was shut down
@@ -65,7 +69,7 @@ def test_a_deleted_episode_reopens_its_rank_only(tmp_path):
     before = episode_mtimes(tmp_path / "d")
     again = run_stage(synthetic_work(tmp_path / "d", EPISODES), opts, quiet=True)
     after = episode_mtimes(tmp_path / "d")
-    assert again["ranks_to_run"] == [1]
+    assert again.ranks_to_run == (1,)
     assert {k for k in after if after[k] != before.get(k)} == {"ep-03"}
     assert tree_digest(tmp_path / "d") == tree_digest(local_pool_dataset(tmp_path / "ref", EPISODES).root)
 
@@ -88,7 +92,7 @@ import sys
 sys.path.insert(0, {here!r})
 from pathlib import Path
 from helpers import synthetic_work
-from skelpipe.cluster import ExecutorOptions, run_stage
+from skelpipe.execution import ExecutorOptions, run_stage
 from skelpipe.synthetic import SyntheticEpisode
 if __name__ == "__main__":
     eps = [SyntheticEpisode(300, i) for i in range(4)]
@@ -140,7 +144,7 @@ def test_options_come_from_yaml_then_flags(tmp_path):
 
 
 def test_a_missing_extra_is_one_line_naming_it():
-    from skelpipe.cluster.launch import _require
+    from skelpipe.execution.launch import _require
 
     with pytest.raises(MissingDependency) as err:
         _require("no_such_engine_module", "ray")
@@ -154,8 +158,8 @@ def test_cli_executor_errors_are_one_line(tmp_path):
 
 
 def test_a_gpu_estimator_gets_a_gpu_on_slurm_and_ray_for_its_stage_only(tmp_path):
-    from skelpipe.cluster.engines import EpisodeStep
-    from skelpipe.cluster.launch import _executor
+    from skelpipe.execution.engines import EpisodeStep
+    from skelpipe.execution.launch import _executor
     from skelpipe.human.estimators import EstimatorOptions, EstimatorResources, estimator_resources, register_estimator
 
     def factory(options, clip):  # a plug-in that declares a GPU
@@ -167,7 +171,7 @@ def test_a_gpu_estimator_gets_a_gpu_on_slurm_and_ray_for_its_stage_only(tmp_path
     assert estimator_resources("replay", EstimatorOptions()).gpus == 0
     assert estimator_resources("wilor", EstimatorOptions(extra=(("device", "cuda:0"),))).gpus == 1
     work = synthetic_work(tmp_path / "d", EPISODES[:1])
-    step = [EpisodeStep(work, 1, os.getpid(), str(tmp_path / "errors"), True)]
+    step = [EpisodeStep(work, 1, os.getpid(), str(tmp_path / "errors"), str(tmp_path / "reports"), True)]
     slurm = ExecutorOptions("slurm", partition="gpu")
     gpu_args = _executor(slurm, step, 2, tmp_path / "a", 4, 1, "lift").get_sbatch_args()
     cpu_args = _executor(slurm, step, 2, tmp_path / "b", 4, 0, "ingest").get_sbatch_args()

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pytest
 
-from skelpipe.cluster import ExecutorOptions, run_stage
+from skelpipe.execution import ExecutorOptions, run_stage
 from skelpipe.synthetic import SyntheticEpisode
 
 from . import slurm_cluster
@@ -33,15 +33,15 @@ def slurm(tmp_path_factory, monkeypatch):
 def test_slurm_job_array_then_dependent_pack_gives_the_local_pool_bytes(slurm, tmp_path):
     opts = ExecutorOptions("slurm", tasks=2, partition="debug", time="00:10:00", mem_per_cpu_gb=1)
     first = run_stage(synthetic_work(tmp_path / "d", EPISODES), opts, quiet=True)
-    assert first["ranks_to_run"] == [0, 1] and all(int(j) > 0 for j in first["job_ids"])
+    assert first.ranks_to_run == (0, 1) and all(int(j) > 0 for j in first.job_ids)
     slurm.wait_idle(240)
     ref = local_pool_dataset(tmp_path / "ref", EPISODES)
-    logs = first["logging_dir"]
+    logs = first.logging_dir
     assert tree_digest(tmp_path / "d") == tree_digest(ref.root), sorted(p.name for p in logs.rglob("*"))
     assert sorted(p.name for p in (logs / "episodes" / "completions").iterdir()) == ["00000", "00001"]
     assert "#SBATCH --partition=debug" in (logs / "episodes" / "launch_script.slurm").read_text()
     before = episode_mtimes(tmp_path / "d")
     again = run_stage(synthetic_work(tmp_path / "d", EPISODES), opts, quiet=True)
-    assert again["ranks_to_run"] == [] and again["job_ids"][0] == -1   # no episode job submitted
+    assert again.ranks_to_run == () and again.job_ids[0] == -1   # no episode job submitted
     slurm.wait_idle(120)
     assert episode_mtimes(tmp_path / "d") == before and tree_digest(tmp_path / "d") == tree_digest(ref.root)

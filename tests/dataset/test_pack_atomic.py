@@ -8,8 +8,8 @@ import time
 
 from skelpipe.dataset import Dataset, DatasetReader
 from skelpipe.dataset.validate import validate
+from skelpipe.execution import EpisodeJob, run_jobs
 from skelpipe.hashing import identity_key
-from skelpipe.parallel import EpisodeJob, run_jobs
 from skelpipe.synthetic import SyntheticEpisode, write_synthetic, write_synthetic_episode
 
 PACK = "import sys; from skelpipe.dataset import Dataset; Dataset.open(sys.argv[1]).pack()"

@@ -5,8 +5,8 @@ import hashlib
 from pathlib import Path
 
 from skelpipe.dataset import Dataset
+from skelpipe.execution import EpisodeJob, run_jobs
 from skelpipe.hashing import identity_key
-from skelpipe.parallel import EpisodeJob, run_jobs
 from skelpipe.synthetic import SyntheticEpisode, synthetic_spec, write_synthetic_episode
 
 

@@ -82,7 +82,7 @@ def test_av1_dataset_validates_and_reads(tmp_path):
     from dataclasses import replace
 
     from skelpipe.dataset import Dataset, VideoSettings
-    from skelpipe.parallel import EpisodeJob, run_jobs
+    from skelpipe.execution import EpisodeJob, run_jobs
     from skelpipe.synthetic import synthetic_spec, write_synthetic_episode
 
     ds = Dataset.create_or_open(tmp_path / "av1", replace(synthetic_spec(), video=VideoSettings.av1()))

@@ -66,12 +66,17 @@ def demo_digests(source: Path, out: Path) -> dict[str, str]:
 
 
 def safetensors_canonical(path: Path) -> bytes:
-    """Tensors and metadata in a fixed order: safetensors writes its metadata map in hash order,
-    which differs from process to process."""
+    """Tensors and metadata in a fixed order: safetensors writes a metadata map of several keys in
+    hash order, which differs from process to process (the baseline's cache entries; since then
+    the caches keep their map as canonical JSON under one key, ``skelpipe``, compared here as the
+    map it holds)."""
     from safetensors import safe_open
 
     with safe_open(str(path), "np") as f:
-        parts = [json.dumps(f.metadata() or {}, sort_keys=True).encode()]
+        meta = f.metadata() or {}
+        if set(meta) == {"skelpipe"}:
+            meta = json.loads(meta["skelpipe"])
+        parts = [json.dumps(meta, sort_keys=True).encode()]
         for key in sorted(f.keys()):
             t = f.get_tensor(key)
             parts += [key.encode(), str(t.dtype).encode(), str(t.shape).encode(), t.tobytes()]

@@ -261,7 +261,7 @@ def test_executors_give_the_local_dataset(tmp_path, clip_and_truth, executor):
     pytest.importorskip(executor, reason="the 'cluster' extra is not installed")
     import hashlib
 
-    from skelpipe.cluster import ExecutorOptions
+    from skelpipe.execution import ExecutorOptions
 
     clip, _ = clip_and_truth
     second = write_clip(tmp_path / "second.mp4", 12)

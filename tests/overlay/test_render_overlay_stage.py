@@ -14,9 +14,9 @@ from skelpipe.camera import Intrinsics
 from skelpipe.dataset import Dataset, DatasetReader, DatasetSpec, Feature
 from skelpipe.dataset.validate import validate
 from skelpipe.errors import BadConfig, BadDataset, SkelpipeError
+from skelpipe.execution import EpisodeJob, run_jobs
 from skelpipe.keypoints import empty, to_flat
 from skelpipe.overlay import FrameTransform
-from skelpipe.parallel import EpisodeJob, run_jobs
 from skelpipe.skeleton import keypoint_colour
 from skelpipe.stages.render_overlay import (
     OVERLAY_FEATURE,

@@ -82,6 +82,19 @@ def parse_ray_resources(text: str | None) -> dict[str, float] | None:
     return out
 
 
+def parse_shard(text: str | None) -> tuple[int, int] | None:
+    """``"I/N"`` (0 <= I < N) -> (I, N); None stays None."""
+    if text is None:
+        return None
+    try:
+        i, n = (int(x) for x in text.split("/"))
+    except ValueError:
+        raise BadConfig(None, f"--shard must look like I/N (e.g. 0/8), got {text!r}") from None
+    if not 0 <= i < n:
+        raise BadConfig(None, f"--shard {text}: need 0 <= I < N")
+    return i, n
+
+
 def load_executor_options(config: Path | None = None, **flags: Any) -> ExecutorOptions:
     """Options from the YAML file ``config`` (keys = the field names of ExecutorOptions), then
     every flag that is not None on top."""
@@ -109,4 +122,4 @@ def load_executor_options(config: Path | None = None, **flags: Any) -> ExecutorO
         raise BadConfig(config, exc.problem) if config is not None and exc.path is None else exc from None
 
 
-__all__ = ["EXECUTORS", "ExecutorOptions", "load_executor_options", "parse_ray_resources", "replace"]
+__all__ = ["EXECUTORS", "ExecutorOptions", "load_executor_options", "parse_ray_resources", "parse_shard", "replace"]

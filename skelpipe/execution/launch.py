@@ -19,13 +19,13 @@ from contextlib import nullcontext
 from pathlib import Path
 from typing import Any
 
-from ..dataset.work import Dataset
+from ..dataset.work import Dataset, stage_dataset
 from ..errors import MissingDependency, SkelpipeError
 from ..hashing import canonical_json
-from ..parallel import default_workers
 from ..progress import echo
 from .options import ExecutorOptions
-from .work import StageWork, quiet_datatrove
+from .pool import default_workers
+from .work import JobResult, StageRun, StageWork, load_report, quiet_datatrove
 
 INSTALL_HINT = "install the extra: pip install 'skelpipe[cluster]'"
 
@@ -150,13 +150,13 @@ class _RayCluster:
             ray.shutdown()
 
 
-def run_stage(work: StageWork, opts: ExecutorOptions, quiet: bool = False) -> dict[str, Any]:
+def run_on_executor(work: StageWork, opts: ExecutorOptions, quiet: bool = False) -> StageRun:
     """Run ``work`` on ``opts.executor`` (datatrove, slurm or ray) and pack.
 
     datatrove and ray wait for the ranks, then run the pack step; a failed rank raises
-    :class:`StageFailed` with its first error (finished episodes stay; a rerun resumes). slurm
-    submits the ranks as a job array and the pack as a job that depends on it (``afterok``), and
-    returns at once. Returns {"logging_dir", "tasks", "ranks_to_run", "job_ids"}.
+    :class:`StageFailed` with its first error (finished episodes stay; a rerun resumes); the
+    results carry the reports the ranks wrote. slurm submits the ranks as a job array and the
+    pack as a job that depends on it (``afterok``), and returns at once (``submitted``).
     """
     _require("datatrove", opts.executor)
     if opts.executor == "ray":
@@ -165,27 +165,34 @@ def run_stage(work: StageWork, opts: ExecutorOptions, quiet: bool = False) -> di
     _forked_children_die_with_parent()
     from .engines import EpisodeStep, PackStep
 
+    if work.spec is not None:
+        with stage_dataset(work.root, work.spec, shared=True):  # create (or check) the dataset
+            pass
+    ds = Dataset.open(work.root)
+    done_before = [work.is_done(ds, it) for it in work.items]
     n = len(work.items)
     tasks = max(1, min(n, opts.tasks or (default_workers() if opts.executor == "datatrove" else n)))
     digest = work_digest(work, tasks)
     logging_dir = Path(opts.logging_dir or Path(work.root) / ".skelpipe" / "executors" / f"{work.stage}-{digest}").absolute()
-    errors_dir = logging_dir / "errors"
+    errors_dir, reports_dir = logging_dir / "errors", logging_dir / "reports"
     for old in errors_dir.glob("*.txt") if errors_dir.is_dir() else []:
         old.unlink()
     ranks = reconcile_completions(work, tasks, logging_dir / "episodes")
     job = opts.job_name or f"skelpipe-{work.stage}"
-    episodes = _executor(opts, [EpisodeStep(work, opts.cpus_per_task, os.getpid(), str(errors_dir), quiet)], tasks,
-                         logging_dir / "episodes", opts.cpus_per_task, work.gpus, job, quiet=quiet)
+    episodes = _executor(opts, [EpisodeStep(work, opts.cpus_per_task, os.getpid(), str(errors_dir), str(reports_dir),
+                                            quiet)], tasks, logging_dir / "episodes", opts.cpus_per_task, work.gpus, job,
+                         quiet=quiet)
+    pending = tuple(JobResult(it.key, d, {}) for it, d in zip(work.items, done_before))
     if opts.executor == "slurm":
         pack = _executor(opts, [PackStep(work, str(errors_dir), quiet)], 1, logging_dir / "pack", 1, 0, f"{job}-pack",
                          depends=episodes)
         pack.skip_completed = False
         shutil.rmtree(logging_dir / "pack" / "completions", ignore_errors=True)
         pack.run()  # submits the episodes array first (its dependency), then the pack job
-        ids = [episodes.job_id, pack.job_id]
+        ids = (episodes.job_id, pack.job_id)
         echo(f"{work.root}: submitted {len(ranks)} of {tasks} tasks (job {ids[0]}) and the pack (job {ids[1]}, "
              f"afterok); logs in {logging_dir}", quiet)
-        return {"logging_dir": logging_dir, "tasks": tasks, "ranks_to_run": ranks, "job_ids": ids}
+        return StageRun(pending, submitted=True, logging_dir=logging_dir, ranks_to_run=tuple(ranks), job_ids=ids)
     num_cpus = max(1, (opts.workers if opts.workers > 0 else default_workers()) * opts.cpus_per_task)
     shutil.rmtree(logging_dir / "pack" / "completions", ignore_errors=True)  # the pack always runs (cheap if current)
     with _RayCluster(opts.ray_address, num_cpus) if opts.executor == "ray" else nullcontext():
@@ -193,7 +200,9 @@ def run_stage(work: StageWork, opts: ExecutorOptions, quiet: bool = False) -> di
                                               1, 0, f"{job}-pack", quiet=quiet)):
             executor.skip_completed = executor is episodes
             _run_checked(executor, errors_dir, logging_dir)
-    return {"logging_dir": logging_dir, "tasks": tasks, "ranks_to_run": ranks, "job_ids": []}
+    results = tuple(r if r.skipped else JobResult(r.key, False, load_report(reports_dir, i))
+                    for i, r in enumerate(pending))
+    return StageRun(results, packed=work.pack, logging_dir=logging_dir, ranks_to_run=tuple(ranks))
 
 
 def _run_checked(executor: Any, errors_dir: Path, logging_dir: Path) -> None:

@@ -18,15 +18,16 @@ class EpisodeStep(PipelineStep):
     name = "skelpipe episodes"
     type = "skelpipe"
 
-    def __init__(self, work: StageWork, episode_workers: int, driver_pid: int, errors_dir: str, quiet: bool):
+    def __init__(self, work: StageWork, episode_workers: int, driver_pid: int, errors_dir: str, reports_dir: str,
+                 quiet: bool):
         super().__init__()
         self.work, self.episode_workers, self.driver_pid = work, episode_workers, driver_pid
-        self.errors_dir, self.quiet = errors_dir, quiet
+        self.errors_dir, self.reports_dir, self.quiet = errors_dir, reports_dir, quiet
 
     def run(self, data: Any = None, rank: int = 0, world_size: int = 1):
         quiet_datatrove(self.quiet)
         try:
-            counts = run_rank(self.work, rank, world_size, self.episode_workers, self.driver_pid)
+            counts = run_rank(self.work, rank, world_size, self.episode_workers, self.driver_pid, self.reports_dir)
         except SkelpipeError as exc:
             record_error(self.errors_dir, rank, exc.one_line())
             raise
