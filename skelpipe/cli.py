@@ -15,7 +15,10 @@ import click
 import typer
 import typer.core
 
+from .commands import config_command, nested_options
 from .errors import SkelpipeError
+from .execution.options import ExecutorOptions
+from .stages.configs import EncodeConfig, IngestRobotConfig, RenderOverlayConfig
 
 # typer >= 0.29 vendors click as typer._click; older typer uses click itself
 _click_errors = getattr(typer.core, "_click", click).exceptions
@@ -55,49 +58,6 @@ app = typer.Typer(
 Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bars (status lines are also suppressed).")]
 Workers = Annotated[int | None, typer.Option("--workers", "-j", min=1,
                                                 help="Episodes processed in parallel (processes; default: number of CPU cores).")]
-
-
-_EXECUTOR_FLAGS = {
-    "executor": (str | None, typer.Option("--executor", help="Where episodes run: local (this machine's process pool; the default), datatrove (datatrove's local executor), slurm (sbatch job arrays) or ray (a Ray cluster); needs the 'cluster' extra except for local. See docs/scaling.md.")),
-    "executor_config": (Path | None, typer.Option("--executor-config", help="YAML of executor options (keys: executor, tasks, workers, cpus_per_task, mem_per_cpu_gb, partition, time, qos, job_name, ray_address, ray_resources, logging_dir); flags win.")),
-    "tasks": (int | None, typer.Option("--tasks", min=1, help="Executor tasks (ranks), each a list of episodes (default: datatrove one per CPU core; slurm/ray one per episode).")),
-    "cpus_per_task": (int | None, typer.Option("--cpus-per-task", min=1, help="CPUs per task (slurm, ray); also episodes a task makes at once.")),
-    "mem_per_cpu_gb": (float | None, typer.Option("--mem-per-cpu", help="Memory per CPU in GiB (slurm, ray; default 2).")),
-    "partition": (str | None, typer.Option("--partition", help="Slurm partition (required for --executor slurm).")),
-    "time": (str | None, typer.Option("--time", help="Slurm wall-clock limit per task, HH:MM:SS or D-HH:MM:SS (default 04:00:00).")),
-    "ray_address": (str | None, typer.Option("--ray-address", help="Ray cluster to join, e.g. ray://head:10001 (default: start a local one on 127.0.0.1 for this run).")),
-    "ray_resources": (str | None, typer.Option("--ray-resources", help="Ray custom resources per task, NAME=AMOUNT[,NAME=AMOUNT].")),
-    "logging_dir": (Path | None, typer.Option("--logging-dir", help="datatrove's logs, stats and completions/ (default DATASET/.skelpipe/executors/<stage>-<digest>).")),
-}
-
-
-def executor_options(fn: Callable) -> Callable:
-    """Give a per-episode stage command the shared executor flags (docs/scaling.md); the command
-    receives them as ``executor=ExecutorOptions`` (``--workers`` is the executor's concurrent tasks)."""
-    import inspect
-
-    sig = inspect.signature(fn, eval_str=True)  # typer reads the resolved annotations
-    params = [p for p in sig.parameters.values() if p.name != "executor"]
-    extra = [inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=None, annotation=Annotated[kind, opt])
-             for name, (kind, opt) in _EXECUTOR_FLAGS.items()]
-
-    @functools.wraps(fn)
-    def wrapper(*args, **kwargs):
-        from .execution.options import load_executor_options, parse_ray_resources
-
-        flags = {name: kwargs.pop(name, None) for name in _EXECUTOR_FLAGS}
-        config = flags.pop("executor_config")
-        flags["ray_resources"] = parse_ray_resources(flags["ray_resources"])
-        workers = kwargs.get("workers")
-        opts = load_executor_options(config, **flags, workers=workers)
-        if opts.executor != "local" and workers is not None:
-            kwargs["workers"] = None  # for an executor, --workers counts its concurrent tasks
-        return fn(*args, executor=opts, **kwargs)
-
-    wrapper.__signature__ = sig.replace(parameters=params + extra)
-    wrapper.__annotations__ = {k: v for k, v in fn.__annotations__.items() if k != "executor"} | {
-        name: Annotated[kind, opt] for name, (kind, opt) in _EXECUTOR_FLAGS.items()}
-    return wrapper
 
 
 def user_errors(fn: Callable) -> Callable:
@@ -198,39 +158,23 @@ def config_schema_cmd(kind: Annotated[str, typer.Argument(help="Which config: em
     typer.echo(json.dumps(embodiment_json_schema(), indent=2))
 
 
-@app.command("ingest-robot")
-@user_errors
-@executor_options
-def ingest_robot_cmd(
-        bags: Annotated[list[Path], typer.Argument(help="Recordings, one episode each: rosbag2 folders (mcap or sqlite3 storage), .mcap files (ROS 2 CDR or JSON), ROS 1 .bag files.")],
-        embodiment: Annotated[str, typer.Option("--embodiment", "-e", help="Bundled config (fr3_xhand, fr3_inspire, fr3_allegro, fr3_shadow) or a YAML path (docs/embodiment.md).")],
-        out: Annotated[Path, typer.Option("--out", "-o", help="Dataset folder: created, or appended to when its schema matches.")],
-        task: Annotated[str, typer.Option("--task", help="Language instruction stored with every episode.")] = "",
-        set_: Annotated[list[str] | None, typer.Option("--set", help="Override a config key, KEY=VALUE (dotted key, YAML value; units as in the config); repeatable, e.g. --set hands.right.urdf=/opt/xhand_right.urdf.")] = None,
-        fps: Annotated[int | None, typer.Option("--fps", min=1, help="Dataset frame rate in frames/s (default: the camera's nominal rate, rounded).")] = None,
-        codec: Annotated[str, typer.Option("--codec", help="Video codec of the dataset: h264 (default; plays in Rerun) or av1.")] = "h264",
-        shard: Annotated[str | None, typer.Option("--shard", help="I/N: process recordings I, I+N, ... of a shared dataset, without packing (see docs/scaling.md).")] = None,
-        allow_damaged: Annotated[bool, typer.Option("--allow-damaged", help="Convert the readable part of a damaged recording (a warning and a count in the sync report) instead of failing.")] = False,
-        workers: Workers = None, quiet: Quiet = False, executor=None) -> None:
-    """Robot recordings -> 2.5-D hand keypoints (FK + camera projection), actions, state and RGB video, one episode per recording."""
-    from .execution import parse_shard
-    from .stages.ingest_robot import IngestRobotConfig, run_ingest_robot
-    from .video import VideoSettings
+def _stage(module: str, entry: str) -> Callable:
+    """The stage entry point ``skelpipe.stages.<module>.<entry>``, imported when the command runs."""
+    def run(cfg):
+        import importlib
 
-    video = VideoSettings.av1() if codec == "av1" else VideoSettings() if codec == "h264" else None
-    if video is None:
-        from .errors import BadConfig
+        return getattr(importlib.import_module(f"skelpipe.stages.{module}"), entry)(cfg)
+    return run
 
-        raise BadConfig(None, f"--codec must be h264 or av1, got {codec!r}")
-    run_ingest_robot(IngestRobotConfig(bags=tuple(bags), embodiment=embodiment, out=out, task=task,
-                          overrides=tuple(set_ or ()), fps=fps, workers=workers, quiet=quiet,
-                          video=video, shard=parse_shard(shard), allow_damaged=allow_damaged,
-                          executor=executor))
+
+config_command(app, "ingest-robot", IngestRobotConfig, _stage("ingest_robot", "run_ingest_robot"), wrap=user_errors,
+               help="Robot recordings -> 2.5-D hand keypoints (FK + camera projection), actions, state and RGB video, "
+                    "one episode per recording.")
 
 
 @app.command("lift-human")
 @user_errors
-@executor_options
+@nested_options("executor", ExecutorOptions, shared=("workers",))
 def lift_human_cmd(
         clips: Annotated[list[Path], typer.Argument(help="Human videos; each becomes one episode.")],
         out: Annotated[Path, typer.Option("--out", "-o", help="Dataset folder (created, or resumed if it exists).")],
@@ -265,26 +209,9 @@ def lift_human_cmd(
         typer.echo(f"{out}: {done} clips lifted, {len(r.episodes) - done} up to date", err=True)
 
 
-@app.command("render-overlay")
-@user_errors
-@executor_options
-def render_overlay_cmd(
-        dataset: Annotated[Path, typer.Argument(help="Dataset folder (robot or human).")],
-        size: Annotated[int, typer.Option("--size", min=2, help="Overlay width and height in pixels (even; the model's input is 384).")] = 384,
-        style: Annotated[str, typer.Option("--style", help="Drawing style: default, thin, bold or joints (markers only).")] = "default",
-        frame_transform: Annotated[str, typer.Option("--frame-transform", help="How stored frames reach the overlay size: resize (whole frame) or centre_crop.")] = "resize",
-        force: Annotated[bool, typer.Option("--force", help="Re-render episodes whose overlay is already up to date.")] = False,
-        shard: Annotated[str | None, typer.Option("--shard", help="I/N: render episodes I, I+N, ... of a shared dataset, without packing (see docs/scaling.md).")] = None,
-        workers: Workers = None, quiet: Quiet = False, executor=None) -> None:
-    """Draw each frame's 2.5-D keypoints onto its RGB frame and add the video observation.images.overlay (repacked atomically)."""
-    from .execution import parse_shard
-    from .stages.render_overlay import RenderOverlayConfig, run_render_overlay
-
-    r = run_render_overlay(RenderOverlayConfig(dataset, size, size, style, frame_transform, workers, force, quiet, executor,
-                                               parse_shard(shard)))
-    if not quiet:
-        typer.echo(f"{dataset}: overlays {r.width}x{r.height} ({r.frame_transform}): {r.rendered} rendered, "
-                   f"{r.skipped} up to date", err=True)
+config_command(app, "render-overlay", RenderOverlayConfig, _stage("render_overlay", "run_render_overlay"),
+               wrap=user_errors, help="Draw each frame's 2.5-D keypoints onto its RGB frame and add the video "
+                                      "observation.images.overlay (repacked atomically).")
 
 
 @app.command("synth-world")
@@ -313,26 +240,9 @@ def synth_world_cmd(
 
 # ---- training (skelwam_model; imported only inside these commands) --------------------------
 
-@app.command("encode")
-@user_errors
-@executor_options
-def encode_cmd(datasets: Annotated[list[Path], typer.Argument(help="Dataset folders with an overlay video.")],
-               preset: Annotated[str, typer.Option("--preset", help="Model preset whose clip geometry is encoded: tiny, tiny128, small, paper_real, paper_sim.")] = "tiny",
-               vae: Annotated[str, typer.Option("--vae", help="'tiny' (built-in conv VAE, seeded), a `skelpipe train-vae` folder (the trained tiny VAE) or a local Wan2.2 VAE folder (needs the 'wan' extra).")] = "tiny",
-               text_embeddings: Annotated[Path | None, typer.Option("--text-embeddings", help="Precomputed umT5 embeddings (.safetensors); default: deterministic hash encoder.")] = None,
-               latent_dtype: Annotated[str, typer.Option("--latent-dtype", help="Storage dtype of cached latents: float32, bfloat16, float16.")] = "float32",
-               anchor_stride: Annotated[int, typer.Option("--anchor-stride", min=1, help="Every n-th frame is a clip anchor (frames).")] = 1,
-               cache_dir: Annotated[Path | None, typer.Option("--cache-dir", help="Shared cache folder (default: DATASET/.skelpipe/cache).")] = None,
-               condition: Annotated[str, typer.Option("--condition", help="The training condition whose video is encoded: skeleton/overlay (overlay video) or keypoints/rgb (raw RGB video).")] = "skeleton",
-               shard: Annotated[str | None, typer.Option("--shard", help="I/N: encode episodes I, I+N, ... of each dataset (see docs/scaling.md).")] = None,
-               workers: Annotated[int | None, typer.Option("--workers", "-j", min=1, help="Episodes encoded at once (processes with one torch thread each; default 1: this process, torch's own thread count).")] = 1,
-               quiet: Quiet = False, executor=None) -> None:
-    """Encode video clips with the frozen VAE and task strings with the text encoder, once, into content-keyed caches."""
-    from .execution import parse_shard
-    from .stages.encode import EncodeConfig, run_encode
-
-    run_encode(EncodeConfig(tuple(datasets), preset, vae, text_embeddings, latent_dtype, anchor_stride, cache_dir, None, quiet,
-                            condition, workers, executor, parse_shard(shard)))
+config_command(app, "encode", EncodeConfig, _stage("encode", "run_encode"), wrap=user_errors,
+               help="Encode video clips with the frozen VAE and task strings with the text encoder, once, into "
+                    "content-keyed caches.")
 
 
 @app.command("train-vae")

@@ -14,7 +14,8 @@ import numpy as np
 from .camera import Intrinsics
 from .dataset.schema import RGB_FEATURE, DatasetSpec, Feature
 from .dataset.work import Dataset, EpisodeWriter
-from .execution import EpisodeJob, run_jobs
+from .execution import run_jobs
+from .execution.work import EpisodeJob
 from .hashing import identity_key
 from .keypoints import from_uvd, to_flat
 

@@ -17,11 +17,13 @@ See docs/scaling.md.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ..errors import BadConfig
 from .options import EXECUTORS, ExecutorOptions, load_executor_options, parse_shard
-from .pool import default_workers
-from .work import EpisodeJob, JobResult, StageRun, StageWork, episode_work
+
+if TYPE_CHECKING:  # work.py pulls in the dataset layer (pyarrow); the CLI imports this package light
+    from .work import EpisodeJob, JobResult, StageRun, StageWork
 
 
 def run_stage(work: StageWork, options: ExecutorOptions | None = None, *, shard: tuple[int, int] | None = None,
@@ -45,7 +47,7 @@ def run_jobs(ds, jobs: list[EpisodeJob], fn, workers: int | None = None, quiet: 
     """The local executor's items for a caller that holds the dataset's lock and packs itself
     (library use: :mod:`skelpipe.dataset`): make every job whose episode is not done, register the
     episode order; returns the results in job order (a shard's only)."""
-    from .work import run_items
+    from .work import episode_work, run_items
 
     if shard is None:
         ds.clean_tmp()
@@ -55,5 +57,4 @@ def run_jobs(ds, jobs: list[EpisodeJob], fn, workers: int | None = None, quiet: 
     return results
 
 
-__all__ = ["EXECUTORS", "ExecutorOptions", "EpisodeJob", "JobResult", "StageRun", "StageWork", "default_workers",
-           "episode_work", "load_executor_options", "parse_shard", "run_jobs", "run_stage"]
+__all__ = ["EXECUTORS", "ExecutorOptions", "load_executor_options", "parse_shard", "run_jobs", "run_stage"]

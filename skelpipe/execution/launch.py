@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from ..dataset.work import Dataset, stage_dataset
-from ..errors import MissingDependency, SkelpipeError
+from ..errors import BadConfig, MissingDependency, SkelpipeError
 from ..hashing import canonical_json
 from ..progress import echo
 from .options import ExecutorOptions
@@ -105,8 +105,10 @@ def _executor(opts: ExecutorOptions, pipeline: list, tasks: int, logging_dir: Pa
         env = f"export PATH={bin_dir}:$PATH"
         if os.environ.get("PYTHONPATH"):
             env += f" PYTHONPATH={os.environ['PYTHONPATH']}"
+        if opts.mem_per_cpu_gb != int(opts.mem_per_cpu_gb):  # datatrove writes --mem-per-cpu=<n>G
+            raise BadConfig(None, f"mem-per-cpu: Slurm takes whole GiB here, got {opts.mem_per_cpu_gb:g}")
         return SlurmPipelineExecutor(pipeline, tasks=tasks, time=opts.time, partition=opts.partition,
-                                     cpus_per_task=cpus, mem_per_cpu_gb=opts.mem_per_cpu_gb, gpus_per_task=gpus,
+                                     cpus_per_task=cpus, mem_per_cpu_gb=int(opts.mem_per_cpu_gb), gpus_per_task=gpus,
                                      workers=opts.workers, job_name=job_name, qos=opts.qos or "",
                                      env_command=env, logging_dir=str(logging_dir),
                                      slurm_logs_folder=str(logging_dir / "slurm_logs"), depends=depends)

@@ -10,60 +10,100 @@ counts ranks run at the same time (-1: all). ``ray_resources`` are Ray custom re
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
+from pydantic import field_validator, model_validator
+
+from ..config import StageConfig, option
 from ..errors import BadConfig
 
 EXECUTORS = ("local", "datatrove", "slurm", "ray")
 _SLURM_TIME = re.compile(r"^(\d+-)?\d{1,3}(:\d{2}){0,2}$")
 
 
-@dataclass(frozen=True)
-class ExecutorOptions:
-    """Where and how the episodes of one stage run (units in the module docstring).
+class ExecutorOptions(StageConfig):
+    """Where and how the episodes of one stage run (units in the module docstring and each field).
 
     executor: local (skelpipe's process pool), datatrove (datatrove's LocalPipelineExecutor on
     this machine), slurm (SlurmPipelineExecutor: sbatch job arrays) or ray (RayPipelineExecutor).
-    logging_dir: datatrove's logs, stats and ``completions/`` (default:
-    ``DATASET/.skelpipe/executors/<stage>-<digest>``). ray_address: a running cluster
-    (``ray://host:10001`` or ``host:6379``; default: start a local one for this run).
     """
 
-    executor: str = "local"
-    tasks: int | None = None
-    workers: int = -1
-    cpus_per_task: int = 1
-    mem_per_cpu_gb: float = 2.0
-    partition: str | None = None
-    time: str = "04:00:00"
-    qos: str | None = None
-    job_name: str | None = None
-    ray_address: str | None = None
-    ray_resources: dict[str, float] = field(default_factory=dict)
-    logging_dir: Path | None = None
+    config_flag: ClassVar[str | None] = "--executor-config"
+    config_name: ClassVar[str] = "executor"
+    config_help: ClassVar[str] = ("executor options (keys: executor, tasks, workers, cpus_per_task, mem_per_cpu_gb, "
+                                  "partition, time, qos, job_name, ray_address, ray_resources, logging_dir)")
 
-    def __post_init__(self) -> None:
-        if self.executor not in EXECUTORS:
-            raise BadConfig(None, f"executor: one of {', '.join(EXECUTORS)}, got {self.executor!r}")
-        for name in ("tasks", "cpus_per_task"):
-            value = getattr(self, name)
-            if value is not None and (not isinstance(value, int) or value < 1):
-                raise BadConfig(None, f"{name.replace('_', '-')}: a whole number >= 1, got {value!r}")
-        if not isinstance(self.workers, int) or (self.workers < 1 and self.workers != -1):
-            raise BadConfig(None, f"workers: a whole number >= 1 (or -1: all tasks at once), got {self.workers!r}")
-        if not isinstance(self.mem_per_cpu_gb, (int, float)) or self.mem_per_cpu_gb <= 0:
-            raise BadConfig(None, f"mem-per-cpu: GiB per CPU > 0, got {self.mem_per_cpu_gb!r}")
-        if not _SLURM_TIME.match(str(self.time)):
-            raise BadConfig(None, f"time: Slurm wall-clock limit HH:MM:SS or D-HH:MM:SS, got {self.time!r}")
+    executor: str = option("local", "Where episodes run: local (this machine's process pool), datatrove (datatrove's "
+                                    "local executor), slurm (sbatch job arrays) or ray (a Ray cluster); needs the "
+                                    "'cluster' extra except for local. See docs/scaling.md.")
+    tasks: int | None = option(None, "Executor tasks (ranks), each a list of episodes (default: datatrove one per CPU "
+                                     "core; slurm/ray one per episode).", ge=1)
+    workers: int = option(-1, "Ranks running at once (-1: all).", cli=False)
+    cpus_per_task: int = option(1, "CPUs per task (slurm, ray); also episodes a task makes at once.", ge=1)
+    mem_per_cpu_gb: float = option(2.0, "Memory per CPU in GiB (slurm: whole GiB; ray).", flag="--mem-per-cpu")
+    partition: str | None = option(None, "Slurm partition (required for --executor slurm).")
+    time: str = option("04:00:00", "Slurm wall-clock limit per task, HH:MM:SS or D-HH:MM:SS.")
+    qos: str | None = option(None, "Slurm QOS.", cli=False)
+    job_name: str | None = option(None, "Slurm job name (default skelpipe-<stage>).", cli=False)
+    ray_address: str | None = option(None, "Ray cluster to join, e.g. ray://head:10001 (default: start a local one "
+                                           "on 127.0.0.1 for this run).")
+    ray_resources: dict[str, float] = option({}, "Ray custom resources per task, NAME=AMOUNT[,NAME=AMOUNT] "
+                                                 "(YAML: a mapping).", cli_type="str")
+    logging_dir: Path | None = option(None, "datatrove's logs, stats and completions/ (default "
+                                            "DATASET/.skelpipe/executors/<stage>-<digest>).")
+
+    @field_validator("executor")
+    @classmethod
+    def _known(cls, value: str) -> str:
+        if value not in EXECUTORS:
+            raise ValueError(f"one of {', '.join(EXECUTORS)}, got {value!r}")
+        return value
+
+    @field_validator("tasks", "cpus_per_task", mode="before")
+    @classmethod
+    def _count(cls, value: Any) -> Any:
+        if value is not None and (not isinstance(value, int) or isinstance(value, bool) or value < 1):
+            raise ValueError(f"a whole number >= 1, got {value!r}")
+        return value
+
+    @field_validator("workers", mode="before")
+    @classmethod
+    def _workers(cls, value: Any) -> Any:
+        if not isinstance(value, int) or isinstance(value, bool) or (value < 1 and value != -1):
+            raise ValueError(f"a whole number >= 1 (or -1: all tasks at once), got {value!r}")
+        return value
+
+    @field_validator("mem_per_cpu_gb", mode="before")
+    @classmethod
+    def _memory(cls, value: Any) -> Any:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or value <= 0:
+            raise ValueError(f"GiB per CPU > 0, got {value!r}")
+        return value
+
+    @field_validator("time", mode="before")
+    @classmethod
+    def _time(cls, value: Any) -> str:
+        if not _SLURM_TIME.match(str(value)):
+            raise ValueError(f"Slurm wall-clock limit HH:MM:SS or D-HH:MM:SS, got {value!r}")
+        return str(value)
+
+    @field_validator("ray_resources", mode="before")
+    @classmethod
+    def _resources(cls, value: Any) -> Any:
+        if isinstance(value, str):
+            value = parse_ray_resources(value)
+        if not isinstance(value, dict) or not all(
+                isinstance(k, str) and isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0
+                for k, v in value.items()):
+            raise ValueError(f"a mapping of resource name to amount > 0, got {value!r}")
+        return value
+
+    @model_validator(mode="after")
+    def _slurm_needs_partition(self) -> ExecutorOptions:
         if self.executor == "slurm" and not self.partition:
-            raise BadConfig(None, "partition: --executor slurm needs a partition (--partition or 'partition:' in the YAML)")
-        if not isinstance(self.ray_resources, dict) or not all(
-                isinstance(k, str) and isinstance(v, (int, float)) and v > 0 for k, v in self.ray_resources.items()):
-            raise BadConfig(None, f"ray_resources: a mapping of resource name to amount > 0, got {self.ray_resources!r}")
-        if self.logging_dir is not None:
-            object.__setattr__(self, "logging_dir", Path(self.logging_dir))
+            raise ValueError("partition: --executor slurm needs a partition (--partition or 'partition:' in the YAML)")
+        return self
 
 
 def parse_ray_resources(text: str | None) -> dict[str, float] | None:
@@ -95,31 +135,26 @@ def parse_shard(text: str | None) -> tuple[int, int] | None:
     return i, n
 
 
+def shard_value(cls, value: Any) -> tuple[int, int] | None:
+    """A config's ``shard`` from ``"I/N"`` or ``(I, N)`` (a pydantic before-validator)."""
+    if value is None:
+        return None
+    if isinstance(value, str):
+        try:
+            return parse_shard(value)
+        except BadConfig as exc:
+            raise ValueError(exc.problem.removeprefix("--shard ")) from None
+    i, n = value
+    if not 0 <= int(i) < int(n):
+        raise ValueError(f"need 0 <= I < N, got {i}/{n}")
+    return int(i), int(n)
+
+
 def load_executor_options(config: Path | None = None, **flags: Any) -> ExecutorOptions:
     """Options from the YAML file ``config`` (keys = the field names of ExecutorOptions), then
     every flag that is not None on top."""
-    import yaml
-
-    values: dict[str, Any] = {}
-    if config is not None:
-        try:
-            obj = yaml.safe_load(Path(config).read_text()) or {}
-        except OSError as exc:
-            raise BadConfig(config, f"executor config unreadable ({exc.strerror or exc.__class__.__name__})") from None
-        except yaml.YAMLError:
-            raise BadConfig(config, "executor config is not valid YAML") from None
-        if not isinstance(obj, dict):
-            raise BadConfig(config, "executor config must be a mapping of option: value")
-        known = {f.name for f in fields(ExecutorOptions)}
-        unknown = sorted(set(obj) - known)
-        if unknown:
-            raise BadConfig(config, f"unknown executor option(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
-        values.update(obj)
-    values.update({k: v for k, v in flags.items() if v is not None})
-    try:
-        return ExecutorOptions(**values)
-    except BadConfig as exc:
-        raise BadConfig(config, exc.problem) if config is not None and exc.path is None else exc from None
+    given = {k: v for k, v in flags.items() if v is not None}
+    return ExecutorOptions(**given) if config is None else ExecutorOptions.from_yaml(config, **given)
 
 
-__all__ = ["EXECUTORS", "ExecutorOptions", "load_executor_options", "parse_ray_resources", "parse_shard", "replace"]
+__all__ = ["EXECUTORS", "ExecutorOptions", "load_executor_options", "parse_ray_resources", "parse_shard", "shard_value"]

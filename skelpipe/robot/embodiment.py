@@ -12,7 +12,6 @@ against the config file's folder, then against each folder of ``$SKELPIPE_URDF_P
 from __future__ import annotations
 
 import copy
-import difflib
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -34,6 +33,7 @@ from pydantic import (
 )
 
 from ..camera import make_transform, quat_to_matrix, rpy_to_matrix
+from ..config import one_line
 from ..errors import BadConfig
 from ..skeleton import HANDS, KEYPOINT_NAMES
 from .urdf import Coupling, validate_embodiment_urdfs
@@ -230,7 +230,7 @@ def load_embodiment(name_or_path: str | Path, overrides: Mapping[str, Any] | Non
     try:
         model = EmbodimentModel.model_validate(raw)
     except ValidationError as exc:
-        raise BadConfig(path, _one_line(exc)) from None
+        raise BadConfig(path, one_line(exc, known=_KNOWN_KEYS)) from None
     return _Builder(path).embodiment(model, raw)
 
 
@@ -459,28 +459,6 @@ def _all_keys(model: type[BaseModel], out: set[str]) -> set[str]:
 
 
 _KNOWN_KEYS = sorted(_all_keys(EmbodimentModel, set()) | set(KEYPOINT_NAMES))
-
-
-def _one_line(exc: ValidationError, most: int = 3) -> str:
-    """pydantic errors -> ``key.path: problem; ...`` on one line (the first ``most`` of them)."""
-    parts = []
-    for err in exc.errors()[:most]:
-        loc = ""
-        for p in err["loc"]:
-            if isinstance(p, int):
-                loc += f"[{p}]"
-            elif not str(p).startswith("function-"):
-                loc += f".{p}" if loc else str(p)
-        if err["type"] == "extra_forbidden":
-            close = difflib.get_close_matches(str(err["loc"][-1]), _KNOWN_KEYS, n=1)
-            msg = "unknown key" + (f" (did you mean {close[0]!r}?)" if close else "")
-        elif err["type"] == "missing":
-            msg = "missing required key"
-        else:
-            msg = err["msg"].removeprefix("Value error, ")
-        parts.append(f"{loc or '(top level)'}: {msg}")
-    more = len(exc.errors()) - most
-    return "; ".join(parts) + (f" (and {more} more)" if more > 0 else "")
 
 
 class _Builder:

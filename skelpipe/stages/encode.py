@@ -13,38 +13,14 @@ import functools
 from dataclasses import dataclass
 from pathlib import Path
 
-from skelwam_model.presets import PRESETS, load_preset
+from skelwam_model.presets import load_preset
 
 from ..dataset import OVERLAY_FEATURE, DatasetReader
-from ..errors import BadConfig, BadDataset
-from ..execution import ExecutorOptions, StageWork, run_stage
+from ..errors import BadDataset
+from ..execution import run_stage
+from ..execution.work import StageWork
 from ..progress import echo
-
-
-@dataclass(frozen=True)
-class EncodeConfig:
-    """datasets: skelpipe dataset folders with an overlay video. preset: the model preset whose clip
-    geometry (frames, stride, image size) is encoded. vae: "tiny" or a local Wan2.2 VAE folder.
-    text_embeddings: precomputed umT5 safetensors (default: the hash encoder). anchor_stride: every
-    n-th frame is a clip anchor. cache_dir: shared cache folder (default DATASET/.skelpipe/cache).
-    condition: the training condition whose video is encoded (skeleton/overlay: the overlay video,
-    keypoints/rgb: the raw RGB video). workers: episodes encoded at once (processes, each with its
-    own VAE). executor: where the episodes run (None or ``local``: this machine; datatrove, slurm,
-    ray: docs/scaling.md). shard: (i, n) to encode only episodes i, i+n, ... of each dataset."""
-
-    datasets: tuple[Path, ...]
-    preset: str = "tiny"
-    vae: str = "tiny"
-    text_embeddings: Path | None = None
-    latent_dtype: str = "float32"
-    anchor_stride: int = 1
-    cache_dir: Path | None = None
-    device: str | None = None
-    quiet: bool = False
-    condition: str = "skeleton"
-    workers: int | None = 1
-    executor: ExecutorOptions | None = None
-    shard: tuple[int, int] | None = None
+from .configs import EncodeConfig
 
 
 @dataclass(frozen=True)
@@ -74,17 +50,7 @@ def run_encode(cfg: EncodeConfig) -> list:
     from skelwam_model.data.cache import EncodeReport, EncoderSpec, cache_dir_for
     from skelwam_model.modeling.config import Condition
 
-    if not cfg.datasets:
-        raise BadConfig(None, "datasets: give at least one dataset")
-    if cfg.preset not in PRESETS:
-        raise BadConfig(None, f"preset: one of {', '.join(PRESETS)}, got {cfg.preset!r}")
-    if cfg.anchor_stride < 1:
-        raise BadConfig(None, "anchor-stride: must be >= 1")
-    try:
-        video = Condition(cfg.condition).video_feature
-    except ValueError:
-        raise BadConfig(None, f"condition: one of {', '.join(c.value for c in Condition)}, "
-                              f"got {cfg.condition!r}") from None
+    video = Condition(cfg.condition).video_feature
     for d in cfg.datasets:  # fail before any work: missing, foreign, other version, no video
         if video not in DatasetReader(d).video_keys:
             hint = f"; run `skelpipe render-overlay {d}` first" if video == OVERLAY_FEATURE else ""

@@ -13,13 +13,14 @@ import multiprocessing
 import re
 import shutil
 import sys
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 from ..dataset import DatasetSpec, EpisodeWriter, Feature
 from ..errors import BadConfig, BadInput
-from ..execution import EpisodeJob, ExecutorOptions, episode_work, run_stage
+from ..execution import run_stage
+from ..execution.work import EpisodeJob, episode_work
 from ..hashing import file_sha256, identity_key
 from ..progress import echo, warn
 from ..robot.actions import action_names
@@ -28,6 +29,7 @@ from ..robot.embodiment import Embodiment, load_embodiment
 from ..robot.rig import RigModel
 from ..threads import gil_switch_interval
 from ..video import VideoSettings
+from .configs import IngestRobotConfig
 
 STAGE = "ingest_robot"
 #: GIL switch interval while a recording converts in the command's own process (s; Python's default
@@ -36,34 +38,6 @@ STAGE = "ingest_robot"
 #: 5-10 %. Pool workers keep the default: beside a second worker the waits are hidden and the extra
 #: switches cost CPU (docs/benchmarks.md).
 GIL_SWITCH_INTERVAL_S = 0.0005
-
-
-@dataclass(frozen=True)
-class IngestRobotConfig:
-    """bags: recordings (rosbag2 folders, .mcap, .bag). embodiment: bundled name or YAML path.
-    out: dataset folder (created, or appended to when its schema matches). task: the language
-    instruction of every episode. overrides: ``key=value`` config overrides (YAML values, dotted
-    keys, e.g. ``hands.right.urdf=/opt/xhand_right.urdf``). fps: dataset frame rate (frames/s;
-    default: one over the median camera-stamp spacing of all recordings, rounded). workers: recordings converted in parallel
-    (None: one per CPU core). chunk_frames: frames per batched FK call. shard: (I, N) to
-    process recordings I, I+N, ... of a shared dataset without packing (docs/scaling.md).
-    allow_damaged: convert the readable part of a damaged recording (warning + count in the sync
-    report) instead of failing. executor: where the episodes run (None or ``local``: this
-    machine's process pool; datatrove, slurm, ray: docs/scaling.md)."""
-
-    bags: tuple[Path, ...]
-    embodiment: str
-    out: Path
-    task: str = ""
-    overrides: tuple[str, ...] = ()
-    fps: int | None = None
-    workers: int | None = 1
-    chunk_frames: int = 64
-    video: VideoSettings = field(default_factory=VideoSettings)
-    quiet: bool = False
-    shard: tuple[int, int] | None = None
-    allow_damaged: bool = False
-    executor: ExecutorOptions | None = None
 
 
 @dataclass
@@ -146,8 +120,6 @@ def ingest_worker(writer: EpisodeWriter, job: _Job) -> dict:
 
 def run_ingest_robot(cfg: IngestRobotConfig) -> IngestRobotResult:
     """Ingest every recording of ``cfg.bags`` into the dataset ``cfg.out`` and pack it."""
-    if not cfg.bags:
-        raise BadConfig(None, "bags: give at least one recording")
     overrides = parse_overrides(cfg.overrides)
     emb = load_embodiment(cfg.embodiment, overrides)
     probes = [probe_recording(b, emb, skip_damaged=cfg.allow_damaged) for b in cfg.bags]  # fail early, before writing anything

@@ -28,7 +28,8 @@ import numpy as np
 from ..camera import Intrinsics, load_intrinsics
 from ..dataset import DatasetSpec, Feature
 from ..errors import BadConfig, BadInput
-from ..execution import EpisodeJob, ExecutorOptions, JobResult, episode_work, run_stage
+from ..execution import ExecutorOptions, run_stage
+from ..execution.work import EpisodeJob, JobResult, episode_work
 from ..hashing import file_sha256, identity_key
 from ..human.estimators import EstimatorOptions, available_estimators, create_estimator, estimator_resources
 from ..human.estimators.base import HandDetection

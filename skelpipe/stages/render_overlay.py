@@ -28,60 +28,25 @@ from ..dataset.files import iter_episode_batches
 from ..dataset.reader import DatasetReader
 from ..dataset.schema import OVERLAY_FEATURE, RGB_FEATURE
 from ..dataset.work import Dataset
-from ..errors import BadConfig, BadDataset, BadInput
-from ..execution import ExecutorOptions, StageWork, run_stage
+from ..errors import BadDataset, BadInput
+from ..execution import run_stage
+from ..execution.work import StageWork
 from ..hashing import identity_key
 from ..keypoints import FLAT_SIZE, KEYPOINTS_FEATURE, from_flat
 from ..overlay import (
-    FRAME_TRANSFORM_MODES,
-    STYLES,
     FrameTransform,
     OverlayStyle,
     draw_overlay,
     plan_overlay,
     render_overlay_frames,
 )
+from ..progress import echo
 from ..video import iter_frames
+from .configs import RenderOverlayConfig
 
 STAGE = "render_overlay"
 #: Key of the overlay record inside each episode's metadata.
 META_KEY = "overlay"
-
-
-@dataclass(frozen=True)
-class RenderOverlayConfig:
-    """dataset: a skelpipe dataset folder. width, height: overlay size in pixels (even).
-    style: a name in :data:`skelpipe.overlay.STYLES`. frame_transform: "resize" (whole frame,
-    default) or "centre_crop". workers: episodes rendered in parallel (processes; None: one per
-    CPU core). force: re-render up-to-date episodes too. executor: where the episodes run (None
-    or ``local``: this machine's process pool; datatrove, slurm, ray: docs/scaling.md). shard:
-    (i, n) to render only episodes i, i+n, ... of a shared dataset, without packing."""
-
-    dataset: Path
-    width: int = 384
-    height: int = 384
-    style: str = "default"
-    frame_transform: str = "resize"
-    workers: int | None = 1
-    force: bool = False
-    quiet: bool = False
-    executor: ExecutorOptions | None = None
-    shard: tuple[int, int] | None = None
-
-    def checked_style(self) -> OverlayStyle:
-        """The style preset, or BadConfig naming the option; also checks the other options."""
-        for name, value in (("size", self.width), ("size", self.height)):
-            if value <= 0 or value % 2:
-                raise BadConfig(None, f"{name}: must be a positive even number of pixels "
-                                      f"(yuv420p video), got {value}")
-        if self.frame_transform not in FRAME_TRANSFORM_MODES:
-            raise BadConfig(None, f"frame_transform: must be one of {', '.join(FRAME_TRANSFORM_MODES)}, "
-                                  f"got {self.frame_transform!r}")
-        if self.workers is not None and self.workers < 1:
-            raise BadConfig(None, f"workers: must be at least 1, got {self.workers}")
-        if self.style not in STYLES:
-            raise BadConfig(None, f"style: unknown style {self.style!r}; known: {', '.join(sorted(STYLES))}")
-        return STYLES[self.style]
 
 
 @dataclass(frozen=True)
@@ -121,6 +86,9 @@ def run_render_overlay(cfg: RenderOverlayConfig) -> RenderOverlayResult:
     run = run_stage(work, cfg.executor, shard=cfg.shard, workers=cfg.workers, quiet=cfg.quiet)
     made = {r.key for r in run.results if not r.skipped}
     frames = sum(ds.record(t.key)["length"] for t in tasks if t.key in made)
+    if not run.submitted:
+        echo(f"{ds.root}: overlays {cfg.width}x{cfg.height} ({cfg.frame_transform}): {len(made)} rendered, "
+             f"{len(run.results) - len(made)} up to date", cfg.quiet)
     return RenderOverlayResult(ds.root, len(run.results), len(made), len(run.results) - len(made), frames,
                                cfg.width, cfg.height, cfg.frame_transform, run.packed,
                                tuple(r.report for r in run.results if r.report))

@@ -6,8 +6,8 @@ import hashlib
 from pathlib import Path
 
 from skelpipe.dataset import Dataset
-from skelpipe.execution import EpisodeJob, run_jobs
-from skelpipe.execution.work import StageWork, episode_work
+from skelpipe.execution import run_jobs
+from skelpipe.execution.work import EpisodeJob, StageWork, episode_work
 from skelpipe.hashing import identity_key
 from skelpipe.synthetic import SyntheticEpisode, synthetic_spec, write_synthetic_episode
 

@@ -41,7 +41,7 @@ def test_executor_gives_the_local_pool_bytes_and_a_rerun_does_no_work(tmp_path, 
         pytest.importorskip("ray", reason="the 'cluster' extra is not installed")
     started = time.time()
     ref = local_pool_dataset(tmp_path / "ref", EPISODES)
-    opts = ExecutorOptions(kind, tasks=tasks, workers=workers)
+    opts = ExecutorOptions(executor=kind, tasks=tasks, workers=workers)
     first = run_stage(synthetic_work(tmp_path / kind, EPISODES), opts, quiet=True)
     assert first.ranks_to_run == tuple(range(tasks))
     # every made episode's report comes back from its rank, in episode order
@@ -63,7 +63,7 @@ def test_a_deleted_episode_reopens_its_rank_only(tmp_path):
     """Completions follow the identity keys: a rank whose episode went missing runs again."""
     import shutil
 
-    opts = ExecutorOptions("datatrove", tasks=2, workers=1)
+    opts = ExecutorOptions(executor="datatrove", tasks=2, workers=1)
     run_stage(synthetic_work(tmp_path / "d", EPISODES), opts, quiet=True)
     shutil.rmtree(tmp_path / "d" / ".skelpipe" / "episodes" / "ep-03")   # rank 1 (episodes 1, 3)
     before = episode_mtimes(tmp_path / "d")
@@ -80,7 +80,7 @@ def test_a_failing_episode_is_one_error_line_and_keeps_what_finished(tmp_path):
 
     bad = EPISODES[:3] + [SyntheticEpisode(0, 7)]                # 0 frames: "no usable frames"
     with pytest.raises(SkelpipeError, match="synthetic:7: no usable frames") as err:
-        run_stage(synthetic_work(tmp_path / "d", bad), ExecutorOptions("datatrove", tasks=2, workers=2), quiet=True)
+        run_stage(synthetic_work(tmp_path / "d", bad), ExecutorOptions(executor="datatrove", tasks=2, workers=2), quiet=True)
     assert "\n" not in err.value.one_line()
     ds = Dataset.open(tmp_path / "d")
     assert ds.order() == [] and not (tmp_path / "d" / "meta").exists()   # no pack, no order from a failed run
@@ -96,7 +96,7 @@ from skelpipe.execution import ExecutorOptions, run_stage
 from skelpipe.synthetic import SyntheticEpisode
 if __name__ == "__main__":
     eps = [SyntheticEpisode(300, i) for i in range(4)]
-    run_stage(synthetic_work(Path(sys.argv[1]), eps), ExecutorOptions("datatrove", tasks=2, workers=2), quiet=True)
+    run_stage(synthetic_work(Path(sys.argv[1]), eps), ExecutorOptions(executor="datatrove", tasks=2, workers=2), quiet=True)
 """
 
 
@@ -172,11 +172,11 @@ def test_a_gpu_estimator_gets_a_gpu_on_slurm_and_ray_for_its_stage_only(tmp_path
     assert estimator_resources("wilor", EstimatorOptions(extra=(("device", "cuda:0"),))).gpus == 1
     work = synthetic_work(tmp_path / "d", EPISODES[:1])
     step = [EpisodeStep(work, 1, os.getpid(), str(tmp_path / "errors"), str(tmp_path / "reports"), True)]
-    slurm = ExecutorOptions("slurm", partition="gpu")
+    slurm = ExecutorOptions(executor="slurm", partition="gpu")
     gpu_args = _executor(slurm, step, 2, tmp_path / "a", 4, 1, "lift").get_sbatch_args()
     cpu_args = _executor(slurm, step, 2, tmp_path / "b", 4, 0, "ingest").get_sbatch_args()
     assert gpu_args["gpus"] == 1 and gpu_args["cpus-per-task"] == 4 and "gpus" not in cpu_args
-    ray_gpu = _executor(ExecutorOptions("ray"), step, 2, tmp_path / "c", 2, 1, "lift")
-    ray_cpu = _executor(ExecutorOptions("ray", ray_resources={"ssd": 1.0}), step, 2, tmp_path / "e", 2, 0, "ingest")
+    ray_gpu = _executor(ExecutorOptions(executor="ray"), step, 2, tmp_path / "c", 2, 1, "lift")
+    ray_cpu = _executor(ExecutorOptions(executor="ray", ray_resources={"ssd": 1.0}), step, 2, tmp_path / "e", 2, 0, "ingest")
     assert (ray_gpu.gpus_per_task, ray_cpu.gpus_per_task, ray_cpu.cpus_per_task) == (1, 0, 2)
     assert ray_cpu.ray_remote_kwargs == {"resources": {"ssd": 1.0}}

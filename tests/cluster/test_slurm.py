@@ -31,7 +31,7 @@ def slurm(tmp_path_factory, monkeypatch):
 
 
 def test_slurm_job_array_then_dependent_pack_gives_the_local_pool_bytes(slurm, tmp_path):
-    opts = ExecutorOptions("slurm", tasks=2, partition="debug", time="00:10:00", mem_per_cpu_gb=1)
+    opts = ExecutorOptions(executor="slurm", tasks=2, partition="debug", time="00:10:00", mem_per_cpu_gb=1)
     first = run_stage(synthetic_work(tmp_path / "d", EPISODES), opts, quiet=True)
     assert first.ranks_to_run == (0, 1) and all(int(j) > 0 for j in first.job_ids)
     slurm.wait_idle(240)

@@ -8,7 +8,8 @@ import time
 
 from skelpipe.dataset import Dataset, DatasetReader
 from skelpipe.dataset.validate import validate
-from skelpipe.execution import EpisodeJob, run_jobs
+from skelpipe.execution import run_jobs
+from skelpipe.execution.work import EpisodeJob
 from skelpipe.hashing import identity_key
 from skelpipe.synthetic import SyntheticEpisode, write_synthetic, write_synthetic_episode
 

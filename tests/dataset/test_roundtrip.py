@@ -82,7 +82,8 @@ def test_av1_dataset_validates_and_reads(tmp_path):
     from dataclasses import replace
 
     from skelpipe.dataset import Dataset, VideoSettings
-    from skelpipe.execution import EpisodeJob, run_jobs
+    from skelpipe.execution import run_jobs
+    from skelpipe.execution.work import EpisodeJob
     from skelpipe.synthetic import synthetic_spec, write_synthetic_episode
 
     ds = Dataset.create_or_open(tmp_path / "av1", replace(synthetic_spec(), video=VideoSettings.av1()))

@@ -9,7 +9,8 @@ import pyarrow.parquet as pq
 
 from skelpipe.dataset import Dataset, DatasetReader
 from skelpipe.dataset.validate import validate
-from skelpipe.execution import EpisodeJob, run_jobs
+from skelpipe.execution import run_jobs
+from skelpipe.execution.work import EpisodeJob
 from skelpipe.hashing import identity_key
 from skelpipe.robot.synth import SynthSpec, write_synthetic_bag
 from skelpipe.synthetic import SyntheticEpisode, write_synthetic, write_synthetic_episode

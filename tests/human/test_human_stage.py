@@ -274,6 +274,6 @@ def test_executors_give_the_local_dataset(tmp_path, clip_and_truth, executor):
 
     run_lift_human(config(clip, tmp_path / "local", clips=(clip, second)))
     result = run_lift_human(config(clip, tmp_path / executor, clips=(clip, second),
-                        executor=ExecutorOptions(executor, tasks=2, workers=2)))
+                        executor=ExecutorOptions(executor=executor, tasks=2, workers=2)))
     assert result.packed and [e.key for e in result.episodes] == ["pour", "second"]
     assert digest(tmp_path / executor) == digest(tmp_path / "local") and len(digest(tmp_path / "local")) >= 7

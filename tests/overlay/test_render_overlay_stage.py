@@ -14,7 +14,8 @@ from skelpipe.camera import Intrinsics
 from skelpipe.dataset import Dataset, DatasetReader, DatasetSpec, Feature
 from skelpipe.dataset.validate import validate
 from skelpipe.errors import BadConfig, BadDataset, SkelpipeError
-from skelpipe.execution import EpisodeJob, run_jobs
+from skelpipe.execution import run_jobs
+from skelpipe.execution.work import EpisodeJob
 from skelpipe.keypoints import empty, to_flat
 from skelpipe.overlay import FrameTransform
 from skelpipe.skeleton import keypoint_colour
@@ -143,9 +144,11 @@ def test_bad_options_and_datasets_raise_user_errors(tmp_path):
     root = make_dataset(tmp_path / "ds", episodes=1)
     with pytest.raises(BadConfig, match="style"):
         run_render_overlay(RenderOverlayConfig(dataset=root, style="neon"))
-    with pytest.raises(BadConfig, match="size"):
+    with pytest.raises(BadConfig, match="width: must be a positive even number"):
         run_render_overlay(RenderOverlayConfig(dataset=root, width=383, height=383))
-    with pytest.raises(BadConfig, match="frame_transform"):
+    with pytest.raises(BadConfig, match="^size: must be a positive even number"):
+        RenderOverlayConfig(dataset=root, size=383)
+    with pytest.raises(BadConfig, match="frame-transform"):
         run_render_overlay(RenderOverlayConfig(dataset=root, frame_transform="stretch"))
     with pytest.raises(BadDataset):
         run_render_overlay(RenderOverlayConfig(dataset=tmp_path / "missing"))

@@ -1,0 +1,184 @@
+"""typer commands generated from stage configs (:mod:`skelpipe.config`): each option is declared
+once, on its config field, with its help and unit.
+
+:func:`config_command` reads a config class's fields (their :func:`~skelpipe.config.option`
+metadata) and registers a command whose parameters are those fields: positional arguments,
+options with their flags and short aliases, ``(default: ...)`` appended to the help. A field
+whose type is another config (``ExecutorOptions``) is flattened: its own options join the
+command, and its ``config_flag`` (``--executor-config``) reads it from YAML, flags winning. The
+command builds the config through its one validation path and calls the stage.
+"""
+
+from __future__ import annotations
+
+import functools
+import inspect
+import types
+import typing
+from collections.abc import Callable
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from .config import CLI_TYPES, StageConfig, cli_form, load_yaml_mapping
+from .errors import BadConfig
+
+
+def _nested_config(annotation: Any) -> type[StageConfig] | None:
+    """The config class of a field typed ``SomeConfig`` or ``SomeConfig | None``."""
+    args = typing.get_args(annotation) if isinstance(annotation, types.UnionType) or \
+        typing.get_origin(annotation) is typing.Union else (annotation,)
+    for a in args:
+        if isinstance(a, type) and issubclass(a, StageConfig):
+            return a
+    return None
+
+
+def _cli_type(info: Any, form: dict) -> Any:
+    """The type typer parses for a field: its declared ``cli_type``, else its own type with
+    tuples as lists and ``X | None`` as X."""
+    if form.get("type"):
+        return CLI_TYPES[form["type"]]
+    ann = info.annotation
+    if isinstance(ann, types.UnionType) or typing.get_origin(ann) is typing.Union:
+        ann = next(a for a in typing.get_args(ann) if a is not type(None))
+    if typing.get_origin(ann) is tuple:
+        return list[typing.get_args(ann)[0]]
+    return ann
+
+
+def _bounds(info: Any) -> dict[str, Any]:
+    """A number field's ``ge`` / ``le`` as typer's ``min`` / ``max`` (the error names the flag)."""
+    out = {}
+    for m in info.metadata:
+        if getattr(m, "ge", None) is not None:
+            out["min"] = m.ge
+        if getattr(m, "le", None) is not None:
+            out["max"] = m.le
+    return out
+
+
+def _default_text(info: Any) -> str:
+    """`` (default: X)`` for a plain default (none for None, False, empty or structured values)."""
+    value = info.default
+    if info.is_required() or value is None or isinstance(value, bool) or not isinstance(value, (str, int, float, Path)):
+        return ""
+    return f" (default: {value})" if value != "" else ""
+
+
+def _parameters(config: type[StageConfig], prefix: str = "", skip: tuple[str, ...] = ()) -> list[tuple[str, Any]]:
+    """(parameter name, inspect.Parameter) of every command-line field of ``config``."""
+    out = []
+    for name, info in config.model_fields.items():
+        form = cli_form(info)
+        if not form.get("cli") or name in skip:
+            continue
+        nested = _nested_config(info.annotation)
+        if nested is not None:
+            out += _parameters(nested, prefix=f"{prefix}{name}__", skip=tuple(form.get("shared", ())))
+            _add_yaml_flag(out, nested, f"{prefix}{name}__")
+            continue
+        kind = _cli_type(info, form)
+        text = (info.description or "") + _default_text(info)
+        flag = form.get("flag") or "--" + name.replace("_", "-")
+        bounds = _bounds(info) if kind in (int, float) else {}
+        if form.get("argument"):
+            param: Any = typer.Argument(help=text, show_default=False, **bounds)
+        else:
+            param = typer.Option(flag, *([form["short"]] if form.get("short") else []), help=text, show_default=False,
+                                 **bounds)
+        required = info.is_required()
+        if kind is bool:
+            annotation, default = Annotated[bool, param], False
+        else:
+            annotation, default = Annotated[kind if required else kind | None, param], None
+        pname = prefix + name
+        out.append((pname, inspect.Parameter(pname, inspect.Parameter.KEYWORD_ONLY,
+                                             default=inspect.Parameter.empty if required else default,
+                                             annotation=annotation)))
+    return out
+
+
+def _values(config: type[StageConfig], given: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """The config's values from the parsed command line: options not given are left out (the
+    config's defaults apply), nested configs are built from their flags over their YAML."""
+    values: dict[str, Any] = {}
+    fields = [(n, i) for n, i in config.model_fields.items() if cli_form(i).get("cli")]
+    for name, info in sorted(fields, key=lambda f: _nested_config(f[1].annotation) is not None):  # plain ones first
+        form = cli_form(info)
+        nested = _nested_config(info.annotation)
+        if nested is not None:
+            value = _nested_value(nested, given, f"{prefix}{name}__", {k: values.get(k) for k in form.get("shared", ())})
+            if value is not None:
+                values[name] = value
+            continue
+        value = given.get(prefix + name)
+        if value is None or value is False:
+            continue
+        values[name] = value
+    return values
+
+
+def _nested_value(nested: type[StageConfig], given: dict[str, Any], prefix: str, shared: dict[str, Any]):
+    """A nested config from its flags over its YAML file (None when neither is given)."""
+    inner = _values(nested, given, prefix) | {k: v for k, v in shared.items() if v is not None}
+    yaml_path = given.get(prefix + "yaml")
+    if yaml_path is None:
+        return nested(**inner) if inner else None
+    base = load_yaml_mapping(yaml_path, nested.model_fields, what=nested.config_name)
+    try:
+        return nested(**(base | inner))
+    except BadConfig as exc:
+        raise BadConfig(yaml_path, exc.problem) from None
+
+
+def nested_options(field: str, nested: type[StageConfig], shared: tuple[str, ...] = ()) -> Callable:
+    """A decorator for a hand-written command: ``nested``'s options (and its YAML flag) join the
+    command, which receives ``field=<nested config or None>``; ``shared``: the command's own
+    parameters that ``nested`` takes as well (``workers``)."""
+    def decorate(fn: Callable) -> Callable:
+        sig = inspect.signature(fn, eval_str=True)
+        own = [p for p in sig.parameters.values() if p.name != field]
+        added = _parameters(nested, prefix=f"{field}__", skip=shared)
+        _add_yaml_flag(added, nested, f"{field}__")
+
+        @functools.wraps(fn)
+        def wrapper(*args, **kwargs):
+            given = {k: kwargs.pop(k) for k in [n for n, _ in added]}
+            value = _nested_value(nested, given, f"{field}__", {k: kwargs.get(k) for k in shared})
+            return fn(*args, **{field: value}, **kwargs)
+
+        wrapper.__signature__ = sig.replace(parameters=own + [p for _, p in added])
+        wrapper.__annotations__ = {k: v for k, v in fn.__annotations__.items() if k != field} | {
+            n: p.annotation for n, p in added}
+        return wrapper
+    return decorate
+
+
+def _add_yaml_flag(params: list, nested: type[StageConfig], prefix: str) -> None:
+    if nested.config_flag:
+        params.append((prefix + "yaml", inspect.Parameter(
+            prefix + "yaml", inspect.Parameter.KEYWORD_ONLY, default=None,
+            annotation=Annotated[Path | None, typer.Option(nested.config_flag,
+                                                           help=f"YAML of {nested.config_help}; flags win.")])))
+
+
+def config_command(app: typer.Typer, name: str, config: type[StageConfig], run: Callable[[Any], Any],
+                   help: str, wrap: Callable[[Callable], Callable] | None = None) -> Callable:
+    """Register ``name`` on ``app``: its options are ``config``'s fields; it builds the config
+    and calls ``run(config)``. ``wrap``: a decorator applied around it (the CLI's error handler)."""
+    params = _parameters(config)
+
+    def command(**given: Any) -> None:
+        run(config(**_values(config, given)))
+
+    command.__signature__ = inspect.Signature([p for _, p in params])
+    command.__annotations__ = {n: p.annotation for n, p in params}
+    command.__doc__ = help
+    command.__name__ = name.replace("-", "_") + "_cmd"
+    handler = functools.wraps(command)(wrap(command)) if wrap is not None else command
+    return app.command(name, help=help)(handler)
+
+
+__all__ = ["config_command", "nested_options"]

@@ -1,0 +1,71 @@
+"""The configs are the CLI (issue 22): a generated command has one option per config field, with
+the field's help; the command line, YAML and Python build the same config through one
+validation path, whose errors are one line naming the option."""
+
+from __future__ import annotations
+
+import pytest
+from typer.testing import CliRunner
+
+from skelpipe.cli import app
+from skelpipe.config import cli_form
+from skelpipe.errors import BadConfig
+from skelpipe.execution.options import ExecutorOptions
+from skelpipe.stages.configs import EncodeConfig, IngestRobotConfig, RenderOverlayConfig
+
+runner = CliRunner()
+COMMANDS = {"ingest-robot": IngestRobotConfig, "render-overlay": RenderOverlayConfig, "encode": EncodeConfig}
+
+
+def _flat(text: str) -> str:
+    return " ".join(text.split())
+
+
+@pytest.mark.parametrize("name", sorted(COMMANDS))
+def test_every_field_is_an_option_with_its_help(name):
+    shown = _flat(runner.invoke(app, [name, "--help"], terminal_width=400).output)
+    for config in (COMMANDS[name], ExecutorOptions):
+        for field, info in config.model_fields.items():
+            form = cli_form(info)
+            if not form.get("cli") or field in ("executor", "workers") and config is ExecutorOptions:
+                continue
+            if config is not ExecutorOptions and field == "executor":
+                assert "--executor-config" in shown
+                continue
+            if not form.get("argument"):
+                assert (form.get("flag") or "--" + field.replace("_", "-")) in shown, (name, field)
+            assert _flat(info.description) in shown, (name, field)
+
+
+def test_command_line_and_python_build_the_same_config(tmp_path, monkeypatch):
+    built = []
+    monkeypatch.setattr("skelpipe.stages.render_overlay.run_render_overlay", built.append)
+    yaml = tmp_path / "executor.yaml"
+    yaml.write_text("executor: slurm\npartition: cpu\ntasks: 8\n")
+    out = runner.invoke(app, ["render-overlay", str(tmp_path), "--size", "64", "--shard", "1/4", "-j", "3",
+                              "--executor-config", str(yaml), "--tasks", "16"])
+    assert out.exit_code == 0, out.output
+    expected = RenderOverlayConfig(tmp_path, size=64, shard=(1, 4), workers=3,
+                                   executor=ExecutorOptions(executor="slurm", partition="cpu", tasks=16, workers=3))
+    assert built == [expected] and (expected.width, expected.height) == (64, 64)
+
+
+@pytest.mark.parametrize("argv, line", [
+    (["render-overlay", "d", "--size", "63"], "size: must be a positive even number of pixels"),
+    (["render-overlay", "d", "--shard", "4/4"], "shard: 4/4: need 0 <= I < N"),
+    (["encode", "d", "--preset", "huge"], "preset: one of"),
+    (["ingest-robot", "b.mcap", "-e", "x", "-o", "o", "--codec", "vp9"], "--codec must be h264 or av1"),
+    (["render-overlay", "d", "--executor", "slurm"], "partition: --executor slurm needs a partition"),
+])
+def test_a_bad_option_is_one_line_naming_it(argv, line):
+    out = runner.invoke(app, argv)
+    assert out.exit_code == 2 and line in out.output and out.output.strip().count("\n") == 0, out.output
+
+
+def test_yaml_executor_config_errors_name_the_file(tmp_path):
+    bad = tmp_path / "executor.yaml"
+    bad.write_text("executor: ray\npartiton: cpu\n")
+    out = runner.invoke(app, ["render-overlay", str(tmp_path), "--executor-config", str(bad)])
+    assert out.exit_code == 2 and str(bad) in out.output and "did you mean 'partition'" in out.output
+    with pytest.raises(BadConfig, match="mem-per-cpu-gb"):
+        ExecutorOptions(mem_per_cpu_gb=0)
