@@ -68,9 +68,9 @@ def _default_text(info: Any) -> str:
 
 
 def _parameters(config: type[StageConfig], prefix: str = "", skip: tuple[str, ...] = ()) -> list[tuple[str, Any]]:
-    """(parameter name, inspect.Parameter) of every command-line field of ``config``."""
+    """(parameter name, inspect.Parameter) of every command-line field (and input) of ``config``."""
     out = []
-    for name, info in config.model_fields.items():
+    for name, info in (config.model_fields | config.cli_inputs).items():
         form = cli_form(info)
         if not form.get("cli") or name in skip:
             continue
@@ -117,6 +117,10 @@ def _values(config: type[StageConfig], given: dict[str, Any], prefix: str = "") 
         if value is None or value is False:
             continue
         values[name] = value
+    for name in config.cli_inputs:
+        value = given.get(prefix + name)
+        if value is not None and value is not False:     # identity: 0.0 is a value
+            values[name] = value
     return values
 
 
@@ -131,29 +135,6 @@ def _nested_value(nested: type[StageConfig], given: dict[str, Any], prefix: str,
         return nested(**(base | inner))
     except BadConfig as exc:
         raise BadConfig(yaml_path, exc.problem) from None
-
-
-def nested_options(field: str, nested: type[StageConfig], shared: tuple[str, ...] = ()) -> Callable:
-    """A decorator for a hand-written command: ``nested``'s options (and its YAML flag) join the
-    command, which receives ``field=<nested config or None>``; ``shared``: the command's own
-    parameters that ``nested`` takes as well (``workers``)."""
-    def decorate(fn: Callable) -> Callable:
-        sig = inspect.signature(fn, eval_str=True)
-        own = [p for p in sig.parameters.values() if p.name != field]
-        added = _parameters(nested, prefix=f"{field}__", skip=shared)
-        _add_yaml_flag(added, nested, f"{field}__")
-
-        @functools.wraps(fn)
-        def wrapper(*args, **kwargs):
-            given = {k: kwargs.pop(k) for k in [n for n, _ in added]}
-            value = _nested_value(nested, given, f"{field}__", {k: kwargs.get(k) for k in shared})
-            return fn(*args, **{field: value}, **kwargs)
-
-        wrapper.__signature__ = sig.replace(parameters=own + [p for _, p in added])
-        wrapper.__annotations__ = {k: v for k, v in fn.__annotations__.items() if k != field} | {
-            n: p.annotation for n, p in added}
-        return wrapper
-    return decorate
 
 
 def _add_yaml_flag(params: list, nested: type[StageConfig], prefix: str) -> None:
@@ -181,4 +162,4 @@ def config_command(app: typer.Typer, name: str, config: type[StageConfig], run: 
     return app.command(name, help=help)(handler)
 
 
-__all__ = ["config_command", "nested_options"]
+__all__ = ["config_command"]

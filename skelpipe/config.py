@@ -20,7 +20,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from .errors import BadConfig
 
 #: the command-line types a field may declare (``cli_type``), when its own type is not one typer reads
-CLI_TYPES = {"str": str, "int": int, "float": float, "path": Path, "paths": list[Path], "strs": list[str]}
+CLI_TYPES = {"str": str, "int": int, "float": float, "bool": bool, "path": Path, "paths": list[Path],
+             "strs": list[str]}
 
 
 def option(default: Any = ..., help: str = "", *, flag: str | None = None, short: str | None = None,
@@ -49,9 +50,13 @@ class StageConfig(BaseModel):
 
     A config used as a field of another (``ExecutorOptions`` in a stage's config) is flattened
     into the command; ``config_flag`` names the option that reads it from YAML, ``config_help``
-    what that file holds."""
+    what that file holds. ``cli_inputs``: options of the command line that are not fields
+    themselves (each an :func:`option` with a ``cli_type``); a ``mode="before"`` validator of the
+    config folds them into the fields they set (lift-human's ``--model`` into its estimator
+    options), so each is still declared once."""
 
     model_config = ConfigDict(frozen=True, extra="forbid", arbitrary_types_allowed=True)
+    cli_inputs: ClassVar[dict[str, Any]] = {}
     config_flag: ClassVar[str | None] = None
     config_name: ClassVar[str] = "config"
     config_help: ClassVar[str] = "config options"

@@ -11,10 +11,11 @@ from skelpipe.cli import app
 from skelpipe.config import cli_form
 from skelpipe.errors import BadConfig
 from skelpipe.execution.options import ExecutorOptions
-from skelpipe.stages.configs import EncodeConfig, IngestRobotConfig, RenderOverlayConfig
+from skelpipe.stages.configs import EncodeConfig, IngestRobotConfig, LiftHumanConfig, RenderOverlayConfig
 
 runner = CliRunner()
-COMMANDS = {"ingest-robot": IngestRobotConfig, "render-overlay": RenderOverlayConfig, "encode": EncodeConfig}
+COMMANDS = {"ingest-robot": IngestRobotConfig, "lift-human": LiftHumanConfig, "render-overlay": RenderOverlayConfig,
+            "encode": EncodeConfig}
 
 
 def _flat(text: str) -> str:
@@ -25,7 +26,7 @@ def _flat(text: str) -> str:
 def test_every_field_is_an_option_with_its_help(name):
     shown = _flat(runner.invoke(app, [name, "--help"], terminal_width=400).output)
     for config in (COMMANDS[name], ExecutorOptions):
-        for field, info in config.model_fields.items():
+        for field, info in (config.model_fields | config.cli_inputs).items():
             form = cli_form(info)
             if not form.get("cli") or field in ("executor", "workers") and config is ExecutorOptions:
                 continue
@@ -60,6 +61,22 @@ def test_command_line_and_python_build_the_same_config(tmp_path, monkeypatch):
 def test_a_bad_option_is_one_line_naming_it(argv, line):
     out = runner.invoke(app, argv)
     assert out.exit_code == 2 and line in out.output and out.output.strip().count("\n") == 0, out.output
+
+
+def test_folded_inputs_set_the_nested_settings(tmp_path, monkeypatch):
+    built = []
+    monkeypatch.setattr("skelpipe.stages.lift_human.run_lift_human", built.append)
+    clip = tmp_path / "c.mp4"
+    out = runner.invoke(app, ["lift-human", str(clip), "-o", str(tmp_path / "o"), "--hand-size", "left=0.17,right=0.19",
+                              "--estimator", "replay", "--detections", str(tmp_path / "d.json"), "--num-hands", "1",
+                              "--allow-unmatched", "--smoothness", "0"])
+    assert out.exit_code == 0, out.output
+    (cfg,) = built
+    assert (cfg.hand_size.left_m, cfg.hand_size.right_m) == (0.17, 0.19)
+    assert cfg.estimator_options.detections == tmp_path / "d.json" and cfg.estimator_options.num_hands == 1
+    assert cfg.estimator_options.extra == (("allow_unmatched", True),) and cfg.lift.smoothness_m is None
+    default = runner.invoke(app, ["lift-human", str(clip), "-o", str(tmp_path / "o"), "--hand-size", "0.18"])
+    assert default.exit_code == 0 and built[1].lift == LiftHumanConfig(clips=(clip,), out=tmp_path, hand_size=0.18).lift
 
 
 def test_yaml_executor_config_errors_name_the_file(tmp_path):

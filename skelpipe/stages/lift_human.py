@@ -16,10 +16,9 @@ invalid.
 from __future__ import annotations
 
 import json
-import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -28,10 +27,10 @@ import numpy as np
 from ..camera import Intrinsics, load_intrinsics
 from ..dataset import DatasetSpec, Feature
 from ..errors import BadConfig, BadInput
-from ..execution import ExecutorOptions, run_stage
+from ..execution import run_stage
 from ..execution.work import EpisodeJob, JobResult, episode_work
 from ..hashing import file_sha256, identity_key
-from ..human.estimators import EstimatorOptions, available_estimators, create_estimator, estimator_resources
+from ..human.estimators import EstimatorOptions, create_estimator, estimator_resources
 from ..human.estimators.base import HandDetection
 from ..human.lift import LiftSettings
 from ..human.stream import FitWindow, LiftedFrames, StreamingLift
@@ -40,99 +39,13 @@ from ..progress import echo, warn
 from ..skeleton import HANDS, NUM_KEYPOINTS
 from ..threads import prefetch
 from ..video import VideoSettings, iter_frames, probe
+from .configs import HandSize, LiftHumanConfig
 
 STAGE = "lift-human"
-HAND_SIZE_RANGE_M = (0.10, 0.30)
-DEFAULT_FOV_DEG = 69.0
 FIT_RMSE_FEATURE = "hand_fit.rmse_px"
 FIT_SCALE_FEATURE = "hand_fit.scale"
 FRAMES_IN_FLIGHT = 4        # queue depth between the decoder, the estimator and the encoder (frames)
 FIXTURE_CLIP = Path(__file__).resolve().parents[2] / "fixtures" / "human" / "hand_landmarker_test_video.mp4"
-
-
-@dataclass(frozen=True)
-class HandSize:
-    """The person's hand length per hand, metres: bone chain wrist -> middle MCP -> PIP -> DIP -> tip
-    (pose-invariant; measure it along the back of the straight middle finger plus the palm)."""
-
-    left_m: float
-    right_m: float
-
-    @staticmethod
-    def parse(text: str | float) -> HandSize:
-        """``0.18`` (both hands) or ``left=0.172,right=0.185``. Raises BadConfig."""
-        raw = str(text).strip()
-        values: dict[str, float] = {}
-        try:
-            if "=" in raw:
-                for part in raw.split(","):
-                    name, _, value = part.partition("=")
-                    name = name.strip().lower()
-                    if name not in HANDS:
-                        raise BadConfig(None, f"hand-size: unknown hand {name!r} (use left=..,right=..)")
-                    values[name] = float(value)
-                if set(values) != set(HANDS):
-                    raise BadConfig(None, "hand-size: give both left= and right= (or one value for both)")
-            else:
-                values = dict.fromkeys(HANDS, float(raw))
-        except ValueError:
-            raise BadConfig(None, f"hand-size: {raw!r} is not a length in metres (e.g. 0.18 or "
-                                  "left=0.172,right=0.185)") from None
-        for name, v in values.items():
-            lo, hi = HAND_SIZE_RANGE_M
-            if not (math.isfinite(v) and lo <= v <= hi):
-                hint = f" (did you give centimetres? {v:g} cm = {v / 100:g} m)" if 10 <= v <= 30 else ""
-                which = f"{name} " if "=" in raw else ""
-                raise BadConfig(None, f"hand-size: {which}{v:g} is outside {lo:g}-{hi:g} m{hint}")
-        return HandSize(values["left"], values["right"])
-
-    def per_slot(self) -> np.ndarray:
-        return np.array([self.left_m, self.right_m])
-
-
-@dataclass(frozen=True)
-class LiftHumanConfig:
-    """Options of ``skelpipe lift-human``.
-
-    clips: input videos (each becomes one episode). out: the dataset folder. hand_size: metres.
-    intrinsics: calibration file of the clips' camera; without it ``fov_deg`` (horizontal, degrees)
-    gives an assumed pinhole. estimator: a registered estimator name. estimator_options: model,
-    replay detections, number of hands. allow_empty: keep a clip without hands as an all-invalid
-    episode instead of failing. workers: parallel clips (None = all cores). shard: (i, n) to run
-    only clips i, i+n, ... of n machines sharing ``out`` (no pack; run ``skelpipe pack`` after).
-    fit_window: how many frames the lift fits at once (bounds its memory; skelpipe.human.stream).
-    executor: where the clips run (None or ``local``: this machine's process pool; datatrove,
-    slurm, ray: docs/scaling.md; a GPU estimator gets a GPU per task on slurm and ray).
-    """
-
-    clips: tuple[Path, ...]
-    out: Path
-    hand_size: HandSize
-    intrinsics: Path | None = None
-    fov_deg: float = DEFAULT_FOV_DEG
-    estimator: str = "mediapipe"
-    estimator_options: EstimatorOptions = field(default_factory=EstimatorOptions)
-    task: str = ""
-    allow_empty: bool = False
-    workers: int | None = 1
-    lift: LiftSettings = field(default_factory=LiftSettings)
-    video: VideoSettings = field(default_factory=VideoSettings)
-    quiet: bool = False
-    shard: tuple[int, int] | None = None
-    executor: ExecutorOptions | None = None
-    fit_window: FitWindow = field(default_factory=FitWindow)
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "clips", tuple(Path(c) for c in self.clips))
-        if self.shard is not None and not (0 <= self.shard[0] < self.shard[1]):
-            raise BadConfig(None, f"shard: need 0 <= I < N, got {self.shard[0]}/{self.shard[1]}")
-        if not self.clips:
-            raise BadConfig(None, "clips: give at least one video")
-        if not (1.0 <= float(self.fov_deg) <= 170.0):
-            raise BadConfig(None, f"fov-deg: {self.fov_deg:g} is not a horizontal field of view in degrees (1-170)")
-        if self.estimator not in available_estimators():
-            raise BadConfig(None, f"estimator: unknown {self.estimator!r}; available: "
-                                  f"{', '.join(sorted(available_estimators()))}")
 
 
 @dataclass(frozen=True)
@@ -192,6 +105,9 @@ def run_lift_human(cfg: LiftHumanConfig) -> LiftHumanResult:
             echo(f"{r.key}: {rep['frames']} frames, hands found left {rep['detected_fraction']['left']:.0%} "
                  f"right {rep['detected_fraction']['right']:.0%}, fit RMSE median {rep['rmse_px_median']:.2f} px",
                  cfg.quiet)
+    if not run.submitted:
+        made = sum(not r.skipped for r in run.results)
+        echo(f"{cfg.out}: {made} clips lifted, {len(run.results) - made} up to date", cfg.quiet)
     return LiftHumanResult(Path(cfg.out), run.results, run.packed)
 
 
