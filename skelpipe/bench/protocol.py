@@ -6,10 +6,13 @@ resumes):
 1. ``world/``: one ``synth-world`` generation: robot demos of the *seen* variations only (scenes
    over the whole workspace), human demos of every variation (seen and robot-missing).
 2. ``heldout/``: robot demos of every variation from a fresh world seed (never trained on).
-3. ``stats.json`` (``skelpipe stats`` over both datasets) and ``vae/`` (``skelpipe train-vae``):
-   one of each for every run; ``probe.json``: is the block localisable in that VAE's latents.
-4. ``runs/<variant>-s<seed>``: ``skelpipe train`` for every variant and seed with the same steps,
+3. ``stats.json`` (the ``stats`` stage over both datasets) and ``vae/`` (``train-vae``): one of
+   each for every run; ``probe.json``: is the block localisable in that VAE's latents.
+4. ``runs/<variant>-s<seed>``: the ``train`` stage for every variant and seed with the same steps,
    stats, VAE and seeds, in ``workers`` parallel processes with one torch thread each.
+
+Every stage runs in-process from its config (:func:`run_stage_job`: the same config the command
+line would build, so the runs are those of ``skelpipe train ...``), its output in ``logs/``.
 5. ``eval/<run>/open_loop.json``: the open-loop rows on every held-out demo (:mod:`.open_loop`:
    acting-hand keypoint, action, latent and goal errors beside the copy and mean-demo baselines).
 6. ``rollouts/<policy>-s<seed>-<task>-<variation>.json``: closed-loop rollouts of every policy (the
@@ -23,7 +26,6 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import subprocess
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -32,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import BadConfig, BadInput
+from ..errors import BadConfig
 from ..progress import echo, progress_bar
 from .clock import StepClock
 from .learned_policy import EXECUTE_S
@@ -148,33 +150,44 @@ class TransferConfig:
 
 # ---- steps -------------------------------------------------------------------------------------
 
-def skelpipe_cmd(*args: str) -> list[str]:
-    """A ``skelpipe`` subprocess command line with this interpreter (inherits PYTHONPATH)."""
-    return [sys.executable, "-m", "skelpipe.cli", *args]
+def run_stage_job(entry: str, cfg, log: str) -> None:
+    """Run the stage entry point ``<module>:<function>`` of :mod:`skelpipe.stages` on its config
+    ``cfg``, everything the process writes (its warnings, a library's messages) going to ``log``.
+    One torch / OpenMP thread, as every parallel job of the protocol."""
+    import importlib
 
-
-def _run_cmd(cmd: list[str], log: Path) -> None:
-    log.parent.mkdir(parents=True, exist_ok=True)
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    os.environ["OMP_NUM_THREADS"] = os.environ["MKL_NUM_THREADS"] = "1"
+    module, function = entry.split(":")
+    run = getattr(importlib.import_module(f"skelpipe.stages.{module}"), function)
+    Path(log).parent.mkdir(parents=True, exist_ok=True)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = os.dup(1), os.dup(2)
     with open(log, "w") as fh:
-        proc = subprocess.run(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env)
-    if proc.returncode != 0:
-        tail = log.read_text().strip().splitlines()[-1:] or ["(no output)"]
-        raise BadInput(log, f"`skelpipe {' '.join(cmd[3:5])}` failed (exit {proc.returncode}): {tail[0]}")
+        os.dup2(fh.fileno(), 1)
+        os.dup2(fh.fileno(), 2)
+        try:
+            run(cfg)
+        finally:
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            os.close(saved[0])
+            os.close(saved[1])
 
 
-def _parallel_cmds(jobs: list[tuple[list[str], Path]], workers: int, label: str, quiet: bool) -> None:
-    """Run command lines, ``workers`` at a time, with a progress bar."""
+def _stage_jobs(jobs: list[tuple[str, object, Path]], workers: int, label: str, quiet: bool) -> None:
+    """Stage jobs (entry, config, log), ``workers`` spawned processes at a time (they die with this
+    one), with a progress bar; the first user error stops them and is re-raised."""
     if not jobs:
         return
-    from concurrent.futures import ThreadPoolExecutor, as_completed
+    from ..execution.pool import pool_map
 
-    with progress_bar(quiet) as bar, ThreadPoolExecutor(max(1, workers)) as pool:
+    with progress_bar(quiet) as bar:
         task = bar.add_task(label, total=len(jobs))
-        futures = [pool.submit(_run_cmd, cmd, log) for cmd, log in jobs]
-        for f in as_completed(futures):
-            f.result()
-            bar.advance(task)
+        pool_map(run_stage_job, [(entry, c, str(log)) for entry, c, log in jobs], workers,
+                 lambda i, _: bar.advance(task))
 
 
 def generate_worlds(cfg: TransferConfig) -> tuple[Path, Path]:
@@ -221,14 +234,19 @@ def shared_inputs(cfg: TransferConfig, world: Path) -> tuple[Path, Path]:
     """One keypoint statistics file and one trained tiny VAE for every run."""
     out = Path(cfg.out)
     robot, human = world / "datasets" / "robot", world / "datasets" / "human"
+    from skelwam_model.training.vae_train import VAETrainConfig
+
+    from ..stages.dataset_tools import StatsConfig
+
     stats = out / "stats.json"
     if not stats.is_file():
-        _run_cmd(skelpipe_cmd("stats", str(robot), str(human), "-o", str(stats)), out / "logs" / "stats.log")
+        _stage_jobs([("dataset_tools:compute_stats", StatsConfig((robot, human), stats), out / "logs" / "stats.log")],
+                    1, "stats", cfg.quiet)
     vae = out / "vae"
     if not (vae / "vae.json").is_file():
-        _run_cmd(skelpipe_cmd("train-vae", str(robot), str(human), "-o", str(vae), "--preset", cfg.preset,
-                              "--steps", str(cfg.vae_steps), "--seed", str(cfg.world_seed), "--threads", "1", "-q"),
-                 out / "logs" / "train-vae.log")
+        _stage_jobs([("train_vae:run_train_vae", VAETrainConfig((robot, human), vae, cfg.preset, steps=cfg.vae_steps,
+                                                                 seed=cfg.world_seed, threads=1, quiet=True),
+                      out / "logs" / "train-vae.log")], 1, "train-vae", cfg.quiet)
     return stats, vae
 
 
@@ -241,10 +259,12 @@ def encode_caches(cfg: TransferConfig, world: Path, vae: Path) -> None:
     marker = out / "logs" / "encoded.json"
     if marker.is_file() and json.loads(marker.read_text()) == sorted(videos):
         return
-    jobs = [(skelpipe_cmd("encode", str(robot), str(human), str(out / "heldout" / "datasets" / "robot"),
-                          "--preset", cfg.preset, "--vae", str(vae), "--condition", c, "-q"),
-             out / "logs" / f"encode-{v}.log") for v, c in videos.items()]
-    _parallel_cmds(jobs, cfg.workers, "encode", cfg.quiet)
+    from ..stages.configs import EncodeConfig
+
+    jobs = [("encode:run_encode", EncodeConfig((robot, human, out / "heldout" / "datasets" / "robot"), preset=cfg.preset,
+                                               vae=str(vae), condition=c, quiet=True), out / "logs" / f"encode-{v}.log")
+            for v, c in videos.items()]
+    _stage_jobs(jobs, cfg.workers, "encode", cfg.quiet)
     marker.write_text(json.dumps(sorted(videos)) + "\n")
 
 
@@ -254,6 +274,9 @@ def run_dir(cfg: TransferConfig, variant: str, seed: int) -> Path:
 
 def train_runs(cfg: TransferConfig, world: Path, stats: Path, vae: Path) -> None:
     """Every variant x seed, ``workers`` at a time (finished runs are skipped, partial ones resume)."""
+    from skelwam_model.data.cache import EncoderSpec
+    from skelwam_model.training.train import TrainConfig
+
     jobs = []
     for variant in cfg.variants:                 # variant-major: a variant's seeds finish together
         for seed in range(cfg.seeds):
@@ -261,21 +284,17 @@ def train_runs(cfg: TransferConfig, world: Path, stats: Path, vae: Path) -> None
             if (run / "model.safetensors").is_file():
                 continue
             mode, condition = VARIANTS[variant]
-            args = ["train", "--robot", str(world / "datasets" / "robot"), "--out", str(run), "--preset", cfg.preset,
-                    "--mode", mode, "--condition", condition, "--steps", str(cfg.steps),
-                    "--batch-size", str(cfg.batch_size), "--lr", str(cfg.lr), "--seed", str(seed),
-                    "--stats", str(stats), "--vae", str(vae), "--threads", "1", "--checkpoint-every",
-                    str(CHECKPOINT_EVERY), "-q"]
-            if mode == "cotrain":
-                args += ["--human", str(world / "datasets" / "human"), "--ratio", "2:1"]
-                if cfg.action_steps:
-                    args += ["--action-steps", str(cfg.action_steps)]
-            if (run / "checkpoints" / "latest").is_file():
-                args.append("--resume")
-            elif run.exists():                    # interrupted before its first checkpoint: start over
+            resume = (run / "checkpoints" / "latest").is_file()
+            if not resume and run.exists():       # interrupted before its first checkpoint: start over
                 shutil.rmtree(run)
-            jobs.append((skelpipe_cmd(*args), Path(cfg.out) / "logs" / f"train-{variant}-s{seed}.log"))
-    _parallel_cmds(jobs, cfg.workers, "train", cfg.quiet)
+            train = TrainConfig(robot=(world / "datasets" / "robot",), out=run, preset=cfg.preset, mode=mode,
+                                human=(world / "datasets" / "human",) if mode == "cotrain" else (),
+                                steps=cfg.steps, action_steps=cfg.action_steps if mode == "cotrain" else None,
+                                ratio=(2, 1), batch_size=cfg.batch_size, lr=cfg.lr, seed=seed, stats=stats,
+                                encoders=EncoderSpec(str(vae)), condition=condition, threads=1,
+                                checkpoint_every=CHECKPOINT_EVERY, resume=resume, quiet=True)
+            jobs.append(("train:run_train", train, Path(cfg.out) / "logs" / f"train-{variant}-s{seed}.log"))
+    _stage_jobs(jobs, cfg.workers, "train", cfg.quiet)
 
 
 def heldout_episodes(heldout_dataset: Path) -> dict[tuple[str, str], list[int]]:
@@ -337,10 +356,14 @@ def run_probe_job(cfg: TransferConfig) -> None:
 
 
 def _pool(fn, arg_tuples: list[tuple], workers: int, label: str, quiet: bool) -> None:
-    """``fn(*args)`` for every tuple, ``workers`` processes, with a progress bar."""
+    """``fn(*args)`` for every tuple, ``workers`` spawned processes (never forked from a process
+    that may hold torch's threads), with a progress bar."""
     if not arg_tuples:
         return
-    with progress_bar(quiet) as bar, ProcessPoolExecutor(max(1, min(workers, len(arg_tuples)))) as pool:
+    import multiprocessing as mp
+
+    with progress_bar(quiet) as bar, ProcessPoolExecutor(max(1, min(workers, len(arg_tuples))),
+                                                         mp_context=mp.get_context("spawn")) as pool:
         task = bar.add_task(label, total=len(arg_tuples))
         for _ in pool.map(fn, *zip(*arg_tuples)):
             bar.advance(task)
