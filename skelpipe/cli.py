@@ -15,6 +15,8 @@ import click
 import typer
 import typer.core
 
+from skelwam_model.training.config import TrainConfig
+
 from .commands import config_command
 from .errors import SkelpipeError
 from .stages.configs import EncodeConfig, IngestRobotConfig, LiftHumanConfig, RenderOverlayConfig
@@ -233,60 +235,8 @@ def train_vae_cmd(datasets: Annotated[list[Path], typer.Argument(help="Dataset f
                        seed=seed, threads=threads or 1, quiet=quiet))
 
 
-def _ratio(text: str) -> tuple[int, int]:
-    from .errors import BadConfig
-
-    try:
-        robot, human = (int(x) for x in text.split(":"))
-    except ValueError:
-        raise BadConfig(None, f"ratio: expected ROBOT:HUMAN like 2:1, got {text!r}") from None
-    return robot, human
-
-
-@app.command("train")
-@user_errors
-def train_cmd(robot: Annotated[list[Path], typer.Option("--robot", help="Robot dataset (repeat for several).")],
-              out: Annotated[Path, typer.Option("--out", "-o", help="Run folder (checkpoints, metrics.jsonl, loss_curves.png).")],
-              human: Annotated[list[Path] | None, typer.Option("--human", help="Human dataset (repeat; cotrain only).")] = None,
-              preset: Annotated[str, typer.Option("--preset", help="tiny, tiny128, small, paper_real or paper_sim.")] = "tiny",
-              mode: Annotated[str | None, typer.Option("--mode", help="joint (robot only: L_V + 2 L_K + 2 L_a), cotrain (MoT on robot+human, then the Action Expert on robot) or action (the Action Expert alone on the MoT of --init RUN_DIR); default: cotrain when --human is given, else joint.")] = None,
-              steps: Annotated[int, typer.Option("--steps", min=1, help="Optimiser steps of the joint / MoT stage (count).")] = 1000,
-              action_steps: Annotated[int | None, typer.Option("--action-steps", min=1, help="Action-Expert steps of cotrain (count; default: --steps).")] = None,
-              ratio: Annotated[str, typer.Option("--ratio", help="Robot:human clips in the cotrain MoT stage (counts).")] = "2:1",
-              batch_size: Annotated[int, typer.Option("--batch-size", "-b", min=1, help="Clips per step and process.")] = 4,
-              lr: Annotated[float, typer.Option("--lr", help="Peak learning rate (AdamW 0.9/0.95, cosine with warm-up).")] = 1e-4,
-              warmup: Annotated[float, typer.Option("--warmup", help="Warm-up fraction of each stage (0-1).")] = 0.05,
-              seed: Annotated[int, typer.Option("--seed", help="Seed of initialisation, sampling and noise.")] = 0,
-              anchor_stride: Annotated[int, typer.Option("--anchor-stride", min=1, help="Every n-th frame is a clip anchor (frames).")] = 1,
-              checkpoint_every: Annotated[int, typer.Option("--checkpoint-every", min=1, help="Steps between checkpoints.")] = 500,
-              resume: Annotated[bool, typer.Option("--resume", help="Continue the run in --out exactly from its latest checkpoint.")] = False,
-              stop_after: Annotated[int | None, typer.Option("--stop-after", min=1, help="Stop after this global step (resumable), e.g. for time-limited jobs.")] = None,
-              vae: Annotated[str, typer.Option("--vae", help="'tiny' (seeded), a `skelpipe train-vae` folder or a local Wan2.2 VAE folder; the run stores its path and weights hash.")] = "tiny",
-              text_embeddings: Annotated[Path | None, typer.Option("--text-embeddings", help="Precomputed umT5 embeddings (.safetensors).")] = None,
-              latent_dtype: Annotated[str, typer.Option("--latent-dtype", help="Storage dtype of cached latents: float32, bfloat16, float16 (as in `encode`).")] = "float32",
-              cache_dir: Annotated[Path | None, typer.Option("--cache-dir", help="Shared cache folder (default: DATASET/.skelpipe/cache).")] = None,
-              parallel: Annotated[str, typer.Option("--parallel", help="Under torchrun: auto (FSDP for paper presets, else DDP), ddp or fsdp.")] = "auto",
-              gradient_checkpointing: Annotated[bool, typer.Option("--gradient-checkpointing", help="Recompute activations in backward (less memory).")] = False,
-              loader_workers: Annotated[int, typer.Option("--loader-workers", min=0, help="Clip-loader processes (0: in-process).")] = 0,
-              condition: Annotated[str, typer.Option("--condition", help="skeleton (overlay video + keypoints), keypoints (RGB video + keypoints: w/o overlay), overlay (overlay video, no keypoints), rgb (RGB video, no keypoints: w/o both).")] = "skeleton",
-              init: Annotated[str | None, typer.Option("--init", help="Start from wan2.2=DIR (a local Wan2.2-TI2V-5B DiT folder, original or diffusers names) or from RUN_DIR (another run's MoT).")] = None,
-              stats: Annotated[Path | None, typer.Option("--stats", help="Keypoint statistics JSON from `skelpipe stats` (default: computed over every dataset given).")] = None,
-              action_stats: Annotated[Path | None, typer.Option("--action-stats", help="Action statistics JSON (a run's action_stats.json; default: computed over the robot datasets).")] = None,
-              threads: Annotated[int | None, typer.Option("--threads", min=1, help="Torch intra-op threads (default 1: fastest on a 2-core machine, see docs/benchmarks.md).")] = None,
-              flow_weighting: Annotated[str | None, typer.Option("--flow-weighting", help="Loss weight omega(tau) of the keypoint and action flows: bump (Fast-WAM's, 0 at tau = 0 and 1) or uniform (default: the preset's).")] = None,
-              quiet: Quiet = False) -> None:
-    """Train Skel-WAM on skelpipe datasets (one CPU process by default; several GPUs under torchrun)."""
-    from .stages.train import DEFAULT_THREADS, EncoderSpec, TrainConfig, run_train
-
-    mode = mode or ("cotrain" if human else "joint")
-    run_train(TrainConfig(robot=tuple(robot), human=tuple(human or ()), out=out, preset=preset, mode=mode,
-                    steps=steps, action_steps=action_steps, ratio=_ratio(ratio), batch_size=batch_size,
-                    lr=lr, warmup=warmup, seed=seed, anchor_stride=anchor_stride,
-                    checkpoint_every=checkpoint_every, resume=resume, stop_after=stop_after,
-                    workers=loader_workers, encoders=EncoderSpec(vae, 0, text_embeddings, latent_dtype),
-                    cache_dir=cache_dir, parallel=parallel, gradient_checkpointing=gradient_checkpointing,
-                    condition=condition, init=init, stats=stats, action_stats=action_stats,
-                    threads=threads or DEFAULT_THREADS, flow_weighting=flow_weighting, quiet=quiet))
+config_command(app, "train", TrainConfig, _stage("train", "run_train"), wrap=user_errors,
+               help="Train Skel-WAM on skelpipe datasets (one CPU process by default; several GPUs under torchrun).")
 
 
 @app.command("predict")

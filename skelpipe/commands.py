@@ -150,9 +150,21 @@ def config_command(app: typer.Typer, name: str, config: type[StageConfig], run: 
     """Register ``name`` on ``app``: its options are ``config``'s fields; it builds the config
     and calls ``run(config)``. ``wrap``: a decorator applied around it (the CLI's error handler)."""
     params = _parameters(config)
+    if config.config_flag:                      # the whole config from a YAML file, flags winning
+        _add_yaml_flag(params, config, "")
 
     def command(**given: Any) -> None:
-        run(config(**_values(config, given)))
+        values = _values(config, given)
+        path = given.get("yaml")
+        if path is not None:
+            base = load_yaml_mapping(path, config.model_fields, what=config.config_name)
+            nested = {k for k in base if isinstance(base[k], dict) and k in values}
+            merged = base | values | {k: base[k] | dict(values[k]) for k in nested}
+            try:
+                values = dict(config(**merged))
+            except BadConfig as exc:
+                raise BadConfig(path, exc.problem) from None
+        run(config(**values))
 
     command.__signature__ = inspect.Signature([p for _, p in params])
     command.__annotations__ = {n: p.annotation for n, p in params}

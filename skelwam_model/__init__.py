@@ -4,20 +4,27 @@ Entry points: :class:`SkelWAMConfig` (presets by name: :func:`skelwam_model.pres
 :class:`SkelWAM` (``losses(batch)``), :func:`sample` (V -> K -> A).
 """
 
-from .inference.sampler import Observation, Prediction, Steps, sample
-from .modeling.config import (
-                     ActionExpertConfig,
-                     ClipConfig,
-                     Condition,
-                     FlowConfig,
-                     KeypointExpertConfig,
-                     SkelWAMConfig,
-                     VideoExpertConfig,
-                     VideoTimeAnchor,
-)
-from .modeling.flow import FlowScheduler, LossTerms
-from .modeling.model import SkelWAM, TrainMode
-from .modeling.mot import MoT, MoTInputs, MoTOutputs
+import importlib
+
+#: public name -> the module that defines it (imported on first use: the CLI reads the configs
+#: without loading torch)
+_EXPORTS = {
+    "Observation": "inference.sampler", "Prediction": "inference.sampler", "Steps": "inference.sampler",
+    "sample": "inference.sampler",
+    "ActionExpertConfig": "modeling.config", "ClipConfig": "modeling.config", "Condition": "modeling.config",
+    "FlowConfig": "modeling.config", "KeypointExpertConfig": "modeling.config", "SkelWAMConfig": "modeling.config",
+    "VideoExpertConfig": "modeling.config", "VideoTimeAnchor": "modeling.config",
+    "FlowScheduler": "modeling.flow", "LossTerms": "modeling.flow",
+    "SkelWAM": "modeling.model", "TrainMode": "modeling.model",
+    "MoT": "modeling.mot", "MoTInputs": "modeling.mot", "MoTOutputs": "modeling.mot",
+}
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = ["ActionExpertConfig", "ClipConfig", "Condition", "FlowConfig", "KeypointExpertConfig", "SkelWAMConfig",
            "VideoExpertConfig", "VideoTimeAnchor", "FlowScheduler", "LossTerms", "SkelWAM", "TrainMode",

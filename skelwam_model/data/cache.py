@@ -41,37 +41,11 @@ from ..modeling.config import ClipConfig
 from ..weights.text import HashTextEncoder, PrecomputedT5
 from ..weights.vae import TinyVideoVAE, WanVAE, frames_to_tensor, is_vae_dir, load_trained_vae, resize_frame
 from .clips import clip_frame_indices, episode_task, latent_valid_from_frames
+from .encoders import EncoderSpec
 from .timebase import control_length, iter_resampled, nearest_frames, needs_resampling
 
 CACHE_VERSION = 1
 _DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16, "float16": torch.float16}
-
-
-@dataclass(frozen=True)
-class EncoderSpec:
-    """The frozen encoders. vae: "tiny" (the built-in conv VAE, weights seeded by ``vae_seed``), a
-    ``skelpipe train-vae`` folder (the trained tiny VAE) or a local Wan2.2 VAE folder;
-    text_embeddings: a precomputed umT5 safetensors file, or None for the deterministic hash
-    encoder; latent_dtype: storage dtype of cached latents."""
-
-    vae: str = "tiny"
-    vae_seed: int = 0
-    text_embeddings: Path | None = None
-    latent_dtype: str = "float32"
-
-    def __post_init__(self) -> None:
-        if self.latent_dtype not in _DTYPES:
-            raise BadConfig(None, f"latent_dtype: one of {', '.join(_DTYPES)}, got {self.latent_dtype!r}")
-
-    def to_json(self) -> dict:
-        return {"vae": self.vae, "vae_seed": self.vae_seed, "latent_dtype": self.latent_dtype,
-                "text_embeddings": None if self.text_embeddings is None else str(self.text_embeddings)}
-
-    @staticmethod
-    def from_json(obj: dict) -> EncoderSpec:
-        te = obj.get("text_embeddings")
-        return EncoderSpec(obj["vae"], int(obj.get("vae_seed", 0)), None if te is None else Path(te),
-                           obj.get("latent_dtype", "float32"))
 
 
 def state_dict_digest(module: torch.nn.Module) -> str:

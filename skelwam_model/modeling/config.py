@@ -13,8 +13,6 @@ from dataclasses import dataclass, field, replace
 from skelpipe.keypoints import CHANNELS
 from skelpipe.skeleton import NUM_HANDS, NUM_KEYPOINTS
 
-from .flow import LossWeighting
-
 KEYPOINT_VALUES_PER_HAND = NUM_KEYPOINTS * len(CHANNELS)  # 84 = 21 joints x (u, v, d, m)
 #: Degrees of freedom a velocity head's input loses to its (non-affine) LayerNorm: the mean and
 #: the scale. A head of width D can therefore reach at most D - 2 output directions at a given flow
@@ -25,6 +23,13 @@ HEAD_NORM_DOF = 2
 #: torch intra-op threads per process for training and evaluation. On the 2-core CI machine one
 #: thread is fastest (a tiny step: 0.037 s with one thread, 0.33 s with torch's default of two;
 #: docs/benchmarks.md, train_step)
+class LossWeighting(enum.Enum):
+    """omega(tau) of one flow."""
+
+    BUMP = "bump"        # Fast-WAM / Wan: exp(-2 ((t - 500) / 1000)^2), shifted to 0 at both ends, mean 1
+    UNIFORM = "uniform"  # 1 at every tau, so the sampler's first step (tau = 1) is trained as much as any
+
+
 DEFAULT_THREADS = 1
 
 

@@ -8,17 +8,11 @@ either Fast-WAM's Gaussian bump in t normalised on the scheduler's own shifted 1
 
 from __future__ import annotations
 
-import enum
 from dataclasses import dataclass
 
 import torch
 
-
-class LossWeighting(enum.Enum):
-    """omega(tau) of one flow."""
-
-    BUMP = "bump"        # Fast-WAM / Wan: exp(-2 ((t - 500) / 1000)^2), shifted to 0 at both ends, mean 1
-    UNIFORM = "uniform"  # 1 at every tau, so the sampler's first step (tau = 1) is trained as much as any
+from .config import LossWeighting
 
 
 def shift_time(u: torch.Tensor, shift: float) -> torch.Tensor:

@@ -32,16 +32,14 @@ Run folder (files: :mod:`.checkpoints`, :mod:`.metrics`; processes: :mod:`.distr
 from __future__ import annotations
 
 import dataclasses
-import enum
 import hashlib
 import json
 import math
 import shutil
 import time
 from contextlib import nullcontext
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import torch
@@ -58,7 +56,6 @@ from skelpipe.progress import echo, progress_bar
 from ..data.cache import (
     DatasetCache,
     EncodeReport,
-    EncoderSpec,
     build_text_encoder,
     build_vae,
     cache_dir_for,
@@ -75,10 +72,10 @@ from ..data.clips import (
     load_episodes,
 )
 from ..data.timebase import needs_resampling, resampling_note
-from ..modeling.config import DEFAULT_THREADS, Condition, SkelWAMConfig
+from ..modeling.config import Condition, SkelWAMConfig
 from ..modeling.flow import LossWeighting
 from ..modeling.model import SkelWAM, TrainMode
-from ..presets import PRESETS, load_preset
+from ..presets import load_preset
 from ..weights.checkpoints import (
     latest_checkpoint,
     load_optimizer,
@@ -87,126 +84,10 @@ from ..weights.checkpoints import (
     read_checkpoint_state,
     write_checkpoint,
 )
+from .config import Parallel, TrainConfig, TrainingMode, to_json
 from .distributed import Dist, all_mean, barrier, init_distributed
 from .init import InitSource, apply_init, check_init
 from .metrics import log_row, plot_losses, read_metrics, truncate_metrics
-
-
-class TrainingMode(enum.Enum):
-    JOINT = "joint"      # robot only, all experts together
-    COTRAIN = "cotrain"  # MoT on robot + human, then the Action Expert on robot
-    ACTION = "action"    # the Action Expert alone, on the MoT of --init
-
-
-class Parallel(enum.Enum):
-    AUTO = "auto"   # FSDP for the paper presets under torchrun, DDP otherwise
-    DDP = "ddp"
-    FSDP = "fsdp"
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """Options of ``skelpipe train``. steps: optimiser steps of the joint / MoT stage;
-    action_steps: Action-Expert steps of cotrain (default: ``steps``); ratio: robot:human clips;
-    batch_size: clips per step and process; lr: peak learning rate; warmup: warm-up fraction of a
-    stage; anchor_stride: every n-th frame is a clip anchor; workers: loader processes;
-    stop_after: end after this global step (the run stays resumable); checkpoint_every: steps;
-    condition: skeleton | keypoints | overlay | rgb; init: ``wan2.2=DIR`` or a run folder;
-    stats: a ``skelpipe stats`` JSON fixing the keypoint statistics; action_stats: an
-    ``action_stats.json`` (names, mean, std, unit) fixing the action statistics; threads: torch
-    intra-op threads (not part of the run's identity); flow_weighting: omega(tau) of the keypoint
-    and action flows (default: the preset's)."""
-
-    robot: tuple[Path, ...]
-    out: Path
-    human: tuple[Path, ...] = ()
-    preset: str = "tiny"
-    mode: TrainingMode = TrainingMode.JOINT
-    steps: int = 1000
-    action_steps: int | None = None
-    ratio: tuple[int, int] = (2, 1)
-    batch_size: int = 4
-    lr: float = 1e-4
-    weight_decay: float = 1e-2
-    warmup: float = 0.05
-    grad_clip: float = 1.0
-    seed: int = 0
-    anchor_stride: int = 1
-    checkpoint_every: int = 500
-    resume: bool = False
-    stop_after: int | None = None
-    workers: int = 0
-    encoders: EncoderSpec = field(default_factory=EncoderSpec)
-    cache_dir: Path | None = None
-    parallel: Parallel = Parallel.AUTO
-    gradient_checkpointing: bool = False
-    condition: Condition = Condition.SKELETON
-    init: str | None = None
-    stats: Path | None = None
-    action_stats: Path | None = None
-    threads: int = DEFAULT_THREADS
-    flow_weighting: LossWeighting | None = None
-    quiet: bool = False
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "robot", tuple(Path(p) for p in self.robot))
-        object.__setattr__(self, "human", tuple(Path(p) for p in self.human))
-        for key in ("stats", "action_stats"):
-            if getattr(self, key) is not None:
-                object.__setattr__(self, key, Path(getattr(self, key)))
-        keys = (("mode", TrainingMode), ("parallel", Parallel), ("condition", Condition)) + \
-            ((("flow_weighting", LossWeighting),) if self.flow_weighting is not None else ())
-        for key, kind in keys:
-            try:
-                object.__setattr__(self, key, kind(getattr(self, key)))
-            except ValueError:
-                raise BadConfig(None, f"{key}: one of {', '.join(k.value for k in kind)}, "
-                                      f"got {getattr(self, key)!r}") from None
-        object.__setattr__(self, "ratio", tuple(int(r) for r in self.ratio))
-        checks = [("robot", bool(self.robot), "give at least one robot dataset"),
-                  ("preset", self.preset in PRESETS, f"one of {', '.join(PRESETS)}, got {self.preset!r}"),
-                  ("steps", self.steps >= 1, f"must be >= 1, got {self.steps}"),
-                  ("action_steps", self.action_steps is None or self.action_steps >= 1, "must be >= 1"),
-                  ("ratio", len(self.ratio) == 2 and min(self.ratio) >= 0 and sum(self.ratio) > 0,
-                   f"two non-negative parts, e.g. 2:1, got {self.ratio}"),
-                  ("batch_size", self.batch_size >= 1, "must be >= 1"),
-                  ("lr", self.lr > 0, "must be > 0"),
-                  ("warmup", 0 <= self.warmup < 1, "a fraction in [0, 1)"),
-                  ("anchor_stride", self.anchor_stride >= 1, "must be >= 1"),
-                  ("checkpoint_every", self.checkpoint_every >= 1, "must be >= 1"),
-                  ("threads", self.threads >= 1, "must be >= 1"),
-                  ("init", self.mode is not TrainingMode.ACTION or self.init is not None,
-                   "--mode action trains only the Action Expert; give the MoT with --init RUN_DIR")]
-        for key, ok, problem in checks:
-            if not ok:
-                raise BadConfig(None, f"{key}: {problem}")
-        if self.mode is not TrainingMode.COTRAIN and self.human:
-            raise BadConfig(None, f"human: {self.mode.value} mode trains on robot clips only; use --mode "
-                                  "cotrain to train with human datasets")
-        if self.mode is TrainingMode.COTRAIN and not self.human:
-            raise BadConfig(None, "human: cotrain mode needs at least one human dataset")
-
-    def identity_json(self) -> dict:
-        """Everything that changes the result (what a resumed run must match)."""
-        obj = to_json(self)
-        for k in ("out", "resume", "stop_after", "workers", "checkpoint_every", "threads", "quiet"):
-            obj.pop(k)
-        return obj
-
-
-# ---- JSON of frozen dataclasses -------------------------------------------------------------
-
-def to_json(x: Any) -> Any:
-    if dataclasses.is_dataclass(x):
-        return {f.name: to_json(getattr(x, f.name)) for f in fields(x)}
-    if isinstance(x, enum.Enum):
-        return x.value
-    if isinstance(x, (tuple, list)):
-        return [to_json(v) for v in x]
-    if isinstance(x, Path):
-        return str(x)
-    return x
-
 
 # ---- stages, schedule ---------------------------------------------------------------------
 
