@@ -67,8 +67,11 @@ def _default_text(info: Any) -> str:
     return f" (default: {value})" if value != "" else ""
 
 
-def _parameters(config: type[StageConfig], prefix: str = "", skip: tuple[str, ...] = ()) -> list[tuple[str, Any]]:
-    """(parameter name, inspect.Parameter) of every command-line field (and input) of ``config``."""
+def _parameters(config: type[StageConfig], prefix: str = "", skip: tuple[str, ...] = (),
+                optional: bool = False) -> list[tuple[str, Any]]:
+    """(parameter name, inspect.Parameter) of every command-line field (and input) of ``config``.
+    optional: no option is required on the command line (a YAML file may give it; the config's
+    validation says what is missing)."""
     out = []
     for name, info in (config.model_fields | config.cli_inputs).items():
         form = cli_form(info)
@@ -88,7 +91,7 @@ def _parameters(config: type[StageConfig], prefix: str = "", skip: tuple[str, ..
         else:
             param = typer.Option(flag, *([form["short"]] if form.get("short") else []), help=text, show_default=False,
                                  **bounds)
-        required = info.is_required()
+        required = info.is_required() and not optional
         if kind is bool:
             annotation, default = Annotated[bool, param], False
         else:
@@ -125,11 +128,12 @@ def _values(config: type[StageConfig], given: dict[str, Any], prefix: str = "") 
 
 
 def _nested_value(nested: type[StageConfig], given: dict[str, Any], prefix: str, shared: dict[str, Any]):
-    """A nested config from its flags over its YAML file (None when neither is given)."""
+    """A nested config's values from its flags (a dict), or the config from its flags over its
+    YAML file (errors name the file); None when neither is given."""
     inner = _values(nested, given, prefix) | {k: v for k, v in shared.items() if v is not None}
     yaml_path = given.get(prefix + "yaml")
-    if yaml_path is None:
-        return nested(**inner) if inner else None
+    if yaml_path is None:          # the flags given, validated with the outer config
+        return inner or None
     base = load_yaml_mapping(yaml_path, nested.model_fields, what=nested.config_name)
     try:
         return nested(**(base | inner))
@@ -149,7 +153,7 @@ def config_command(app: typer.Typer, name: str, config: type[StageConfig], run: 
                    help: str, wrap: Callable[[Callable], Callable] | None = None) -> Callable:
     """Register ``name`` on ``app``: its options are ``config``'s fields; it builds the config
     and calls ``run(config)``. ``wrap``: a decorator applied around it (the CLI's error handler)."""
-    params = _parameters(config)
+    params = _parameters(config, optional=config.config_flag is not None)
     if config.config_flag:                      # the whole config from a YAML file, flags winning
         _add_yaml_flag(params, config, "")
 

@@ -86,3 +86,24 @@ def test_yaml_executor_config_errors_name_the_file(tmp_path):
     assert out.exit_code == 2 and str(bad) in out.output and "did you mean 'partition'" in out.output
     with pytest.raises(BadConfig, match="mem-per-cpu-gb"):
         ExecutorOptions(mem_per_cpu_gb=0)
+
+
+def test_train_reads_its_config_from_yaml_flags_winning(tmp_path, monkeypatch):
+    from skelwam_model.training.config import TrainConfig, TrainingMode
+
+    built = []
+    monkeypatch.setattr("skelpipe.stages.train.run_train", built.append)
+    run = tmp_path / "run.yaml"
+    run.write_text(f"robot: [{tmp_path / 'r'}]\nhuman: [{tmp_path / 'h'}]\nout: {tmp_path / 'o'}\nsteps: 300\n"
+                   "ratio: [3, 1]\nencoders: {vae: tiny, latent_dtype: bfloat16}\n")
+    out = runner.invoke(app, ["train", "--config", str(run), "--steps", "50", "--vae", str(tmp_path / "vae")])
+    assert out.exit_code == 0, out.output
+    (cfg,) = built
+    assert cfg == TrainConfig(robot=(tmp_path / "r",), human=(tmp_path / "h",), out=tmp_path / "o", steps=50,
+                              ratio=(3, 1), encoders={"vae": str(tmp_path / "vae"), "latent_dtype": "bfloat16"})
+    assert cfg.mode is TrainingMode.COTRAIN                       # --human without --mode: cotrain
+    run.write_text("robot: [r]\nout: o\nstpes: 3\n")
+    out = runner.invoke(app, ["train", "--config", str(run)])
+    assert out.exit_code == 2 and str(run) in out.output and "did you mean 'steps'" in out.output
+    out = runner.invoke(app, ["train", "--robot", "r"])                  # no YAML: --out is still required
+    assert out.exit_code == 2 and "out: missing required key" in out.output
