@@ -45,6 +45,24 @@ def cli_form(info: Any) -> dict[str, Any]:
     return dict((info.json_schema_extra or {}).get("cli_form", {"cli": False}))
 
 
+def one_of(value: Any, choices: Iterable[Any]) -> Any:
+    """``value`` when it is one of ``choices``; else a ValueError ``one of a, b, got 'x'`` (for a
+    field validator: the config names the field)."""
+    choices = list(choices)
+    if value not in choices:
+        raise ValueError(f"one of {', '.join(map(str, choices))}, got {value!r}")
+    return value
+
+
+def not_empty(what: str) -> Any:
+    """A field validator refusing an empty sequence: ``give at least one <what>``."""
+    def check(cls: Any, value: Any) -> Any:
+        if not value:
+            raise ValueError(f"give at least one {what}")
+        return value
+    return check
+
+
 class StageConfig(BaseModel):
     """Base of every stage config: frozen, unknown keys refused, every failure a BadConfig line.
 
@@ -133,4 +151,4 @@ def one_line(exc: ValidationError, most: int = 3, known: Iterable[str] = (), das
     return "; ".join(parts) + (f" (and {more} more)" if more > 0 else "")
 
 
-__all__ = ["CLI_TYPES", "StageConfig", "option", "cli_form", "one_line", "load_yaml_mapping"]
+__all__ = ["CLI_TYPES", "StageConfig", "option", "cli_form", "one_line", "one_of", "not_empty", "load_yaml_mapping"]

@@ -68,16 +68,15 @@ def work_digest(work: StageWork, tasks: int) -> str:
     return hashlib.sha256(canonical_json([work.stage, tasks, items]).encode()).hexdigest()[:16]
 
 
-def reconcile_completions(work: StageWork, tasks: int, logging_dir: Path) -> list[int]:
-    """Make datatrove's ``completions/`` agree with the finished episodes; returns the ranks
-    still to run."""
-    ds = Dataset.open(work.root)
+def reconcile_completions(work: StageWork, tasks: int, logging_dir: Path, done: list[bool]) -> list[int]:
+    """Make datatrove's ``completions/`` agree with the finished episodes (``done``: per item);
+    returns the ranks still to run."""
     folder = logging_dir / "completions"
     folder.mkdir(parents=True, exist_ok=True)
     todo = []
     for rank in range(tasks):
         marker = folder / f"{rank:05d}"
-        if all(work.is_done(ds, it) for it in work.rank_items(rank, tasks)):
+        if all(done[i] for i in work.rank_indices(rank, tasks)):
             marker.touch()
         else:
             marker.unlink(missing_ok=True)
@@ -179,7 +178,7 @@ def run_on_executor(work: StageWork, opts: ExecutorOptions, quiet: bool = False)
     errors_dir, reports_dir = logging_dir / "errors", logging_dir / "reports"
     for old in errors_dir.glob("*.txt") if errors_dir.is_dir() else []:
         old.unlink()
-    ranks = reconcile_completions(work, tasks, logging_dir / "episodes")
+    ranks = reconcile_completions(work, tasks, logging_dir / "episodes", done_before)
     job = opts.job_name or f"skelpipe-{work.stage}"
     episodes = _executor(opts, [EpisodeStep(work, opts.cpus_per_task, os.getpid(), str(errors_dir), str(reports_dir),
                                             quiet)], tasks, logging_dir / "episodes", opts.cpus_per_task, work.gpus, job,

@@ -15,7 +15,7 @@ from typing import Any, ClassVar
 
 from pydantic import field_validator, model_validator
 
-from ..config import StageConfig, option
+from ..config import StageConfig, one_of, option
 from ..errors import BadConfig
 
 EXECUTORS = ("local", "datatrove", "slurm", "ray")
@@ -56,9 +56,7 @@ class ExecutorOptions(StageConfig):
     @field_validator("executor")
     @classmethod
     def _known(cls, value: str) -> str:
-        if value not in EXECUTORS:
-            raise ValueError(f"one of {', '.join(EXECUTORS)}, got {value!r}")
-        return value
+        return one_of(value, EXECUTORS)
 
     @field_validator("tasks", "cpus_per_task", mode="before")
     @classmethod

@@ -14,7 +14,7 @@ from typing import Any
 
 from pydantic import field_validator, model_validator
 
-from ..config import StageConfig, option
+from ..config import StageConfig, not_empty, one_of, option
 from ..errors import BadConfig
 from ..execution.options import ExecutorOptions, shard_value
 from ..human.estimators.base import EstimatorOptions
@@ -160,12 +160,7 @@ class IngestRobotConfig(StageConfig):
 
     _shard = field_validator("shard", mode="before")(shard_value)
 
-    @field_validator("bags")
-    @classmethod
-    def _some(cls, value: tuple[Path, ...]) -> tuple[Path, ...]:
-        if not value:
-            raise ValueError("give at least one recording")
-        return value
+    _some = field_validator("bags")(not_empty("recording"))
 
     @field_validator("video", mode="before")
     @classmethod
@@ -202,30 +197,21 @@ class EncodeConfig(StageConfig):
 
     _shard = field_validator("shard", mode="before")(shard_value)
 
-    @field_validator("datasets")
-    @classmethod
-    def _some(cls, value: tuple[Path, ...]) -> tuple[Path, ...]:
-        if not value:
-            raise ValueError("give at least one dataset")
-        return value
+    _some = field_validator("datasets")(not_empty("dataset"))
 
     @field_validator("preset")
     @classmethod
     def _preset(cls, value: str) -> str:
         from skelwam_model.presets import PRESETS
 
-        if value not in PRESETS:
-            raise ValueError(f"one of {', '.join(PRESETS)}, got {value!r}")
-        return value
+        return one_of(value, PRESETS)
 
     @field_validator("condition")
     @classmethod
     def _condition(cls, value: str) -> str:
         from skelwam_model.modeling.config import Condition
 
-        if value not in {c.value for c in Condition}:
-            raise ValueError(f"one of {', '.join(c.value for c in Condition)}, got {value!r}")
-        return value
+        return one_of(value, [c.value for c in Condition])
 
 
 class LiftHumanConfig(StageConfig):
@@ -297,12 +283,7 @@ class LiftHumanConfig(StageConfig):
         except BadConfig as exc:
             raise ValueError(exc.problem.removeprefix("hand-size: ")) from None
 
-    @field_validator("clips")
-    @classmethod
-    def _some(cls, value: tuple[Path, ...]) -> tuple[Path, ...]:
-        if not value:
-            raise ValueError("give at least one video")
-        return value
+    _some = field_validator("clips")(not_empty("video"))
 
     @field_validator("fov_deg")
     @classmethod

@@ -105,13 +105,18 @@ def _one_thread() -> None:
     torch.set_num_threads(1)
 
 
+def _latent_file(item: _EpisodeItem, enc: _Encoding) -> Path:
+    """The episode's cache entry (its name is the item's identity, computed once by the driver)."""
+    return enc.cache_dir / "latents" / f"{item.identity}.safetensors"
+
+
 def _encode_episode(root: str, item: _EpisodeItem, enc: _Encoding) -> dict:
-    _cache(enc).encode_episode(_encoders(enc)[0], item.episode)
+    _cache(enc).encode_episode(_encoders(enc)[0], item.episode, path=_latent_file(item, enc))
     return {"episode": item.episode}
 
 
 def _is_encoded(ds, item: _EpisodeItem, enc: _Encoding) -> bool:
-    return (enc.cache_dir / "latents" / f"{item.identity}.safetensors").is_file()
+    return _latent_file(item, enc).is_file()
 
 
 def _encode_prompts(ds, enc: _Encoding) -> None:

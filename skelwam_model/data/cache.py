@@ -278,11 +278,12 @@ class DatasetCache:
         self.encode_prompts(text_encoder, prompts)
         return EncodeReport(self.dataset, self.reader.num_episodes, len(eps), len(prompts), self.root)
 
-    def encode_episode(self, vae, ep: int, batch: int = 8) -> Path:
-        """Encode episode ``ep``'s clip windows and save them (atomically); returns the file."""
+    def encode_episode(self, vae, ep: int, batch: int = 8, path: Path | None = None) -> Path:
+        """Encode episode ``ep``'s clip windows and save them (atomically) to ``path`` (default:
+        :meth:`latent_path`, which hashes the episode's video; give it when already known)."""
         length, frames = self.control_frames(ep)
         out = encode_episode(vae, frames, length, self.clip, self.anchor_stride, batch, _DTYPES[self.latent_dtype])
-        path = self.latent_path(ep)
+        path = self.latent_path(ep) if path is None else path
         _atomic_save(out, path, {"dataset": str(self.dataset), "episode": str(ep), "vae": self.vae_id})
         return path
 

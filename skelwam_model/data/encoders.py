@@ -6,7 +6,7 @@ from pathlib import Path
 
 from pydantic import field_validator
 
-from skelpipe.config import StageConfig, option
+from skelpipe.config import StageConfig, one_of, option
 
 #: storage dtypes of cached latents (torch dtypes of the same names)
 LATENT_DTYPES = ("float32", "bfloat16", "float16")
@@ -28,9 +28,7 @@ class EncoderSpec(StageConfig):
     @field_validator("latent_dtype")
     @classmethod
     def _dtype(cls, value: str) -> str:
-        if value not in LATENT_DTYPES:
-            raise ValueError(f"one of {', '.join(LATENT_DTYPES)}, got {value!r}")
-        return value
+        return one_of(value, LATENT_DTYPES)
 
     def to_json(self) -> dict:
         return {"vae": self.vae, "vae_seed": self.vae_seed, "latent_dtype": self.latent_dtype,

@@ -9,9 +9,9 @@ import enum
 from pathlib import Path
 from typing import Any, ClassVar
 
-from pydantic import field_validator, model_validator
+from pydantic import ValidationInfo, field_validator, model_validator
 
-from skelpipe.config import StageConfig, option
+from skelpipe.config import StageConfig, not_empty, one_of, option
 
 from ..data.encoders import EncoderSpec
 from ..modeling.config import DEFAULT_THREADS, Condition, LossWeighting
@@ -30,12 +30,10 @@ class Parallel(enum.Enum):
 
 
 def _enum_value(kind: type[enum.Enum], value: Any) -> Any:
+    """``value`` as a member of ``kind`` (None stays None)."""
     if value is None or isinstance(value, kind):
         return value
-    try:
-        return kind(value)
-    except ValueError:
-        raise ValueError(f"one of {', '.join(k.value for k in kind)}, got {value!r}") from None
+    return kind(one_of(value, [k.value for k in kind]))
 
 
 class TrainConfig(StageConfig):
@@ -92,25 +90,11 @@ class TrainConfig(StageConfig):
                                                         "preset's).", cli_type="str")
     quiet: bool = option(False, "No progress bars (status lines are also suppressed).", short="-q")
 
-    @field_validator("mode", mode="before")
+    @field_validator("mode", "parallel", "condition", "flow_weighting", mode="before")
     @classmethod
-    def _mode(cls, value: Any) -> Any:
-        return _enum_value(TrainingMode, value)
-
-    @field_validator("parallel", mode="before")
-    @classmethod
-    def _parallel(cls, value: Any) -> Any:
-        return _enum_value(Parallel, value)
-
-    @field_validator("condition", mode="before")
-    @classmethod
-    def _condition(cls, value: Any) -> Any:
-        return _enum_value(Condition, value)
-
-    @field_validator("flow_weighting", mode="before")
-    @classmethod
-    def _weighting(cls, value: Any) -> Any:
-        return _enum_value(LossWeighting, value)
+    def _enums(cls, value: Any, info: ValidationInfo) -> Any:
+        kinds = {"mode": TrainingMode, "parallel": Parallel, "condition": Condition, "flow_weighting": LossWeighting}
+        return _enum_value(kinds[info.field_name], value)
 
     @field_validator("ratio", mode="before")
     @classmethod
@@ -123,21 +107,14 @@ class TrainConfig(StageConfig):
             raise ValueError(f"two non-negative parts, e.g. 2:1, got {value!r}")
         return parts
 
-    @field_validator("robot")
-    @classmethod
-    def _robot(cls, value: tuple[Path, ...]) -> tuple[Path, ...]:
-        if not value:
-            raise ValueError("give at least one robot dataset")
-        return value
+    _robot = field_validator("robot")(not_empty("robot dataset"))
 
     @field_validator("preset")
     @classmethod
     def _preset(cls, value: str) -> str:
         from ..presets import PRESETS
 
-        if value not in PRESETS:
-            raise ValueError(f"one of {', '.join(PRESETS)}, got {value!r}")
-        return value
+        return one_of(value, PRESETS)
 
     @field_validator("warmup")
     @classmethod
