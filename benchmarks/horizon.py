@@ -19,7 +19,6 @@ import json
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -47,7 +46,7 @@ def job(cfg: TransferConfig, horizon: float, seed: int, variation: str) -> dict:
     j = RolloutJob("joint", seed, cfg.tasks[0], variation, Path(cfg.out) / "horizon" / f"{horizon:g}s-n{cfg.rollouts}")
     if j.path.is_file():
         return json.loads(j.path.read_text())
-    return run_rollout_job(replace(cfg, execute_s=horizon), j, validation=True)
+    return run_rollout_job(cfg.replace(execute_s=horizon), j, validation=True)
 
 
 def choose(rows: dict[float, dict]) -> float:
@@ -63,7 +62,7 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args()
-    cfg = replace(config(args.existing, args.quick), rollouts=args.rollouts)
+    cfg = config(args.existing, args.quick).replace(rollouts=args.rollouts)
     seeds = sorted(int(p.name.split("-s")[1]) for p in (args.existing / "runs").glob("joint-s*")
                    if (p / "model.safetensors").is_file())
     if not seeds:

@@ -13,16 +13,66 @@ from __future__ import annotations
 
 import functools
 import inspect
+import sys
 import types
 import typing
 from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any
 
+import click
 import typer
+import typer.core
 
 from .config import CLI_TYPES, StageConfig, cli_form, load_yaml_mapping
-from .errors import BadConfig
+from .errors import BadConfig, SkelpipeError
+
+# typer >= 0.29 vendors click as typer._click; older typer uses click itself
+_click_errors = getattr(typer.core, "_click", click).exceptions
+
+
+class OneLineUsageErrors(typer.core.TyperGroup):
+    """Option and usage errors (``--workers 0``, an unknown option) as one line and exit code 2,
+    like every other error, instead of click's boxed multi-line message."""
+
+    def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
+        if not standalone_mode:
+            return super().main(args, prog_name, complete_var, standalone_mode, **extra)
+        try:
+            code = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        except _click_errors.ClickException as exc:
+            ctx = getattr(exc, "ctx", None)
+            if exc.__class__.__name__ == "NoArgsIsHelpError":  # bare `skelpipe` / `skelpipe CMD`: the help
+                typer.echo(ctx.get_help() if ctx is not None else exc.format_message(), err=True)
+            else:
+                where = f" (see {ctx.command_path} --help)" if ctx is not None else ""
+                typer.echo(f"skelpipe: error: {' '.join(exc.format_message().split())}{where}", err=True)
+            sys.exit(exc.exit_code)
+        except (typer.Abort, getattr(_click_errors, "Abort", typer.Abort)):
+            typer.echo("skelpipe: aborted", err=True)
+            sys.exit(1)
+        sys.exit(code if isinstance(code, int) else 0)
+
+
+def user_errors(fn: Callable) -> Callable:
+    """Turn SkelpipeError into ``skelpipe: <file>: <problem>`` and exit code 2 (no traceback);
+    so is an OSError (read-only folder, name too long, disk full, a folder where a file goes)."""
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except SkelpipeError as exc:
+            typer.echo(f"skelpipe: error: {exc.one_line()}", err=True)
+            raise typer.Exit(2) from None
+        except OSError as exc:
+            where = ": ".join(str(f) for f in (exc.filename, exc.filename2) if f is not None)
+            what = exc.strerror or exc.__class__.__name__
+            typer.echo(f"skelpipe: error: {where + ': ' if where else ''}{what}", err=True)
+            raise typer.Exit(2) from None
+        except KeyboardInterrupt:
+            typer.echo("skelpipe: interrupted; finished episodes are kept and a rerun resumes", err=True)
+            raise typer.Exit(130) from None
+    return wrapper
 
 
 def _nested_config(annotation: Any) -> type[StageConfig] | None:
@@ -60,8 +110,11 @@ def _bounds(info: Any) -> dict[str, Any]:
 
 
 def _default_text(info: Any) -> str:
-    """`` (default: X)`` for a plain default (none for None, False, empty or structured values)."""
+    """`` (default: X)`` for a plain default, names joined by commas (none for None, False, empty
+    or structured values)."""
     value = info.default
+    if isinstance(value, tuple) and value and all(isinstance(v, str) for v in value):
+        value = ",".join(value)
     if info.is_required() or value is None or isinstance(value, bool) or not isinstance(value, (str, int, float, Path)):
         return ""
     return f" (default: {value})" if value != "" else ""
@@ -149,10 +202,25 @@ def _add_yaml_flag(params: list, nested: type[StageConfig], prefix: str) -> None
                                                            help=f"YAML of {nested.config_help}; flags win.")])))
 
 
-def config_command(app: typer.Typer, name: str, config: type[StageConfig], run: Callable[[Any], Any],
+def entry_point(path: str) -> Callable[[Any], Any]:
+    """The function ``"package.module:function"``, imported when first called (so ``--help``
+    does not import the stages)."""
+    module, _, name = path.partition(":")
+
+    def run(cfg: Any) -> Any:
+        import importlib
+
+        return getattr(importlib.import_module(module), name)(cfg)
+    return run
+
+
+def config_command(app: typer.Typer, name: str, config: type[StageConfig], run: str | Callable[[Any], Any],
                    help: str, wrap: Callable[[Callable], Callable] | None = None) -> Callable:
     """Register ``name`` on ``app``: its options are ``config``'s fields; it builds the config
-    and calls ``run(config)``. ``wrap``: a decorator applied around it (the CLI's error handler)."""
+    and calls ``run(config)`` (``run``: a function or its ``"module:function"`` path). A run that
+    returns an int exits with it as status (``validate``: 1 when the dataset is invalid).
+    ``wrap``: a decorator applied around the command (:func:`user_errors` in the CLI)."""
+    run = entry_point(run) if isinstance(run, str) else run
     params = _parameters(config, optional=config.config_flag is not None)
     if config.config_flag:                      # the whole config from a YAML file, flags winning
         _add_yaml_flag(params, config, "")
@@ -168,7 +236,9 @@ def config_command(app: typer.Typer, name: str, config: type[StageConfig], run: 
                 values = dict(config(**merged))
             except BadConfig as exc:
                 raise BadConfig(path, exc.problem) from None
-        run(config(**values))
+        status = run(config(**values))
+        if isinstance(status, int) and not isinstance(status, bool) and status:
+            raise typer.Exit(status)
 
     command.__signature__ = inspect.Signature([p for _, p in params])
     command.__annotations__ = {n: p.annotation for n, p in params}
@@ -178,4 +248,4 @@ def config_command(app: typer.Typer, name: str, config: type[StageConfig], run: 
     return app.command(name, help=help)(handler)
 
 
-__all__ = ["config_command"]
+__all__ = ["OneLineUsageErrors", "config_command", "entry_point", "user_errors"]

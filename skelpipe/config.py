@@ -19,6 +19,10 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from .errors import BadConfig
 
+#: help texts of options many commands share
+WORKERS_HELP = "Episodes processed in parallel (processes; default: number of CPU cores)."
+QUIET_HELP = "No progress bars (status lines are also suppressed)."
+
 #: the command-line types a field may declare (``cli_type``), when its own type is not one typer reads
 CLI_TYPES = {"str": str, "int": int, "float": float, "bool": bool, "path": Path, "paths": list[Path],
              "strs": list[str]}
@@ -151,4 +155,12 @@ def one_line(exc: ValidationError, most: int = 3, known: Iterable[str] = (), das
     return "; ".join(parts) + (f" (and {more} more)" if more > 0 else "")
 
 
-__all__ = ["CLI_TYPES", "StageConfig", "option", "cli_form", "one_line", "one_of", "not_empty", "load_yaml_mapping"]
+def comma_names(value: Any) -> Any:
+    """A field validator (``mode="before"``): ``"a,b"`` (the command line) as ``("a", "b")``;
+    a list (YAML, Python) as a tuple."""
+    if isinstance(value, str):
+        return tuple(n.strip() for n in value.split(",") if n.strip())
+    return value
+
+
+__all__ = ["CLI_TYPES", "QUIET_HELP", "WORKERS_HELP", "comma_names", "StageConfig", "option", "cli_form", "one_line", "one_of", "not_empty", "load_yaml_mapping"]

@@ -19,10 +19,11 @@ def progress_bar(quiet: bool = False) -> Iterator[Progress]:
         yield bar
 
 
-def echo(message: str, quiet: bool = False) -> None:
-    """A line of status on stderr (suppressed by ``quiet``)."""
+def echo(message: str, quiet: bool = False, markup: bool = True) -> None:
+    """A line of status on stderr (suppressed by ``quiet``). markup: read Rich markup
+    (``[bold]``); False for a line with paths or units in brackets, printed as given."""
     if not quiet:
-        Console(file=sys.stderr, soft_wrap=True).print(message, highlight=False)
+        Console(file=sys.stderr, soft_wrap=True).print(message, highlight=False, markup=markup)
 
 
 def warn(message: str) -> None:

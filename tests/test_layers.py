@@ -103,3 +103,10 @@ def test_no_import_cycle():
         if start not in state:
             walk(start, [start])
     assert not cycles, f"{len(cycles)} import cycles, e.g.\n" + "\n".join(" -> ".join(c) for c in cycles[:10])
+
+
+def test_the_cli_is_wiring_only():
+    """cli.py declares the app and its command table; no command logic (functions, classes) lives there."""
+    tree = ast.parse((ROOT / "skelpipe" / "cli.py").read_text())
+    defined = [n.name for n in tree.body if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef))]
+    assert defined == ["main"]

@@ -19,58 +19,23 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import BadConfig
 from ..progress import echo, progress_bar
 from ..robot.embodiment import load_embodiment
+from .configs import SynthWorldConfig
 from .hands import HumanHand
-from .human_demo import EstimatorNoise, plan_human_demo, write_calibration, write_human_clip
+from .human_demo import plan_human_demo, write_calibration, write_human_clip
 from .robot import WorldRobot
 from .robot_demo import plan_robot_demo, write_robot_bag
 from .script import Planner
-from .world import VARIATIONS, WorldConfig, check_names, default_rig, episode_rng, load_rig, sample_scene, save_rig
+from .world import default_rig, episode_rng, load_rig, sample_scene, save_rig
 
 #: the language instruction of each task
 INSTRUCTIONS = {"reach_grasp": "pick up the red block", "pick_place": "put the red block on the blue pad"}
-
-
-@dataclass(frozen=True)
-class SynthWorldConfig:
-    """out: output folder. rig: rig file (default: :func:`default_rig`). embodiment: bundled name
-    or YAML (its right arm acts). tasks / robot_variations / human_variations: names (world.py).
-    episodes: robot demos per task and robot variation; human_episodes: per task and human
-    variation (default: episodes). fps: control and camera rate (frames/s). hand_size_m: the
-    human hand length (metres, bone chain). overlay_size: render-overlay size (px; 0 = skip).
-    datasets: also run ingest-robot / lift-human / render-overlay."""
-
-    out: Path
-    rig: Path | None = None
-    embodiment: str = "fr3_xhand"
-    world_seed: int = 0
-    tasks: tuple[str, ...] = ("pick_place",)
-    robot_variations: tuple[str, ...] = ("workspace",)
-    human_variations: tuple[str, ...] = tuple(VARIATIONS)
-    episodes: int = 4
-    human_episodes: int | None = None
-    fps: int = 10
-    hand_size_m: float = 0.18
-    noise: EstimatorNoise = field(default_factory=EstimatorNoise)
-    world: WorldConfig = field(default_factory=WorldConfig)
-    overlay_size: int = 384
-    datasets: bool = True
-    workers: int | None = 1
-    quiet: bool = False
-
-    def __post_init__(self) -> None:
-        check_names(self.tasks, tuple(self.robot_variations) + tuple(self.human_variations))
-        if self.episodes < 0 or (self.human_episodes or 0) < 0:
-            raise BadConfig(None, "episodes: must be >= 0")
-        if not 0.10 <= self.hand_size_m <= 0.30:
-            raise BadConfig(None, f"hand-size: {self.hand_size_m:g} is outside 0.10-0.30 m")
 
 
 @dataclass
@@ -103,7 +68,7 @@ def run_synth_world(cfg: SynthWorldConfig) -> SynthWorldResult:
     robot_planner = Planner(robot.hand, cfg.world.block_size, cfg.fps)
     human_planner = Planner(HumanHand(cfg.hand_size_m), cfg.world.block_size, cfg.fps)
     timings: dict[str, float] = {}
-    record: dict = {"config": _config_json(cfg), "rig": rig.to_yaml(), "robot": {}, "human": {}}
+    record: dict = {"config": json.loads(json.dumps(cfg.to_json(), default=float)), "rig": rig.to_yaml(), "robot": {}, "human": {}}
 
     robot_jobs = episode_keys(cfg.tasks, cfg.robot_variations, cfg.episodes)
     n_human = cfg.episodes if cfg.human_episodes is None else cfg.human_episodes
@@ -203,15 +168,6 @@ def _build_datasets(cfg, out, bags, clips, calibration, timings):
 
 def _scene_json(scene) -> dict:
     return json.loads(json.dumps(asdict(scene), default=float))
-
-
-def _config_json(cfg: SynthWorldConfig) -> dict:
-    d = asdict(cfg)
-    d.pop("out")  # the same world written elsewhere gives the same bytes
-    d["rig"] = None if cfg.rig is None else str(cfg.rig)
-    d.pop("quiet")
-    d.pop("workers")
-    return json.loads(json.dumps(d, default=float))
 
 
 def _write_json(path: Path, obj) -> None:

@@ -10,7 +10,6 @@ a random axis and an arbitrary origin (as MediaPipe's world landmarks or WiLoR's
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -20,19 +19,10 @@ from ..camera import Intrinsics, transform_points
 from ..human.estimators.base import HandDetection
 from ..human.estimators.replay import save_detections
 from ..video import VideoWriter
+from .configs import EstimatorNoise
 from .episode import EpisodeTrace, human_frames, simulate_plan
 from .script import Planner
 from .world import Rig, Scene
-
-
-@dataclass(frozen=True)
-class EstimatorNoise:
-    """pixel_px: std of the 2-D noise (px). scale: range of the per-clip scale error of the
-    relative joints (factor). rotation_deg: range of the per-frame rotation error (degrees)."""
-
-    pixel_px: float = 1.0
-    scale: tuple[float, float] = (0.9, 1.1)
-    rotation_deg: tuple[float, float] = (2.0, 5.0)
 
 
 def plan_human_demo(planner: Planner, scene: Scene, rng: np.random.Generator) -> EpisodeTrace:

@@ -33,11 +33,8 @@ from ..dataset.stats import ActionNorm, KeypointStats
 from ..dataset.work import Dataset
 from ..keypoints import denormalise, normalise
 from ..video import round_trip
+from .configs import EXECUTE_S
 from .rollout import EpisodeInfo, Observation, fk_keypoints
-
-#: seconds of each sampled chunk executed before the next observation; chosen on robot-only runs
-#: and validation initial states by benchmarks/horizon.py (docs/benchmarks.md, Execution horizon)
-EXECUTE_S = 2.0
 
 
 def camera_frame(rgb: np.ndarray, quality: int = 92) -> np.ndarray:

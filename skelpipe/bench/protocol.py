@@ -29,123 +29,19 @@ import shutil
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import BadConfig
 from ..progress import echo, progress_bar
 from .clock import StepClock
-from .learned_policy import EXECUTE_S
+from .configs import TransferConfig
 from .report import write_report
-from .rows import ORACLE_KP, SANITY, VARIANTS, run_name
-from .world import TASKS, check_names
+from .rows import ORACLE_KP, SANITY, VARIANTS, has_keypoints, run_name
 
 #: steps between training checkpoints (an interrupted protocol resumes its runs from them)
 CHECKPOINT_EVERY = 1000
-
-
-@dataclass(frozen=True)
-class TransferConfig:
-    """out: output folder. seeds: training / sampling seeds 0..seeds-1. rig / embodiment /
-    world_seed: as ``synth-world``. tasks: the tasks (several train one multi-task model per run,
-    told apart by the instruction). seen: variations the robot demos cover (``workspace``: the
-    block anywhere in the workspace); missing: robot-missing variations (human demos and
-    evaluation only), the same for every task; those in ``world.EXTRAPOLATION`` are reported
-    apart. robot_episodes: robot demos per task and seen variation; human_episodes: human demos
-    per task and variation; heldout_episodes: held-out robot demos per task and variation.
-    preset / vae_steps / steps / action_steps / batch_size / lr: training (``train-vae`` /
-    ``train``; action_steps: the cotrain Action-Expert stage, default ``steps``, so the cotrained
-    Action Expert trains as many steps as the joint one). rollouts: closed-loop rollouts per task,
-    variation, policy and seed; time_limit: rollout length as a multiple of the scripted demo
-    length; execute_s: seconds executed per sampled chunk. oracle_keypoints: also roll out every
-    keypoint variant's Action Expert on the scripted plan's keypoints. probe_scenes: scenes of
-    the block-position probe (0: none). workers: parallel processes (one torch thread each)."""
-
-    out: Path
-    seeds: int = 3
-    rig: Path | None = None
-    embodiment: str = "fr3_xhand_right"
-    world_seed: int = 0
-    tasks: tuple[str, ...] = ("pick_place",)
-    seen: tuple[str, ...] = ("workspace",)
-    missing: tuple[str, ...] = ("pad_moved", "platform", "swapped", "beyond")
-    robot_episodes: int = 48
-    human_episodes: int = 8
-    heldout_episodes: int = 4
-    preset: str = "tiny128"
-    vae_steps: int = 400
-    steps: int = 12000
-    action_steps: int | None = None
-    batch_size: int = 8
-    lr: float = 1e-3
-    rollouts: int = 16
-    time_limit: float = 1.5
-    execute_s: float = EXECUTE_S
-    variants: tuple[str, ...] = tuple(VARIANTS)
-    oracle_keypoints: bool = True
-    probe_scenes: int = 600
-    workers: int = 2
-    smoke: bool = False
-    quiet: bool = False
-
-    def __post_init__(self) -> None:
-        if not self.tasks:
-            raise BadConfig(None, f"tasks: choose at least one of {', '.join(TASKS)}")
-        check_names(tuple(self.tasks), tuple(self.seen) + tuple(self.missing))
-        if set(self.seen) & set(self.missing):
-            raise BadConfig(None, "seen and missing variations overlap")
-        unknown = [v for v in self.variants if v not in VARIANTS]
-        if unknown:
-            raise BadConfig(None, f"variants: unknown {', '.join(unknown)}; choose from {', '.join(VARIANTS)}")
-        if self.seeds < 1 or self.rollouts < 1:
-            raise BadConfig(None, "seeds and rollouts must be >= 1")
-
-    @staticmethod
-    def smoke_config(out: Path, **kw) -> TransferConfig:
-        """One task, the workspace and one task-level missing variation, tiny steps, 1 seed, two
-        variants: the machinery, not a result."""
-        base = dict(out=out, seeds=1, tasks=("pick_place",), seen=("workspace",), missing=("pad_moved",),
-                    robot_episodes=2, human_episodes=1, heldout_episodes=1, preset="tiny", vae_steps=20, steps=20,
-                    batch_size=4, rollouts=2, variants=("joint", "cotrain"), probe_scenes=16, smoke=True)
-        base.update(kw)
-        return TransferConfig(**base)
-
-    @staticmethod
-    def quick_config(out: Path, **kw) -> TransferConfig:
-        """The shorter protocol (docs/benchmarks.md gives its wall time): one seed, robot only and
-        cotrain, half the robot demos and training steps, fewer human and held-out demos."""
-        base = dict(out=out, seeds=1, robot_episodes=24, human_episodes=4, heldout_episodes=2, steps=6000,
-                    variants=("joint", "cotrain"), probe_scenes=200)
-        base.update(kw)
-        return TransferConfig(**base)
-
-    @property
-    def policies(self) -> tuple[str, ...]:
-        """Every row: the sanity policies, the variants, and the oracle-keypoint rows."""
-        okp = tuple(v + ORACLE_KP for v in self.variants if self.oracle_keypoints and has_keypoints(v))
-        return tuple(SANITY) + tuple(self.variants) + okp
-
-    @property
-    def variations(self) -> tuple[str, ...]:
-        return tuple(self.seen) + tuple(self.missing)
-
-    @staticmethod
-    def from_json(saved: dict, out: Path) -> TransferConfig:
-        """The config stored in ``results.json`` (``to_json``), for the folder ``out``."""
-        known = {k: (tuple(v) if isinstance(v, list) else v) for k, v in saved.items()
-                 if k in TransferConfig.__dataclass_fields__}
-        if "task" in saved and "tasks" not in saved:           # results.json of a one-task protocol
-            known["tasks"] = (saved["task"],)
-        known["rig"] = None if known.get("rig") is None else Path(known["rig"])
-        return TransferConfig(**{**known, "out": Path(out)})
-
-    def to_json(self) -> dict:
-        d = asdict(self)
-        d["out"], d["rig"] = str(self.out), None if self.rig is None else str(self.rig)
-        d.pop("quiet")
-        return d
 
 
 # ---- steps -------------------------------------------------------------------------------------
@@ -206,13 +102,6 @@ def generate_worlds(cfg: TransferConfig) -> tuple[Path, Path]:
         synth(SynthWorldConfig(out=heldout, world_seed=heldout_seed(cfg), robot_variations=cfg.variations,
                                human_variations=cfg.seen, episodes=cfg.heldout_episodes, human_episodes=0, **common))
     return world, heldout
-
-
-def has_keypoints(variant: str) -> bool:
-    """Whether a variant's runs have keypoint streams (conditions skeleton / keypoints)."""
-    from skelwam_model.modeling.config import Condition
-
-    return Condition(VARIANTS[variant][1]).has_keypoints
 
 
 def heldout_seed(cfg: TransferConfig) -> int:

@@ -14,12 +14,16 @@ The rollout is rerun exactly (same initial state, same seeds: the actions hash m
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
 import rerun as rr
 
+from ..errors import BadInput
+from ..progress import echo
 from ..viz import CAMERA_ENTITY, IMAGE_ENTITY, annotation_context, log_keypoints
+from .configs import TransferConfig, ViewRolloutConfig
 
 
 class _Recorder:
@@ -46,6 +50,23 @@ class _Recorder:
                               image_entity=f"{IMAGE_ENTITY}/predicted_from_t{obs.t}", camera_entity=None,
                               first_frame=int(round(obs.t + i * step)))
         return chunk
+
+
+def run_view_rollout(cfg: ViewRolloutConfig) -> dict:
+    """``skelpipe bench view-rollout``: :func:`record_rollout` for a finished benchmark folder,
+    checking first that it has the task and variation asked for."""
+    results = cfg.out / "results.json"
+    if not results.is_file():
+        raise BadInput(cfg.out, "is not a finished `skelpipe bench transfer` folder (no results.json)")
+    bench = TransferConfig.from_json(json.loads(results.read_text())["config"], cfg.out)
+    task = cfg.task or bench.tasks[0]
+    if task not in bench.tasks or cfg.variation not in bench.variations:
+        raise BadInput(cfg.out, f"has no rollouts of task {task!r}, variation {cfg.variation!r}; it has tasks "
+                                f"{', '.join(bench.tasks)} and variations {', '.join(bench.variations)}")
+    path = cfg.rrd or cfg.out / "rrd" / f"{cfg.policy}-s{cfg.seed}-{task}-{cfg.variation}-{cfg.index}.rrd"
+    info = record_rollout(bench, cfg.policy, cfg.seed, task, cfg.variation, cfg.index, path)
+    echo(f"{path}: success {info['success']}, {info['steps']} steps, stages {info['stages']}", markup=False)
+    return info
 
 
 def record_rollout(cfg, policy_name: str, seed: int, task: str, variation: str, index: int, out: Path) -> dict:

@@ -17,9 +17,16 @@ SANITY = ("oracle", "wrong_goal", "replay", "random")
 ORACLE_KP = "_oracle_kp"
 
 
+def has_keypoints(variant: str) -> bool:
+    """Whether a variant's runs have keypoint streams (conditions skeleton / keypoints)."""
+    from skelwam_model.modeling.config import Condition
+
+    return Condition(VARIANTS[variant][1]).has_keypoints
+
+
 def run_name(variant: str, seed: int) -> str:
     """The folder name of a variant's run for one training seed (``runs/<name>``)."""
     return f"{variant}-s{seed}"
 
 
-__all__ = ["VARIANTS", "SANITY", "ORACLE_KP", "run_name"]
+__all__ = ["VARIANTS", "SANITY", "ORACLE_KP", "has_keypoints", "run_name"]

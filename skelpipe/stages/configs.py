@@ -14,7 +14,7 @@ from typing import Any
 
 from pydantic import field_validator, model_validator
 
-from ..config import StageConfig, not_empty, one_of, option
+from ..config import QUIET_HELP, WORKERS_HELP, StageConfig, not_empty, one_of, option
 from ..errors import BadConfig
 from ..execution.options import ExecutorOptions, shard_value
 from ..human.estimators.base import EstimatorOptions
@@ -23,8 +23,6 @@ from ..human.stream import FitWindow
 from ..skeleton import HANDS
 from ..video import VideoSettings
 
-WORKERS_HELP = "Episodes processed in parallel (processes; default: number of CPU cores)."
-QUIET_HELP = "No progress bars (status lines are also suppressed)."
 HAND_SIZE_RANGE_M = (0.10, 0.30)
 DEFAULT_FOV_DEG = 69.0
 
@@ -302,4 +300,67 @@ class LiftHumanConfig(StageConfig):
         return value
 
 
-__all__ = ["EncodeConfig", "HandSize", "IngestRobotConfig", "LiftHumanConfig", "RenderOverlayConfig"]
+# ---- dataset tools and the demo ----------------------------------------------------------------
+
+class ValidateConfig(StageConfig):
+    """Options of ``skelpipe validate``."""
+
+    dataset: Path = option(help="Dataset folder.", argument=True)
+
+
+class PackConfig(StageConfig):
+    """Options of ``skelpipe pack``."""
+
+    dataset: Path = option(help="Dataset folder.", argument=True)
+
+
+class StatsConfig(StageConfig):
+    """Options of ``skelpipe stats``: the shared keypoint (and action) normalisation statistics."""
+
+    datasets: tuple[Path, ...] = option(help="One or more dataset folders (human and robot together).",
+                                        argument=True)
+    out: Path = option(help="Output JSON file (mean/std of u, v [unitless] and d [metres]).", short="-o")
+    action_out: Path | None = option(None, "Also write the robot datasets' action mean/std (dataset units) here, for "
+                                           "train --action-stats.")
+
+    _some = field_validator("datasets")(not_empty("dataset"))
+
+
+class ViewConfig(StageConfig):
+    """Options of ``skelpipe view``."""
+
+    dataset: Path = option(help="Dataset folder.", argument=True)
+    episode: int | None = option(None, "Episode index (default: all).", short="-e", ge=0)
+    out: Path | None = option(None, "Write an .rrd file (or a folder of them) instead of spawning the viewer.",
+                              short="-o")
+    web: bool = option(False, "Serve Rerun's web viewer on a local port instead of spawning the native viewer (no "
+                              "display needed); Ctrl-C stops it.")
+    web_port: int = option(9090, "Port of the web viewer (with --web).", ge=1, le=65535)
+
+
+#: ``skelpipe config-schema KIND``: the config classes whose JSON schema it prints
+SCHEMA_KINDS = ("embodiment", "executor", "train", "transfer")
+
+
+class ConfigSchemaConfig(StageConfig):
+    """Options of ``skelpipe config-schema``."""
+
+    kind: str = option(help=f"Which config file: {', '.join(SCHEMA_KINDS)}.", argument=True)
+
+    @field_validator("kind")
+    @classmethod
+    def _kind(cls, value: str) -> str:
+        return one_of(value, SCHEMA_KINDS)
+
+
+class DemoConfig(StageConfig):
+    """Options of ``skelpipe demo``. train_steps: optimiser steps of the demo's training run."""
+
+    out: Path = option(Path("demo_out"), "Folder for the demo datasets and .rrd files.", short="-o")
+    workers: int | None = option(None, "Processes per stage (default: number of CPU cores).", short="-j", ge=1)
+    quiet: bool = option(False, QUIET_HELP, short="-q")
+    train_steps: int = option(20, "Training steps of the demo run.", cli=False, ge=1)
+
+
+__all__ = ["ConfigSchemaConfig", "DemoConfig", "EncodeConfig", "HandSize", "IngestRobotConfig", "LiftHumanConfig",
+           "PackConfig", "RenderOverlayConfig", "SCHEMA_KINDS", "StatsConfig", "ValidateConfig", "ViewConfig"]

@@ -1,8 +1,10 @@
-"""Small dataset-level stages: pack, validate, stats, view."""
+"""Small dataset-level stages: validate, pack, stats, view, config-schema (each ``run_*`` takes
+its config from :mod:`.configs` and prints what the command shows)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import json
+import sys
 from pathlib import Path
 
 from ..dataset.files import write_json
@@ -11,6 +13,8 @@ from ..dataset.stats import ActionNorm, KeypointStats, keypoint_stats_of
 from ..dataset.validate import validate
 from ..dataset.work import Dataset
 from ..errors import BadConfig, BadDataset
+from ..progress import echo
+from .configs import ConfigSchemaConfig, PackConfig, StatsConfig, ValidateConfig, ViewConfig
 
 
 def pack_dataset(root: Path) -> bool:
@@ -27,14 +31,73 @@ def validate_dataset(root: Path) -> list[str]:
     return validate(root)
 
 
-@dataclass(frozen=True)
-class StatsConfig:
-    """datasets: human and robot datasets together; out: the keypoint statistics JSON;
-    action_out: also write the robot datasets' action statistics there (``--action-stats``)."""
+def run_validate(cfg: ValidateConfig) -> int:
+    """Print every LeRobot v3.0 violation of the dataset (stdout); exit status 1 if any, else 0."""
+    errors = validate_dataset(cfg.dataset)
+    for line in errors:
+        print(line)
+    if not errors:
+        print(f"{cfg.dataset}: valid LeRobot v3.0 dataset")
+    return 1 if errors else 0
 
-    datasets: tuple[Path, ...]
-    out: Path
-    action_out: Path | None = None
+
+def run_pack(cfg: PackConfig) -> bool:
+    """``skelpipe pack``: re-pack and say whether anything changed."""
+    changed = pack_dataset(cfg.dataset)
+    echo(f"{cfg.dataset}: {'packed' if changed else 'already up to date'}", markup=False)
+    return changed
+
+
+def run_stats(cfg: StatsConfig) -> KeypointStats:
+    """``skelpipe stats``: :func:`compute_stats` and a summary line per file written."""
+    s = compute_stats(cfg)
+    echo(f"{cfg.out}: mean u,v,d = {tuple(round(x, 4) for x in s.mean)}, std = "
+         f"{tuple(round(x, 4) for x in s.std)} over {s.count} valid points", markup=False)
+    if cfg.action_out is not None:
+        echo(f"{cfg.action_out}: action statistics of the robot datasets", markup=False)
+    return s
+
+
+def run_view(cfg: ViewConfig) -> list[Path]:
+    """``skelpipe view``: open the dataset in Rerun (or write .rrd files, printed one per line)."""
+    from ..viz import view
+
+    if cfg.episode is not None:
+        DatasetReader(cfg.dataset).episode_row(cfg.episode)  # out of range: one line naming the valid range
+    paths = []
+    for path in view(cfg.dataset, cfg.episode, cfg.out, web=cfg.web, web_port=cfg.web_port):
+        print(path, flush=True)
+        paths.append(path)
+    return paths
+
+
+def run_config_schema(cfg: ConfigSchemaConfig) -> dict:
+    """``skelpipe config-schema KIND``: print the JSON Schema of that config file (for an editor's
+    YAML plug-in): the embodiment, or the YAML that ``--executor-config`` / ``train --config`` /
+    ``bench transfer --config`` read."""
+    if cfg.kind == "embodiment":
+        from ..robot.embodiment import embodiment_json_schema
+
+        schema = embodiment_json_schema()
+    else:
+        schema = config_class(cfg.kind).model_json_schema()
+    sys.stdout.write(json.dumps(schema, indent=2) + "\n")
+    return schema
+
+
+def config_class(kind: str) -> type:
+    """The config model that a YAML file of ``kind`` (executor, train, transfer) holds."""
+    if kind == "executor":
+        from ..execution.options import ExecutorOptions
+
+        return ExecutorOptions
+    if kind == "train":
+        from skelwam_model.training.config import TrainConfig
+
+        return TrainConfig
+    from ..bench.configs import TransferConfig
+
+    return TransferConfig
 
 
 def compute_stats(cfg: StatsConfig) -> KeypointStats:

@@ -11,23 +11,13 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 from ..dataset.validate import validate
 from ..errors import BadConfig, SkelpipeError
 from ..progress import echo
 from ..viz import view
-
-
-@dataclass(frozen=True)
-class DemoConfig:
-    """out: folder for everything the demo makes. workers: processes per stage (None: cores)."""
-
-    out: Path
-    workers: int | None = None
-    quiet: bool = False
-    train_steps: int = 20
+from .configs import DemoConfig
 
 
 def _check(root: Path) -> None:

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from skelwam_model.inference.evaluate import EvalResult, EvaluateConfig, anchor_seed, evaluate, parse_episodes
+from skelwam_model.inference.config import EvaluateConfig, parse_episodes
+from skelwam_model.inference.evaluate import EvalResult, anchor_seed, evaluate
 
 from ..progress import echo, progress_bar
 from .predict import PredictConfig

@@ -46,9 +46,10 @@ from ..data.clips import (
     take,
 )
 from ..data.timebase import control_length
-from ..modeling.config import DEFAULT_THREADS, Condition
+from ..modeling.config import Condition
 from ..weights.checkpoints import load_model
 from . import metrics as M
+from .config import EvaluateConfig
 from .predict import load_vae
 from .sampler import Observation, Steps, sample
 
@@ -64,44 +65,6 @@ METRICS: dict[str, tuple[str, str]] = {
     "keypoint.validity_accuracy": ("1", "fraction of points whose predicted validity is right"),
     "video.latent_mse": ("latent^2", "MSE of the predicted future video latents"),
 }
-
-
-@dataclass(frozen=True)
-class EvaluateConfig:
-    """run: a training run folder; datasets: where to evaluate; episodes: episode indices (0-based)
-    of every dataset, None = all; anchor_stride: frames between anchors (None: the clip stride s);
-    batch_size: anchors sampled together; seed: sampler noise and bootstrap; out: output folder
-    (default RUN/eval/<names>); rrd: write .rrd files of the ``worst`` anchors; steps: (V, K, A)
-    Euler steps (default: the preset's); cache_dir: latent caches (default DATASET/.skelpipe/cache);
-    threads: torch intra-op threads (set before any torch work); recorded_keypoints: the Action
-    Expert acts on the recorded future keypoints instead of the Keypoint Expert's (it measures the
-    Action Expert alone; needs keypoint streams); recorded_video: likewise the recorded future
-    latents instead of the Video Expert's."""
-
-    run: Path
-    datasets: tuple[Path, ...]
-    episodes: tuple[int, ...] | None = None
-    anchor_stride: int | None = None
-    batch_size: int = 8
-    seed: int = 0
-    out: Path | None = None
-    rrd: bool = False
-    worst: int = 3
-    steps: tuple[int, int, int] | None = None
-    cache_dir: Path | None = None
-    threads: int = DEFAULT_THREADS
-    recorded_keypoints: bool = False
-    recorded_video: bool = False
-    quiet: bool = False
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "datasets", tuple(Path(d) for d in self.datasets))
-        if not self.datasets:
-            raise BadConfig(None, "dataset: give at least one dataset")
-        if self.anchor_stride is not None and self.anchor_stride < 1:
-            raise BadConfig(None, f"anchor-stride: must be >= 1, got {self.anchor_stride}")
-        if self.batch_size < 1:
-            raise BadConfig(None, f"batch-size: must be >= 1, got {self.batch_size}")
 
 
 @dataclass(frozen=True)
@@ -122,23 +85,6 @@ class EvalResult:
     @property
     def anchors_per_s(self) -> float:
         return self.anchors / self.seconds if self.seconds > 0 else float("nan")
-
-
-def parse_episodes(text: str | None) -> tuple[int, ...] | None:
-    """``"3,5-9"`` -> (3, 5, 6, 7, 8, 9) (sorted, unique); None or "" -> None (all episodes)."""
-    if not text:
-        return None
-    out: set[int] = set()
-    for part in text.split(","):
-        try:
-            lo, _, hi = part.strip().partition("-")
-            first, last = int(lo), int(hi) if hi else int(lo)
-        except ValueError:
-            raise BadConfig(None, f"episodes: expected indices and ranges like 3,5-9, got {text!r}") from None
-        if first < 0 or last < first:
-            raise BadConfig(None, f"episodes: bad range {part!r} in {text!r}")
-        out.update(range(first, last + 1))
-    return tuple(sorted(out))
 
 
 def anchor_seed(seed: int, dataset: int, episode: int, anchor: int) -> int:

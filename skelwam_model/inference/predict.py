@@ -41,23 +41,8 @@ from ..data.clips import (
 from ..data.timebase import control_length, iter_resampled, nearest_frames
 from ..weights.checkpoints import load_model
 from ..weights.vae import TinyVideoVAE, frames_to_tensor, resize_frame, tensor_to_frames
+from .config import PredictConfig
 from .sampler import Observation, Steps, sample
-
-
-@dataclass(frozen=True)
-class PredictConfig:
-    """run: a training run folder; dataset / episode / frame: where to predict (frame = anchor t,
-    0-based); out: the .rrd file (default RUN/predictions/<dataset>_ep<N>_t<T>.rrd); seed: the
-    sampler noise; steps: (V, K, A) Euler steps, default the preset's."""
-
-    run: Path
-    dataset: Path
-    episode: int
-    frame: int
-    out: Path | None = None
-    seed: int = 0
-    steps: tuple[int, int, int] | None = None
-    quiet: bool = False
 
 
 @dataclass(frozen=True)

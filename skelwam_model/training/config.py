@@ -11,7 +11,8 @@ from typing import Any, ClassVar
 
 from pydantic import ValidationInfo, field_validator, model_validator
 
-from skelpipe.config import StageConfig, not_empty, one_of, option
+from skelpipe.config import QUIET_HELP, StageConfig, not_empty, one_of, option
+from skelpipe.dataset.schema import OVERLAY_FEATURE, RGB_FEATURE
 
 from ..data.encoders import EncoderSpec
 from ..modeling.config import DEFAULT_THREADS, Condition, LossWeighting
@@ -150,6 +151,40 @@ class TrainConfig(StageConfig):
         return obj
 
 
+class VAETrainConfig(StageConfig):
+    """Options of ``skelpipe train-vae`` (units in each field's help). window_stride: frames
+    between window starts; shuffle_buffer: windows held for shuffling; heldout_windows: at most
+    this many held-out windows per episode and video."""
+
+    datasets: tuple[Path, ...] = option(help="Dataset folders whose videos the VAE learns.", argument=True)
+    out: Path = option(help="VAE_DIR: vae.safetensors + vae.json (use it with --vae VAE_DIR).", short="-o")
+    preset: str = option("tiny", "Model preset giving latent channels, image size and clip stride: tiny or small.")
+    features: tuple[str, ...] = option((OVERLAY_FEATURE, RGB_FEATURE), "Video feature to train on (repeat; those a dataset "
+                                       "has).", flag="--video",
+                                       cli_type="strs")
+    heldout: tuple[Path, ...] = option((), "Dataset held out for the PSNR (repeat; default: the last episode of every "
+                                           "dataset with >= 2 episodes).", cli_type="paths")
+    steps: int = option(400, "Optimiser steps (count).", ge=1)
+    batch_size: int = option(8, "5-frame windows per step.", short="-b", ge=1)
+    lr: float = option(3e-3, "AdamW learning rate (cosine decay to 0).", gt=0)
+    latent_weight: float = option(0.01, "Weight of the latent regulariser.", cli=False)
+    window_stride: int = option(2, "Frames between window starts.", cli=False, ge=1)
+    shuffle_buffer: int = option(64, "Windows held for shuffling.", cli=False)
+    heldout_windows: int = option(16, "Held-out windows per episode and video (at most).", cli=False)
+    seed: int = option(0, "Seed of the window order.")
+    threads: int = option(DEFAULT_THREADS, "Torch intra-op threads (default 1, as train).", ge=1)
+    quiet: bool = option(False, QUIET_HELP, short="-q")
+
+    _some = field_validator("datasets")(not_empty("dataset"))
+    _video = field_validator("features")(not_empty("video feature"))
+
+    @model_validator(mode="after")
+    def _buffer(self) -> VAETrainConfig:
+        if self.shuffle_buffer < self.batch_size:
+            raise ValueError("shuffle-buffer: must be >= batch-size")
+        return self
+
+
 # ---- JSON of configs ------------------------------------------------------------------------
 
 def to_json(x: Any) -> Any:
@@ -167,4 +202,4 @@ def to_json(x: Any) -> Any:
     return x
 
 
-__all__ = ["Parallel", "TrainConfig", "TrainingMode", "to_json"]
+__all__ = ["Parallel", "TrainConfig", "TrainingMode", "VAETrainConfig", "to_json"]

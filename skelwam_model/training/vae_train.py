@@ -29,52 +29,14 @@ from safetensors.torch import save_file
 
 from skelpipe.dataset.files import atomic_write_text
 from skelpipe.dataset.reader import DatasetReader
-from skelpipe.dataset.schema import OVERLAY_FEATURE, RGB_FEATURE
 from skelpipe.errors import BadConfig, BadInput
 from skelpipe.hashing import file_sha256
 
 from ..presets import load_preset
 from ..weights.vae import INFO, VAE_FORMAT, WEIGHTS, TinyVideoVAE, frames_to_tensor, resize_frame, tensor_to_frames
+from .config import VAETrainConfig
 
 WINDOW = 5                      # frames per training window (1 + one 4-frame latent group)
-
-
-@dataclass(frozen=True)
-class VAETrainConfig:
-    """datasets: training datasets; out: VAE_DIR; preset: gives latent channels, image size and
-    clip stride; features: videos to train on (those a dataset has); heldout: datasets held out
-    entirely (default: the last episode of every dataset with >= 2 episodes); steps, batch_size
-    (windows), lr (AdamW); window_stride: frames between window starts; shuffle_buffer: windows
-    held for shuffling; heldout_windows: at most this many held-out windows per episode and video;
-    threads: torch intra-op threads (set first)."""
-
-    datasets: tuple[Path, ...]
-    out: Path
-    preset: str = "tiny"
-    features: tuple[str, ...] = (OVERLAY_FEATURE, RGB_FEATURE)
-    heldout: tuple[Path, ...] = ()
-    steps: int = 400
-    batch_size: int = 8
-    lr: float = 3e-3
-    latent_weight: float = 0.01
-    window_stride: int = 2
-    shuffle_buffer: int = 64
-    heldout_windows: int = 16
-    seed: int = 0
-    threads: int = 1
-    quiet: bool = False
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "datasets", tuple(Path(d) for d in self.datasets))
-        object.__setattr__(self, "heldout", tuple(Path(d) for d in self.heldout))
-        checks = [("datasets", bool(self.datasets), "give at least one dataset"),
-                  ("steps", self.steps >= 1, "must be >= 1"), ("batch-size", self.batch_size >= 1, "must be >= 1"),
-                  ("lr", self.lr > 0, "must be > 0"), ("window-stride", self.window_stride >= 1, "must be >= 1"),
-                  ("shuffle-buffer", self.shuffle_buffer >= self.batch_size, "must be >= batch-size"),
-                  ("features", bool(self.features), "give at least one video feature")]
-        for key, ok, problem in checks:
-            if not ok:
-                raise BadConfig(None, f"{key}: {problem}")
 
 
 @dataclass(frozen=True)

@@ -12,8 +12,8 @@ import sys
 import numpy as np
 import pytest
 import torch
-from conftest import joint_config
 from safetensors.torch import save_file
+from train_configs import joint_config
 
 from skelpipe.dataset import DatasetReader
 from skelpipe.errors import BadConfig
@@ -21,7 +21,8 @@ from skelpipe.rotation6d import rotation_6d
 from skelwam_model.data.cache import DatasetCache, EncoderSpec, build_text_encoder, build_vae
 from skelwam_model.data.clips import action_indices, clip_frame_indices
 from skelwam_model.inference import metrics as M
-from skelwam_model.inference.evaluate import EvaluateConfig, clip_errors, evaluate, parse_episodes
+from skelwam_model.inference.config import EvaluateConfig, parse_episodes
+from skelwam_model.inference.evaluate import clip_errors, evaluate
 from skelwam_model.modeling.model import SkelWAM
 from skelwam_model.weights.checkpoints import model_config_from_json
 

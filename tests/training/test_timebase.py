@@ -73,7 +73,7 @@ def test_a_25_fps_dataset_is_cut_at_30_hz_in_episodes_and_cache(datasets):
 
 
 def test_training_says_which_dataset_it_resamples_and_where_stats_come_from(cotrain_run, datasets, tmp_path, capsys):
-    from conftest import cotrain_config
+    from train_configs import cotrain_config
 
     from skelwam_model.training.train import train
     train(cotrain_config(datasets["robot"], datasets["human"], tmp_path / "r", steps=1, action_steps=1,

@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 import torch
-from conftest import joint_config
 from safetensors.torch import load_file, save_file
+from train_configs import joint_config
 
 from skelpipe.dataset.stats import KeypointStats
 from skelpipe.errors import BadConfig, BadInput

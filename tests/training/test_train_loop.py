@@ -8,10 +8,10 @@ import json
 import numpy as np
 import pytest
 import torch
-from conftest import COTRAIN_STEPS, JOINT_STEPS, cotrain_config, joint_config
 from matplotlib.image import imread
 from safetensors import safe_open
 from safetensors.torch import load_file
+from train_configs import COTRAIN_STEPS, JOINT_STEPS, cotrain_config, joint_config
 
 from skelpipe.errors import BadConfig, BadInput
 from skelwam_model.training.metrics import read_metrics
