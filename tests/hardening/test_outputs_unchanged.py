@@ -3,7 +3,10 @@ checkout's code, one after the other in the same folder on the same machine, wri
 
 Every file the demo leaves is compared (datasets, their work areas and caches, the run, its
 checkpoints, the prediction and the evaluation) except the Rerun recordings, which carry a random
-recording id and the wall clock, and the per-step ``wall_s`` of ``metrics.jsonl``. Running both in
+recording id and the wall clock, and the per-step ``wall_s`` of ``metrics.jsonl``. One change is
+deliberate: the dataset cards (``README.md``) gained ``license:`` in their front matter when they
+became ``huggingface_hub.DatasetCard`` s (issue 23); cards are compared without it, every other
+field and the text as they are. Running both in
 one folder keeps absolute paths (recorded in provenance) equal; running both here keeps the float
 results of one CPU. The commit is read from this clone's git history (skipped, with the reason,
 where it is absent, e.g. a shallow clone or a source archive).
@@ -56,6 +59,8 @@ def demo_digests(source: Path, out: Path) -> dict[str, str]:
     digests = {}
     for path in sorted(p for p in out.rglob("*") if p.is_file() and p.suffix != ".rrd"):
         data = safetensors_canonical(path) if path.suffix == ".safetensors" else path.read_bytes()
+        if path.name == "README.md":
+            data = card_without_license(data)
         if path.name == "metrics.jsonl":
             rows = [json.loads(line) for line in data.decode().splitlines()]
             data = json.dumps([{k: v for k, v in r.items() if k != "wall_s"} for r in rows]).encode()
@@ -63,6 +68,15 @@ def demo_digests(source: Path, out: Path) -> dict[str, str]:
         data = data.replace(str(source / "fixtures").encode(), b"<fixtures>")
         digests[str(path.relative_to(out))] = hashlib.sha256(data).hexdigest()
     return digests
+
+
+def card_without_license(data: bytes) -> bytes:
+    """A dataset card's front matter without ``license`` (canonical JSON), then its text."""
+    from huggingface_hub import DatasetCard
+
+    card = DatasetCard(data.decode())
+    fields = {k: v for k, v in card.data.to_dict().items() if k != "license"}
+    return json.dumps(fields, sort_keys=True).encode() + b"\0" + card.text.encode()
 
 
 def safetensors_canonical(path: Path) -> bytes:
