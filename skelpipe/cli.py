@@ -19,7 +19,7 @@ from skelwam_model.training.config import TrainConfig
 
 from .commands import config_command
 from .errors import SkelpipeError
-from .stages.configs import EncodeConfig, IngestRobotConfig, LiftHumanConfig, RenderOverlayConfig
+from .stages.configs import EncodeConfig, IngestRobotConfig, LiftHumanConfig, PushConfig, RenderOverlayConfig
 
 # typer >= 0.29 vendors click as typer._click; older typer uses click itself
 _click_errors = getattr(typer.core, "_click", click).exceptions
@@ -181,6 +181,11 @@ config_command(app, "lift-human", LiftHumanConfig, _stage("lift_human", "run_lif
 config_command(app, "render-overlay", RenderOverlayConfig, _stage("render_overlay", "run_render_overlay"),
                wrap=user_errors, help="Draw each frame's 2.5-D keypoints onto its RGB frame and add the video "
                                       "observation.images.overlay (repacked atomically).")
+
+
+config_command(app, "push", PushConfig, _stage("push", "run_push"), wrap=user_errors,
+               help="Publish a packed dataset to a Hugging Face Hub dataset repository (validated first; resumable: "
+                    "rerun after a failure). The token comes from `hf auth login` or HF_TOKEN, never an option.")
 
 
 @app.command("synth-world")

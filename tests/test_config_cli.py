@@ -11,11 +11,11 @@ from skelpipe.cli import app
 from skelpipe.config import cli_form
 from skelpipe.errors import BadConfig
 from skelpipe.execution.options import ExecutorOptions
-from skelpipe.stages.configs import EncodeConfig, IngestRobotConfig, LiftHumanConfig, RenderOverlayConfig
+from skelpipe.stages.configs import EncodeConfig, IngestRobotConfig, LiftHumanConfig, PushConfig, RenderOverlayConfig
 
 runner = CliRunner()
 COMMANDS = {"ingest-robot": IngestRobotConfig, "lift-human": LiftHumanConfig, "render-overlay": RenderOverlayConfig,
-            "encode": EncodeConfig}
+            "encode": EncodeConfig, "push": PushConfig}
 
 
 def _flat(text: str) -> str:
@@ -25,7 +25,8 @@ def _flat(text: str) -> str:
 @pytest.mark.parametrize("name", sorted(COMMANDS))
 def test_every_field_is_an_option_with_its_help(name):
     shown = _flat(runner.invoke(app, [name, "--help"], terminal_width=400).output)
-    for config in (COMMANDS[name], ExecutorOptions):
+    executor = "executor" in COMMANDS[name].model_fields
+    for config in (COMMANDS[name], ExecutorOptions) if executor else (COMMANDS[name],):
         for field, info in (config.model_fields | config.cli_inputs).items():
             form = cli_form(info)
             if not form.get("cli") or field in ("executor", "workers") and config is ExecutorOptions:
@@ -57,6 +58,8 @@ def test_command_line_and_python_build_the_same_config(tmp_path, monkeypatch):
     (["encode", "d", "--preset", "huge"], "preset: one of"),
     (["ingest-robot", "b.mcap", "-e", "x", "-o", "o", "--codec", "vp9"], "--codec must be h264 or av1"),
     (["render-overlay", "d", "--executor", "slurm"], "partition: --executor slurm needs a partition"),
+    (["push", "d", "--repo-id", "lab"], "repo-id: ORG/NAME of a Hub dataset repository"),
+    (["push", "d", "--repo-id", "lab/x", "--license", "CC BY"], "license: a Hub license id"),
 ])
 def test_a_bad_option_is_one_line_naming_it(argv, line):
     out = runner.invoke(app, argv)

@@ -1,5 +1,5 @@
-"""Every per-episode stage's config: frozen pydantic models whose fields are the command line
-(:mod:`skelpipe.config`; :mod:`skelpipe.commands` builds the typer commands from them).
+"""Every per-episode stage's config, and push's: frozen pydantic models whose fields are the
+command line (:mod:`skelpipe.config`; :mod:`skelpipe.commands` builds the typer commands from them).
 
 Kept light (pydantic and a few constants; the heavy modules are imported where a validator
 needs them) so that ``skelpipe --help`` starts fast.
@@ -8,6 +8,7 @@ needs them) so that ``skelpipe --help`` starts fast.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -27,6 +28,13 @@ WORKERS_HELP = "Episodes processed in parallel (processes; default: number of CP
 QUIET_HELP = "No progress bars (status lines are also suppressed)."
 HAND_SIZE_RANGE_M = (0.10, 0.30)
 DEFAULT_FOV_DEG = 69.0
+#: a Hub repository id (huggingface_hub's rules, with the namespace required): ORG/NAME of letters,
+#: digits, '-', '_' and '.', each part starting and ending with a letter or digit
+_REPO_ID = re.compile(r"^([A-Za-z0-9](?:[\w.-]*[A-Za-z0-9])?)/([A-Za-z0-9](?:[\w.-]*[A-Za-z0-9])?)$", re.ASCII)
+#: a git branch name as the Hub takes it (no spaces, no '..', no leading '-' or '/')
+_BRANCH = re.compile(r"^[A-Za-z0-9_][\w./-]*$", re.ASCII)
+#: a Hub license id (https://huggingface.co/docs/hub/repositories-licenses): apache-2.0, cc-by-4.0, other, ...
+_LICENSE = re.compile(r"^[a-z0-9][a-z0-9.+-]*$")
 
 
 @dataclass(frozen=True)
@@ -302,4 +310,45 @@ class LiftHumanConfig(StageConfig):
         return value
 
 
-__all__ = ["EncodeConfig", "HandSize", "IngestRobotConfig", "LiftHumanConfig", "RenderOverlayConfig"]
+class PushConfig(StageConfig):
+    """Options of ``skelpipe push`` (formats in each field's help). The token is never an option:
+    it comes from the user's Hugging Face login (``hf auth login``) or ``HF_TOKEN``."""
+
+    dataset: Path = option(help="Dataset folder: a packed skelpipe dataset (validated before anything is sent).",
+                           argument=True)
+    repo_id: str = option(help="Hub dataset repository, ORG/NAME (your user name or an organisation, then the "
+                               "name; letters, digits, '-', '_', '.'): created if missing.")
+    private: bool = option(False, "Create the repository private (only when it is created; an existing one keeps "
+                                  "its visibility).")
+    revision: str | None = option(None, "Branch to push to, a git branch name (created from the default branch if "
+                                        "missing; default: main).")
+    license: str | None = option(None, "Hub license id written into the pushed card, e.g. apache-2.0, cc-by-4.0, "
+                                       "mit, other (default: the card's own; skelpipe's card says apache-2.0).")
+    quiet: bool = option(False, QUIET_HELP, short="-q")
+
+    @field_validator("repo_id")
+    @classmethod
+    def _repo_id(cls, value: str) -> str:
+        match = _REPO_ID.match(value)
+        if not match or ".." in value or "--" in value or value.endswith(".git") or len(match.group(2)) > 96:
+            raise ValueError(f"ORG/NAME of a Hub dataset repository (letters, digits, '-', '_', '.'; no '--' or "
+                             f"'..'; the name at most 96 characters), got {value!r}")
+        return value
+
+    @field_validator("revision")
+    @classmethod
+    def _branch(cls, value: str | None) -> str | None:
+        if value is not None and (not _BRANCH.match(value) or ".." in value or value.endswith(("/", ".lock"))
+                                  or value.startswith("refs/")):
+            raise ValueError(f"a git branch name (letters, digits, '-', '_', '.', '/'), got {value!r}")
+        return value
+
+    @field_validator("license")
+    @classmethod
+    def _license(cls, value: str | None) -> str | None:
+        if value is not None and not _LICENSE.match(value):
+            raise ValueError(f"a Hub license id in lower case (apache-2.0, cc-by-4.0, mit, other, ...), got {value!r}")
+        return value
+
+
+__all__ = ["EncodeConfig", "HandSize", "IngestRobotConfig", "LiftHumanConfig", "PushConfig", "RenderOverlayConfig"]
