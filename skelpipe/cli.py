@@ -133,7 +133,7 @@ def stats_cmd(datasets: Annotated[list[Path], typer.Argument(help="One or more d
 def view_cmd(dataset: Annotated[Path, typer.Argument(help="Dataset folder.")],
              episode: Annotated[int | None, typer.Option("--episode", "-e", min=0, help="Episode index (default: all).")] = None,
              out: Annotated[Path | None, typer.Option("-o", "--out", help="Write an .rrd file (or a folder of them) instead of spawning the viewer.")] = None,
-             web: Annotated[bool, typer.Option("--web", help="Serve Rerun's web viewer on a local port instead of spawning the native viewer (no display needed); Ctrl-C stops it.")] = False,
+             web: Annotated[bool, typer.Option("--web", help="Serve Rerun's web viewer on a local port instead of spawning the native viewer (no display needed); Ctrl-C (or SIGTERM) stops it with exit 0, the normal end (before its address is printed: exit 130).")] = False,
              web_port: Annotated[int, typer.Option("--web-port", min=1, max=65535, help="Port of the web viewer (with --web).")] = 9090) -> None:
     """Open a dataset in Rerun: videos, 2-D skeletons on the camera image, 3-D keypoints, state and action."""
     from .dataset.reader import DatasetReader

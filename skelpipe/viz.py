@@ -22,9 +22,10 @@ Timelines: ``frame_index`` (sequence) and ``time`` (duration, seconds = frame_in
 from __future__ import annotations
 
 import os
+import signal
 import socket
 import sys
-import time
+import threading
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -213,16 +214,32 @@ def view(root: str | Path, episode: int | None = None, out: str | Path | None = 
         else:
             rec.disconnect()
     if streams:
-        rr.serve_web_viewer(web_port=web_port, open_browser=False, connect_to=grpc_url)
-        echo(f"Rerun web viewer: http://localhost:{web_port}/?url={grpc_url}  (Ctrl-C to stop)")
         try:
-            while True:
-                time.sleep(0.2)
-        except KeyboardInterrupt:
-            pass
-        for rec in streams:
-            rec.disconnect()
+            serve_until_interrupted(lambda: rr.serve_web_viewer(web_port=web_port, open_browser=False,
+                                                                connect_to=grpc_url),
+                                    f"Rerun web viewer: http://localhost:{web_port}/?url={grpc_url}  (Ctrl-C to stop)")
+        finally:
+            for rec in streams:
+                rec.disconnect()
     return written
+
+
+def serve_until_interrupted(start, ready: str) -> None:
+    """Run ``start()``, print ``ready`` and wait until Ctrl-C (SIGINT) or SIGTERM: the normal end of
+    ``view --web``, so the command then exits 0 (a Ctrl-C before ``ready``, while the episodes
+    are logged, is an interruption: exit 130). The handlers are installed before ``ready`` is
+    printed, so a signal sent as soon as the line appears (as a script or test does) can never
+    land between the two and escape as KeyboardInterrupt."""
+    stop = threading.Event()
+    handlers = {sig: signal.signal(sig, lambda signum, frame: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        start()
+        echo(ready)
+        while not stop.wait(0.5):
+            pass
+    finally:
+        for sig, handler in handlers.items():
+            signal.signal(sig, handler)
 
 
 def log_prediction(res, rrd: Path, reader: DatasetReader, episode: int, fps: float) -> None:

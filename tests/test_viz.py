@@ -1,6 +1,7 @@
 """``skelpipe view`` writes an .rrd whose skeleton points read back equal to the dataset's."""
 
 import numpy as np
+import pytest
 from rerun.chunk import RrdReader
 from typer.testing import CliRunner
 
@@ -103,32 +104,49 @@ def test_view_warns_without_skelpipe_metadata(tmp_path):
     assert (tmp_path / "p.rrd").stat().st_size > 0
 
 
-def test_view_web_serves_the_viewer(tmp_path):
-    """``skelpipe view --web`` serves Rerun's web viewer on a local port (a real subprocess)."""
-    import os
-    import signal
+def _serve_web(root, env):
+    """``skelpipe view ROOT --web`` in a real subprocess; returns it, its port and its address
+    line once it printed the address (read line by line: no sleeps; any other stderr is drained
+    by a thread so the child can never block on a full pipe)."""
     import socket
     import subprocess
     import sys
+    import threading
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    proc = subprocess.Popen([sys.executable, "-m", "skelpipe.cli", "view", str(root), "--web", "--web-port", str(port)],
+                            stderr=subprocess.PIPE, text=True, env=env)
+    ready, rest = "", []
+    for line in proc.stderr:
+        if "web viewer" in line:
+            ready = line
+            break
+        rest.append(line)
+    threading.Thread(target=lambda: rest.extend(proc.stderr), daemon=True).start()
+    return proc, port, ready, rest
+
+
+@pytest.mark.parametrize("fetch", [True, False], ids=["fetch-then-ctrl-c", "ctrl-c-at-once"])
+def test_view_web_serves_the_viewer(tmp_path, fetch):
+    """``skelpipe view --web`` serves Rerun's web viewer on a local port (a real subprocess), and
+    Ctrl-C, its normal end, exits 0, also when it arrives the moment the address is printed (it
+    used to escape as KeyboardInterrupt there: exit 130 under load)."""
+    import os
+    import signal
     import urllib.request
 
     root = tmp_path / "d"
     write_synthetic(root, [SyntheticEpisode(4, 0)])
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
-    proc = subprocess.Popen([sys.executable, "-m", "skelpipe.cli", "view", str(root), "--web", "--web-port", str(port)],
-                            stderr=subprocess.PIPE, text=True, env=env)
+    proc, port, ready, rest = _serve_web(root, env)
     try:
-        line = ""
-        for line in proc.stderr:
-            if "web viewer" in line:
-                break
-        assert f"http://localhost:{port}/?url=rerun+http://" in line, line
-        page = urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=30).read().decode()
-        assert "<html" in page.lower()
+        assert f"http://localhost:{port}/?url=rerun+http://" in ready, "".join(rest)
+        if fetch:
+            page = urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=30).read().decode()
+            assert "<html" in page.lower()
     finally:
         proc.send_signal(signal.SIGINT)
         rc = proc.wait(timeout=60)
-    assert rc == 0
+    assert rc == 0, "".join(rest)
