@@ -6,12 +6,12 @@ Every command maps user errors (SkelpipeError) to one line on stderr and exit co
 from __future__ import annotations
 
 import functools
+import importlib
 import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated
 
-import click
 import typer
 import typer.core
 
@@ -21,8 +21,8 @@ from .commands import config_command
 from .errors import SkelpipeError
 from .stages.configs import EncodeConfig, IngestRobotConfig, LiftHumanConfig, PushConfig, RenderOverlayConfig
 
-# typer >= 0.29 vendors click as typer._click; older typer uses click itself
-_click_errors = getattr(typer.core, "_click", click).exceptions
+# typer >= 0.29 vendors click as typer._click; older typer depends on click and uses it itself
+_click_errors = (getattr(typer.core, "_click", None) or importlib.import_module("click")).exceptions
 
 
 class _OneLineUsageErrors(typer.core.TyperGroup):
