@@ -90,8 +90,12 @@ def _first_error(errors_dir: Path) -> str | None:
 
 
 def _executor(opts: ExecutorOptions, pipeline: list, tasks: int, logging_dir: Path, cpus: int, gpus: int,
-              job_name: str, depends: Any = None, quiet: bool = False):
-    """The datatrove executor of ``opts.executor`` for ``pipeline`` (``tasks`` ranks)."""
+              job_name: str, depends: Any = None, quiet: bool = False, mem_per_cpu_gb: float | None = None,
+              mem_flag: str = "mem-per-cpu"):
+    """The datatrove executor of ``opts.executor`` for ``pipeline`` (``tasks`` ranks), each rank
+    with ``cpus`` CPUs of ``mem_per_cpu_gb`` GiB (default ``opts.mem_per_cpu_gb``; ``mem_flag``
+    names the option it came from in errors)."""
+    mem = opts.mem_per_cpu_gb if mem_per_cpu_gb is None else mem_per_cpu_gb
     if opts.executor == "datatrove":
         from .engines import QuietLocalExecutor
 
@@ -104,17 +108,17 @@ def _executor(opts: ExecutorOptions, pipeline: list, tasks: int, logging_dir: Pa
         env = f"export PATH={bin_dir}:$PATH"
         if os.environ.get("PYTHONPATH"):
             env += f" PYTHONPATH={os.environ['PYTHONPATH']}"
-        if opts.mem_per_cpu_gb != int(opts.mem_per_cpu_gb):  # datatrove writes --mem-per-cpu=<n>G
-            raise BadConfig(None, f"mem-per-cpu: Slurm takes whole GiB here, got {opts.mem_per_cpu_gb:g}")
+        if mem != int(mem):  # datatrove writes --mem-per-cpu=<n>G
+            raise BadConfig(None, f"{mem_flag}: Slurm takes whole GiB here, got {mem:g}")
         return SlurmPipelineExecutor(pipeline, tasks=tasks, time=opts.time, partition=opts.partition,
-                                     cpus_per_task=cpus, mem_per_cpu_gb=int(opts.mem_per_cpu_gb), gpus_per_task=gpus,
+                                     cpus_per_task=cpus, mem_per_cpu_gb=int(mem), gpus_per_task=gpus,
                                      workers=opts.workers, job_name=job_name, qos=opts.qos or "",
                                      env_command=env, logging_dir=str(logging_dir),
                                      slurm_logs_folder=str(logging_dir / "slurm_logs"), depends=depends)
     from datatrove.executor.ray import RayPipelineExecutor
 
     return RayPipelineExecutor(pipeline, tasks=tasks, workers=opts.workers, logging_dir=str(logging_dir),
-                               cpus_per_task=cpus, mem_per_cpu_gb=opts.mem_per_cpu_gb, gpus_per_task=gpus,
+                               cpus_per_task=cpus, mem_per_cpu_gb=mem, gpus_per_task=gpus,
                                ray_remote_kwargs={"resources": dict(opts.ray_resources)} if opts.ray_resources else None)
 
 
@@ -164,7 +168,7 @@ def run_on_executor(work: StageWork, opts: ExecutorOptions, quiet: bool = False)
         _require("ray", "ray")
     quiet_datatrove(quiet)
     _forked_children_die_with_parent()
-    from .engines import EpisodeStep, PackStep
+    from .engines import EpisodeStep
 
     if work.spec is not None:
         with stage_dataset(work.root, work.spec, shared=True):  # create (or check) the dataset
@@ -185,8 +189,7 @@ def run_on_executor(work: StageWork, opts: ExecutorOptions, quiet: bool = False)
                          quiet=quiet)
     pending = tuple(JobResult(it.key, d, {}) for it, d in zip(work.items, done_before))
     if opts.executor == "slurm":
-        pack = _executor(opts, [PackStep(work, str(errors_dir), quiet)], 1, logging_dir / "pack", 1, 0, f"{job}-pack",
-                         depends=episodes)
+        pack = _pack_executor(opts, work, errors_dir, logging_dir, job, depends=episodes, quiet=quiet)
         pack.skip_completed = False
         shutil.rmtree(logging_dir / "pack" / "completions", ignore_errors=True)
         pack.run()  # submits the episodes array first (its dependency), then the pack job
@@ -197,13 +200,21 @@ def run_on_executor(work: StageWork, opts: ExecutorOptions, quiet: bool = False)
     num_cpus = max(1, (opts.workers if opts.workers > 0 else default_workers()) * opts.cpus_per_task)
     shutil.rmtree(logging_dir / "pack" / "completions", ignore_errors=True)  # the pack always runs (cheap if current)
     with _RayCluster(opts.ray_address, num_cpus) if opts.executor == "ray" else nullcontext():
-        for executor in (episodes, _executor(opts, [PackStep(work, str(errors_dir), quiet)], 1, logging_dir / "pack",
-                                              1, 0, f"{job}-pack", quiet=quiet)):
+        for executor in (episodes, _pack_executor(opts, work, errors_dir, logging_dir, job, quiet=quiet)):
             executor.skip_completed = executor is episodes
             _run_checked(executor, errors_dir, logging_dir)
     results = tuple(r if r.skipped else JobResult(r.key, False, load_report(reports_dir, i))
                     for i, r in enumerate(pending))
     return StageRun(results, packed=work.pack, logging_dir=logging_dir, ranks_to_run=tuple(ranks))
+
+
+def _pack_executor(opts: ExecutorOptions, work: StageWork, errors_dir: Path, logging_dir: Path, job: str,
+                   depends: Any = None, quiet: bool = False):
+    """The pack step's executor: one task on one CPU with ``opts.pack_memory_gb`` GiB, no GPU."""
+    from .engines import PackStep
+
+    return _executor(opts, [PackStep(work, str(errors_dir), quiet)], 1, logging_dir / "pack", 1, 0, f"{job}-pack",
+                     depends=depends, quiet=quiet, mem_per_cpu_gb=opts.pack_memory_gb, mem_flag="pack-mem")
 
 
 def _run_checked(executor: Any, errors_dir: Path, logging_dir: Path) -> None:

@@ -1,7 +1,8 @@
 """Executor options: flags or a small YAML file (``--executor-config``), flags winning.
 
 Units: ``time`` is Slurm's wall-clock limit per task (``HH:MM:SS`` or ``D-HH:MM:SS``);
-``mem_per_cpu_gb`` is GiB of memory per CPU; ``cpus_per_task`` counts CPUs (episodes a task
+``mem_per_cpu_gb`` is GiB of memory per CPU of an episode rank, ``pack_mem_gb`` GiB of memory of
+the pack step (one CPU; default ``mem_per_cpu_gb``); ``cpus_per_task`` counts CPUs (episodes a task
 processes at once); ``tasks`` counts datatrove ranks (each a list of episodes); ``workers``
 counts ranks run at the same time (-1: all). ``ray_resources`` are Ray custom resources
 (``{name: amount}``) every task of the stage requests.
@@ -32,7 +33,8 @@ class ExecutorOptions(StageConfig):
     config_flag: ClassVar[str | None] = "--executor-config"
     config_name: ClassVar[str] = "executor"
     config_help: ClassVar[str] = ("executor options (keys: executor, tasks, workers, cpus_per_task, mem_per_cpu_gb, "
-                                  "partition, time, qos, job_name, ray_address, ray_resources, logging_dir)")
+                                  "pack_mem_gb, partition, time, qos, job_name, ray_address, ray_resources, "
+                                  "logging_dir)")
 
     executor: str = option("local", "Where episodes run: local (this machine's process pool), datatrove (datatrove's "
                                     "local executor), slurm (sbatch job arrays) or ray (a Ray cluster); needs the "
@@ -41,7 +43,10 @@ class ExecutorOptions(StageConfig):
                                      "core; slurm/ray one per episode).", ge=1)
     workers: int = option(-1, "Ranks running at once (-1: all).", cli=False)
     cpus_per_task: int = option(1, "CPUs per task (slurm, ray); also episodes a task makes at once.", ge=1)
-    mem_per_cpu_gb: float = option(2.0, "Memory per CPU in GiB (slurm: whole GiB; ray).", flag="--mem-per-cpu")
+    mem_per_cpu_gb: float = option(2.0, "Memory per CPU of each episode task in GiB (slurm: whole GiB; ray).",
+                                   flag="--mem-per-cpu")
+    pack_mem_gb: float | None = option(None, "Memory of the pack step in GiB, which runs on one CPU (slurm: whole GiB; "
+                                             "ray; default: --mem-per-cpu).", flag="--pack-mem")
     partition: str | None = option(None, "Slurm partition (required for --executor slurm).")
     time: str = option("04:00:00", "Slurm wall-clock limit per task, HH:MM:SS or D-HH:MM:SS.")
     qos: str | None = option(None, "Slurm QOS.", cli=False)
@@ -72,12 +77,17 @@ class ExecutorOptions(StageConfig):
             raise ValueError(f"a whole number >= 1 (or -1: all tasks at once), got {value!r}")
         return value
 
-    @field_validator("mem_per_cpu_gb", mode="before")
+    @field_validator("mem_per_cpu_gb", "pack_mem_gb", mode="before")
     @classmethod
     def _memory(cls, value: Any) -> Any:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or value <= 0:
-            raise ValueError(f"GiB per CPU > 0, got {value!r}")
+        if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float)) or value <= 0):
+            raise ValueError(f"GiB > 0, got {value!r}")
         return value
+
+    @property
+    def pack_memory_gb(self) -> float:
+        """GiB of memory of the pack step (one CPU): ``pack_mem_gb``, else ``mem_per_cpu_gb``."""
+        return self.mem_per_cpu_gb if self.pack_mem_gb is None else self.pack_mem_gb
 
     @field_validator("time", mode="before")
     @classmethod

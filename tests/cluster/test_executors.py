@@ -180,3 +180,29 @@ def test_a_gpu_estimator_gets_a_gpu_on_slurm_and_ray_for_its_stage_only(tmp_path
     ray_cpu = _executor(ExecutorOptions(executor="ray", ray_resources={"ssd": 1.0}), step, 2, tmp_path / "e", 2, 0, "ingest")
     assert (ray_gpu.gpus_per_task, ray_cpu.gpus_per_task, ray_cpu.cpus_per_task) == (1, 0, 2)
     assert ray_cpu.ray_remote_kwargs == {"resources": {"ssd": 1.0}}
+
+
+def test_the_pack_job_gets_its_own_memory(tmp_path):
+    """``--pack-mem`` (``pack_mem_gb``) sizes the pack job alone: the episode ranks keep
+    ``--mem-per-cpu``; without it the pack job gets ``--mem-per-cpu`` as before."""
+    from skelpipe.execution.engines import EpisodeStep
+    from skelpipe.execution.launch import _executor, _pack_executor
+
+    work = synthetic_work(tmp_path / "d", EPISODES[:1])
+    step = [EpisodeStep(work, 1, os.getpid(), str(tmp_path / "errors"), str(tmp_path / "reports"), True)]
+    yaml = tmp_path / "cluster.yaml"
+    yaml.write_text("executor: slurm\npartition: cpu\nmem_per_cpu_gb: 2\npack_mem_gb: 16\n")
+    slurm = load_executor_options(yaml, cpus_per_task=4)
+    episodes = _executor(slurm, step, 8, tmp_path / "a", 4, 0, "ingest").get_sbatch_args()
+    pack = _pack_executor(slurm, work, tmp_path / "errors", tmp_path / "a", "ingest").get_sbatch_args()
+    assert (episodes["mem-per-cpu"], episodes["cpus-per-task"]) == ("2G", 4)
+    assert (pack["mem-per-cpu"], pack["cpus-per-task"]) == ("16G", 1)              # 16 GiB on one CPU
+    default = _pack_executor(slurm.replace(pack_mem_gb=None), work, tmp_path / "errors", tmp_path / "b", "ingest")
+    assert default.get_sbatch_args()["mem-per-cpu"] == "2G"
+    with pytest.raises(BadConfig, match="pack-mem: Slurm takes whole GiB"):
+        _pack_executor(slurm.replace(pack_mem_gb=1.5), work, tmp_path / "errors", tmp_path / "c", "ingest")
+    ray = _pack_executor(ExecutorOptions(executor="ray", mem_per_cpu_gb=1, pack_mem_gb=12), work, tmp_path / "errors",
+                         tmp_path / "e", "ingest")
+    assert (ray.mem_per_cpu_gb, ray.cpus_per_task, ray.gpus_per_task) == (12, 1, 0)
+    with pytest.raises(BadConfig, match="pack-mem-gb: GiB > 0"):
+        ExecutorOptions(pack_mem_gb=0)
