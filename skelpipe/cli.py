@@ -22,6 +22,7 @@ from .stages.configs import (
     IngestRobotConfig,
     LiftHumanConfig,
     PackConfig,
+    PushConfig,
     RenderOverlayConfig,
     StatsConfig,
     ValidateConfig,
@@ -49,6 +50,9 @@ COMMANDS = [
      "Compute the shared keypoint (and action) normalisation statistics over datasets."),
     (app, "view", ViewConfig, "skelpipe.stages.dataset_tools:run_view",
      "Open a dataset in Rerun: videos, 2-D skeletons on the camera image, 3-D keypoints, state and action."),
+    (app, "push", PushConfig, "skelpipe.stages.push:run_push",
+     "Publish a packed dataset to a Hugging Face Hub dataset repository (validated first; resumable: rerun after a "
+     "failure). The token comes from `hf auth login` or HF_TOKEN, never an option."),
     (app, "config-schema", ConfigSchemaConfig, "skelpipe.stages.dataset_tools:run_config_schema",
      "Print the JSON Schema of a config file format (point your editor's YAML plug-in at it)."),
     # ---- the per-episode stages

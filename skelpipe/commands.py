@@ -12,6 +12,7 @@ command builds the config through its one validation path and calls the stage.
 from __future__ import annotations
 
 import functools
+import importlib
 import inspect
 import sys
 import types
@@ -20,15 +21,14 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any
 
-import click
 import typer
 import typer.core
 
 from .config import CLI_TYPES, StageConfig, cli_form, load_yaml_mapping
 from .errors import BadConfig, SkelpipeError
 
-# typer >= 0.29 vendors click as typer._click; older typer uses click itself
-_click_errors = getattr(typer.core, "_click", click).exceptions
+# typer >= 0.29 vendors click as typer._click; older typer depends on click and uses it itself
+_click_errors = (getattr(typer.core, "_click", None) or importlib.import_module("click")).exceptions
 
 
 class OneLineUsageErrors(typer.core.TyperGroup):
@@ -208,8 +208,6 @@ def entry_point(path: str) -> Callable[[Any], Any]:
     module, _, name = path.partition(":")
 
     def run(cfg: Any) -> Any:
-        import importlib
-
         return getattr(importlib.import_module(module), name)(cfg)
     return run
 

@@ -83,6 +83,8 @@ def test_command_line_and_python_build_the_same_config(tmp_path, monkeypatch):
     (["bench", "transfer", "-o", "o", "--variants", "joint,nope"], "variants: unknown nope"),
     (["synth-world", "-o", "o", "--robot-variations", "workspace,left"], "variation: unknown 'left'"),
     (["config-schema", "nope"], "kind: one of embodiment, executor, train, transfer"),
+    (["push", "d", "--repo-id", "lab"], "repo-id: ORG/NAME of a Hub dataset repository"),
+    (["push", "d", "--repo-id", "lab/x", "--license", "CC BY"], "license: a Hub license id"),
 ])
 def test_a_bad_option_is_one_line_naming_it(argv, line):
     out = runner.invoke(app, argv)
