@@ -126,6 +126,35 @@ def aggregate(cfg, rollouts: list[dict]) -> dict:
     return table
 
 
+#: bands of the block's y (metres, rig base frame) for :func:`by_block_position`: thirds of the
+#: robot demos' workspace, from its right edge (-y) to its left
+def position_bands() -> list[tuple[float, float]]:
+    from .world import WORKSPACE_Y
+
+    edges = np.linspace(*WORKSPACE_Y, 4)
+    return [(round(float(a), 6), round(float(b), 6)) for a, b in zip(edges[:-1], edges[1:])]
+
+
+def by_block_position(cfg, rollouts: list[dict]) -> dict:
+    """policy -> [{"y_m": [lo, hi], "successes", "rollouts", "far"}] over the seen variations' rollouts
+    (every seed), by where the block starts: where in the workspace a policy fails ("far": the
+    hand root never came within 7 cm of the block)."""
+    bands = position_bands()
+    out: dict[str, list[dict]] = {}
+    for policy in cfg.policies:
+        rows = [x for r in rollouts if r["policy"] == policy and r["variation"] in cfg.seen for x in r["rollouts"]]
+        if not rows:
+            continue
+        cells = []
+        for k, (lo, hi) in enumerate(bands):
+            last = k == len(bands) - 1
+            inside = [x for x in rows if lo <= x["block_start_xyz"][1] < hi or last and x["block_start_xyz"][1] == hi]
+            cells.append({"y_m": [lo, hi], "successes": sum(bool(x["success"]) for x in inside),
+                          "rollouts": len(inside), "far": sum(x.get("closest_to_block_m", 0.0) > 0.07 for x in inside)})
+        out[policy] = cells
+    return out
+
+
 def paired_differences(cfg, rollouts: list[dict], base: str = "joint") -> dict:
     """variant -> cell -> SR difference (variant - ``base``, percentage points) with the paired
     two-level bootstrap interval, for every learned variant but ``base``."""
@@ -272,6 +301,17 @@ def markdown_table(cfg, results: dict) -> str:
             if any(x is not None for x in vals):
                 lines.append(f"| {label(p)} | " + " | ".join(_num(x, 3 if 'latent' in metric else 1, scale)
                                                              for x in vals) + " |")
+    positions = results.get("by_block_position") or {}
+    if positions:
+        bands = next(iter(positions.values()))
+        lines += ["", "Seen variations by where the block starts (y in the rig base frame, thirds of the robot "
+                  "workspace from its right edge): successes / rollouts over every seed (and how many ended with "
+                  "the hand never within 7 cm of the block):", "",
+                  "| policy | " + " | ".join(f"y {100 * b['y_m'][0]:.0f} to {100 * b['y_m'][1]:.0f} cm"
+                                             for b in bands) + " |", "|---|" + "---|" * len(bands)]
+        for policy, cells in positions.items():
+            lines.append(f"| {label(policy)} | " + " | ".join(f"{c['successes']}/{c['rollouts']} ({c['far']} far)"
+                                                            for c in cells) + " |")
     goal_rows = [p for p in list(cfg.variants) + ["copy", "mean_demo", "truth"] if p in ol]
     for event in ("grasp", "place"):
         key = f"goal.{event}"
@@ -345,6 +385,7 @@ def write_report(cfg, timings: dict, invocations: int = 1) -> dict:
                "invocations": invocations,
                "preconditions": preconditions(cfg, table, open_loop), "robot_missing": robot_missing(cfg, table),
                "table": table, "differences": paired_differences(cfg, rollouts),
+               "by_block_position": by_block_position(cfg, rollouts),
                "open_loop_table": open_loop_table(cfg, open_loop), "open_loop": open_loop,
                "probe": json.loads(probe_path.read_text()) if probe_path.is_file() else None,
                "rollouts": rollouts}
@@ -355,4 +396,4 @@ def write_report(cfg, timings: dict, invocations: int = 1) -> dict:
 
 
 __all__ = ["two_level_ci", "summarise", "aggregate", "paired_differences", "preconditions", "robot_missing",
-           "markdown_table", "write_report", "label", "LABELS"]
+           "markdown_table", "write_report", "label", "LABELS", "by_block_position"]

@@ -71,6 +71,10 @@ def test_smoke_sanity_rows_and_files(smoke):
     assert (smoke / "transfer.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     md = (smoke / "table.md").read_text()
     assert "robot only (joint)" in md and "Preconditions" in md and "Goal error at the scripted place" in md
+    # the seen rollouts by where the block starts: every rollout in one band, the oracle solving each
+    bands = res["by_block_position"]
+    assert [sum(c["rollouts"] for c in bands[p]) for p in table] == [cfg.rollouts * cfg.seeds] * len(table)
+    assert all(c["successes"] == c["rollouts"] for c in bands["oracle"]) and "where the block starts" in md
     run = json.loads((smoke / "runs" / "cotrain-s0" / "run.json").read_text())
     joint = json.loads((smoke / "runs" / "joint-s0" / "run.json").read_text())
     assert run["config"]["condition"] == "skeleton" and run["config"]["encoders"] == joint["config"]["encoders"]
