@@ -6,7 +6,9 @@ metadata) and registers a command whose parameters are those fields: positional 
 options with their flags and short aliases, ``(default: ...)`` appended to the help. A field
 whose type is another config (``ExecutorOptions``) is flattened: its own options join the
 command, and its ``config_flag`` (``--executor-config``) reads it from YAML, flags winning. The
-command builds the config through its one validation path and calls the stage.
+command builds the config through its one validation path and calls the stage, imported only then (:func:`entry_point`). Every command is
+wrapped in :func:`user_errors` (a SkelpipeError or OSError as one line, exit code 2) and the app
+uses :class:`OneLineUsageErrors` (click's usage errors as one line too).
 """
 
 from __future__ import annotations
