@@ -105,12 +105,13 @@ def validate_cmd(dataset: Annotated[Path, typer.Argument(help="Dataset folder.")
 
 @app.command("pack")
 @user_errors
-def pack_cmd(dataset: Annotated[Path, typer.Argument(help="Dataset folder.")]) -> None:
+def pack_cmd(dataset: Annotated[Path, typer.Argument(help="Dataset folder.")], quiet: Quiet = False) -> None:
     """Re-assemble the LeRobot v3 layout from finished episodes (atomic; every stage does this at its end)."""
     from .stages.dataset_tools import pack_dataset
 
-    changed = pack_dataset(dataset)
-    typer.echo(f"{dataset}: {'packed' if changed else 'already up to date'}", err=True)
+    changed = pack_dataset(dataset, quiet=quiet)
+    if not quiet:
+        typer.echo(f"{dataset}: {'packed' if changed else 'already up to date'}", err=True)
 
 
 @app.command("stats")

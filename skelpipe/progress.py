@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
 from rich.console import Console
@@ -17,6 +17,29 @@ def progress_bar(quiet: bool = False) -> Iterator[Progress]:
                    TimeElapsedColumn(), console=console, disable=quiet, transient=False)
     with bar:
         yield bar
+
+
+@contextmanager
+def phase_progress(quiet: bool = False) -> Iterator[Callable[[str, int, int], None] | None]:
+    """A ``progress(phase, done, total)`` callback that draws one bar per phase on stderr, each
+    added when its phase reports first; None when ``quiet``. An error leaves no bar behind, so
+    its one line prints alone."""
+    if quiet:
+        yield None
+        return
+    with progress_bar() as bar:
+        tasks: dict[str, int] = {}
+
+        def progress(phase: str, done: int, total: int) -> None:
+            if phase not in tasks:
+                tasks[phase] = bar.add_task(phase, total=total)
+            bar.update(tasks[phase], completed=done, total=total)
+
+        try:
+            yield progress
+        except BaseException:
+            bar.live.transient = True  # erased on a terminal, not printed to a file
+            raise
 
 
 def echo(message: str, quiet: bool = False) -> None:

@@ -78,3 +78,36 @@ def write_synthetic(root: str | Path, episodes: list[SyntheticEpisode], workers:
         run_jobs(ds, jobs, write_synthetic_episode, workers=workers, quiet=quiet, label="synthetic")
         ds.pack()
     return ds
+
+
+def write_copies(root: str | Path, count: int, frames: int = 1) -> Dataset:
+    """An unpacked dataset of ``count`` episodes ``ep-000000``, ``ep-000001``, ...: one real
+    synthetic episode of ``frames`` frames written through the library, whose ``frames.parquet``
+    and mp4 are hard-linked (copied where the filesystem has no links) under every key, with an
+    ``episode.json`` of its own per key (the key, identity ``identity-<key>``). Cheap enough for
+    10^5 episodes (benchmarks/pack_scale.py, the pack memory test); the caller packs it."""
+    import json
+    import os
+    import shutil
+
+    from .dataset.files import write_json
+
+    ds = Dataset.create_or_open(root, synthetic_spec())
+    with ds.writer("template", "identity-template") as w:
+        write_synthetic_episode(w, SyntheticEpisode(frames, 0))
+    template = ds.episode_dir("template")
+    record = json.loads((template / "episode.json").read_text())
+    shared = [p for p in sorted(template.iterdir()) if p.name != "episode.json"]
+    keys = [f"ep-{i:06d}" for i in range(count)]
+    for key in keys:
+        dst = ds.episode_dir(key)
+        dst.mkdir()
+        for src in shared:
+            try:
+                os.link(src, dst / src.name)
+            except OSError:
+                shutil.copy2(src, dst / src.name)
+        (dst / "episode.json").write_text(json.dumps(record | {"key": key, "identity": f"identity-{key}"}))
+    shutil.rmtree(template)
+    write_json(ds.work / "order.json", keys)
+    return ds

@@ -238,45 +238,62 @@ def _decode_checked(container, stream, path: Path) -> Iterator:
                              f"cannot read on)") from None
 
 
-def concat_remux(inputs: list[Path], output: Path) -> list[int]:
-    """Concatenate mp4s that share codec parameters into ``output`` without re-encoding.
+class ConcatRemux:
+    """Appends mp4s that share codec parameters to ``output`` one at a time, without re-encoding
+    (so a pack holds one input open at a time, whatever the number of inputs).
 
-    Every input must have frame i at PTS i in time base 1/fps. Returns the frame count of each
-    input; the frames of input k start at ``sum(counts[:k]) / fps`` in the output.
+    Every input must have frame i at PTS i in time base 1/fps. :meth:`append` returns the frame
+    count of the input; the frames of input k start at ``sum(counts[:k]) / fps`` in the output.
+    Use as a context manager (or call :meth:`close`): the output is complete once closed.
     """
-    counts: list[int] = []
-    out = av.open(str(output), mode="w", format="mp4")
-    try:
-        ostream = None
-        offset = 0
-        for path in inputs:
-            try:
-                inp = av.open(str(path))
-            except (av.error.FFmpegError, OSError) as exc:
-                raise BadInput(path, f"not a readable video ({exc.__class__.__name__})") from None
-            with inp:
-                if not inp.streams.video:
-                    raise BadInput(path, "has no video stream")
-                istream = inp.streams.video[0]
-                if ostream is None:
-                    ostream = out.add_stream_from_template(istream, opaque=True)
-                    ostream.time_base = istream.time_base
-                n = 0
-                for packet in _demux_checked(inp, istream, path):
-                    if packet.dts is None and packet.pts is None:
-                        continue  # flush packet
-                    pts = packet.pts
-                    packet.pts = pts + offset
-                    packet.dts = (packet.dts if packet.dts is not None else pts) + offset
-                    packet.stream = ostream
-                    out.mux(packet)
-                    n += 1
-                tb_frames = _frames_per_tick(istream)
-                counts.append(n)
-                offset += n * tb_frames
-        return counts
-    finally:
-        out.close()
+
+    def __init__(self, output: Path):
+        self.output = output
+        self._out = av.open(str(output), mode="w", format="mp4")
+        self._ostream = None
+        self._offset = 0  # ticks of the output time base before the next input
+
+    def append(self, path: Path) -> int:
+        """Mux every packet of ``path`` after the inputs so far; returns its frame count."""
+        try:
+            inp = av.open(str(path))
+        except (av.error.FFmpegError, OSError) as exc:
+            raise BadInput(path, f"not a readable video ({exc.__class__.__name__})") from None
+        with inp:
+            if not inp.streams.video:
+                raise BadInput(path, "has no video stream")
+            istream = inp.streams.video[0]
+            if self._ostream is None:
+                self._ostream = self._out.add_stream_from_template(istream, opaque=True)
+                self._ostream.time_base = istream.time_base
+            n = 0
+            for packet in _demux_checked(inp, istream, path):
+                if packet.dts is None and packet.pts is None:
+                    continue  # flush packet
+                pts = packet.pts
+                packet.pts = pts + self._offset
+                packet.dts = (packet.dts if packet.dts is not None else pts) + self._offset
+                packet.stream = self._ostream
+                self._out.mux(packet)
+                n += 1
+            self._offset += n * _frames_per_tick(istream)
+        return n
+
+    def close(self) -> None:
+        self._out.close()
+
+    def __enter__(self) -> ConcatRemux:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def concat_remux(inputs: list[Path], output: Path) -> list[int]:
+    """Concatenate mp4s that share codec parameters into ``output`` without re-encoding
+    (:class:`ConcatRemux`). Returns the frame count of each input."""
+    with ConcatRemux(output) as out:
+        return [out.append(path) for path in inputs]
 
 
 def _demux_checked(container, stream, path: Path):

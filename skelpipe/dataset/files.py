@@ -42,10 +42,12 @@ def _unreadable_frames(path: Path, exc: BaseException) -> BadDataset:
 
 
 def read_episode_frames(ds, key: str) -> pa.Table:
-    """The episode's ``frames.parquet`` as one table; BadDataset if it is missing or corrupt."""
+    """The episode's ``frames.parquet`` as one table; BadDataset if it is missing or corrupt.
+    (``ParquetFile.read``: the table ``pq.read_table`` gives, without its dataset layer's
+    1-5 ms per call, which a pack of 10^5 episodes pays 10^5 times.)"""
     path = ds.episode_dir(key) / "frames.parquet"
     try:
-        return pq.read_table(path)
+        return pq.ParquetFile(path).read()
     except (OSError, pa.ArrowException) as exc:
         raise _unreadable_frames(path, exc) from None
 

@@ -159,6 +159,14 @@ def aggregate(per_episode: list[dict[str, list]]) -> dict[str, Any]:
         return {}
     counts = np.array([s["count"][0] for s in per_episode], dtype=np.float64)
     arr = {k: np.array([s[k] for s in per_episode], dtype=np.float64) for k in per_episode[0] if k != "count"}
+    return aggregate_arrays(counts, arr)
+
+
+def aggregate_arrays(counts: np.ndarray, arr: dict[str, np.ndarray]) -> dict[str, Any]:
+    """:func:`aggregate` of N parts given as arrays: ``counts`` (N,) float64 frames per part,
+    ``arr[stat]`` (N, *shape) float64 for min, max, mean, std and the quantiles. Combining parts
+    that are themselves aggregates gives the aggregate of all their episodes (min of mins, max of
+    maxes, count-weighted means, the parallel-variance std): equal up to float64 rounding."""
     w = (counts / counts.sum()).reshape((-1,) + (1,) * (arr["mean"].ndim - 1))
     mean = (w * arr["mean"]).sum(0)
     var = (w * (arr["std"] ** 2 + (arr["mean"] - mean) ** 2)).sum(0)

@@ -178,14 +178,34 @@ def _read_episodes(root: Path, errors: list[str]) -> list[dict[str, Any]] | None
         try:
             cols = pq.read_schema(f).names
             keep = [c for c in cols if not c.startswith("stats/")]
-            rows.extend(pq.read_table(f, columns=keep).to_pylist())
+            these = pq.read_table(f, columns=keep).to_pylist()
         except (OSError, pa.ArrowException) as exc:
             errors.append(_unreadable(f, root, exc))
             return None
+        errors += _check_episodes_file(root, f, these)
+        rows.extend(these)
     if rows and "episode_index" not in rows[0]:
         errors.append("meta/episodes: missing column 'episode_index'")
         return None
+    if [r["episode_index"] for r in rows] != sorted(r["episode_index"] for r in rows):
+        errors.append("meta/episodes: the files, read in path order, must hold the episodes in episode_index "
+                      "order (lerobot concatenates them and takes row i for episode i)")
     return sorted(rows, key=lambda r: r["episode_index"])
+
+
+def _check_episodes_file(root: Path, path: Path, rows: list[dict[str, Any]]) -> list[str]:
+    """The rows of a meta/episodes file name that file in ``meta/episodes/chunk_index|file_index``
+    (lerobot's writer finds the file to append to from the last row)."""
+    try:
+        where = (int(path.parent.name.split("-", 1)[1]), int(path.stem.split("-", 1)[1]))
+    except (IndexError, ValueError):
+        return []
+    bad = [r.get("episode_index") for r in rows if "meta/episodes/chunk_index" in r
+           and (r["meta/episodes/chunk_index"], r.get("meta/episodes/file_index")) != where]
+    if not bad:
+        return []
+    return [f"{path.relative_to(root)}: episodes {bad[:5]}{' ...' if len(bad) > 5 else ''} give another file in "
+            f"meta/episodes/chunk_index, meta/episodes/file_index (expected {where[0]}, {where[1]})"]
 
 
 def _check_data(root: Path, info: dict[str, Any], episodes: list[dict], tasks: list[str] | None) -> list[str]:

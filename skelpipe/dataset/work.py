@@ -22,7 +22,7 @@ import json
 import os
 import shutil
 import uuid
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -37,7 +37,7 @@ from ..keypoints import KEYPOINTS_FEATURE, from_flat, valid_points, validity_gat
 from ..threads import Sink, prefetch
 from ..video import VideoWriter
 from .files import FRAME_BATCH, write_json
-from .pack import current_pack, pack
+from .pack import EPISODES_FILES_SIZE_IN_MB, Progress, current_pack, pack
 from .schema import RGB_FEATURE, SCHEMA_VERSION, WORK_DIR, DatasetSpec, Feature
 from .stats import ImageStats, KeypointStats, VectorStats
 
@@ -146,10 +146,12 @@ class Dataset:
         """Keys in episode order whose episodes are finished."""
         return [k for k in self.order() if self.record(k) is not None]
 
-    def packable_keys(self) -> list[str]:
+    def packable_keys(self, each: Callable[[str, dict[str, Any]], None] | None = None) -> list[str]:
         """Keys in episode order whose episodes are finished, for packing: an episode folder
         whose ``episode.json`` is unreadable or incomplete is a BadDataset (never silently left
-        out), and so is an episode of the live pack that is no longer finished."""
+        out), and so is an episode of the live pack that is no longer finished. ``each(key,
+        record)`` is called for every packable episode, in order, with its parsed ``episode.json``
+        (so a caller that needs the records reads them once)."""
         keys = []
         for key in self.order():
             folder = self.episode_dir(key)
@@ -163,6 +165,8 @@ class Dataset:
                 raise BadDataset(folder / "episode.json", f"episode record {what}; refusing to pack a dataset "
                                  "with an episode it cannot read (rerun the stage that made it, or delete the folder)")
             keys.append(key)
+            if each is not None:
+                each(key, rec)
         live = current_pack(self)
         try:
             live_keys = [e[0] for e in json.loads((live / "pack.json").read_text())["episodes"]] if live else []
@@ -239,9 +243,10 @@ class Dataset:
                                                 "meta": meta or {}})
         return vw.count
 
-    def pack(self, progress=None) -> bool:
-        """Assemble the LeRobot v3 layout from finished episodes (see :mod:`.pack`)."""
-        return pack(self, progress)
+    def pack(self, progress: Progress | None = None, episodes_file_mb: float = EPISODES_FILES_SIZE_IN_MB) -> bool:
+        """Assemble the LeRobot v3 layout from finished episodes (see :mod:`.pack`); ``progress``
+        is called as ``progress(phase, episodes done, total)``."""
+        return pack(self, progress, episodes_file_mb)
 
     def lock(self, shared: bool = False) -> DatasetLock:
         """Exclusive (pack, normal stage runs) or shared (sharded stage runs) dataset lock."""

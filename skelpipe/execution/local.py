@@ -7,6 +7,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 
 from ..dataset.work import Dataset, stage_dataset
+from ..progress import phase_progress
 from .work import StageRun, StageWork, run_items
 
 
@@ -37,7 +38,10 @@ def run_local(work: StageWork, workers: int | None = None, quiet: bool = False,
             ds.clean_tmp()
         results = run_items(work, ds, None if shard is None else work.rank_indices(*shard), workers, quiet)
         work.finish(ds)
-        packed = bool(ds.pack()) if work.pack and shard is None else False
+        packed = False
+        if work.pack and shard is None:
+            with phase_progress(quiet) as progress:
+                packed = bool(ds.pack(progress))
     return StageRun(tuple(results), packed)
 
 

@@ -11,14 +11,16 @@ from ..dataset.stats import ActionNorm, KeypointStats, keypoint_stats_of
 from ..dataset.validate import validate
 from ..dataset.work import Dataset
 from ..errors import BadConfig, BadDataset
+from ..progress import phase_progress
 
 
-def pack_dataset(root: Path) -> bool:
-    """Re-pack a dataset from its finished episodes. Returns False when already up to date."""
+def pack_dataset(root: Path, quiet: bool = False) -> bool:
+    """Re-pack a dataset from its finished episodes, with a progress bar on stderr unless ``quiet``.
+    Returns False when already up to date."""
     ds = Dataset.open(root)
-    with ds.lock():
+    with ds.lock(), phase_progress(quiet) as progress:
         ds.clean_tmp()  # debris of interrupted (or sharded) runs
-        return ds.pack()
+        return ds.pack(progress)
 
 
 def validate_dataset(root: Path) -> list[str]:
