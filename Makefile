@@ -30,7 +30,8 @@ test: install
 bench: install
 	for b in benchmarks/[a-z]*_*.py; do $(BIN)/python $$b || exit 1; done
 
-# Real LeRobot loads the demo's datasets (docs/format.md). lerobot 0.4.4 pins torch < 2.11, and any
+# Real LeRobot loads the demo's datasets and a multi-file one (tools/multi_file_dataset.py: several
+# meta/episodes, data and video files in several chunks; docs/format.md). lerobot 0.4.4 pins torch < 2.11, and any
 # torch but the local 2.13.0 CPU wheel pulls a multi-GB CUDA build, so it gets its own venv:
 # torch==2.13.0, then lerobot and torchvision 0.25 (the last with VideoReader, which the pyav backend
 # uses) WITHOUT their deps, then only the light deps the dataset loader imports, under a
@@ -49,7 +50,8 @@ $(LR_STAMP): Makefile
 lerobot-check: install $(LR_STAMP)
 	rm -rf $(LR_VENV)/demo
 	$(BIN)/skelpipe demo --out $(LR_VENV)/demo --quiet
-	$(LR_VENV)/bin/python -W ignore tools/lerobot_check.py $(LR_VENV)/demo/robot $(LR_VENV)/demo/human
+	$(BIN)/python tools/multi_file_dataset.py $(LR_VENV)/demo/multi
+	$(LR_VENV)/bin/python -W ignore tools/lerobot_check.py $(LR_VENV)/demo/robot $(LR_VENV)/demo/human $(LR_VENV)/demo/multi
 
 clean:
 	rm -rf $(VENV) $(LR_VENV) demo_out

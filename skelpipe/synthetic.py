@@ -97,16 +97,17 @@ def write_copies(root: str | Path, count: int, frames: int = 1) -> Dataset:
         write_synthetic_episode(w, SyntheticEpisode(frames, 0))
     template = ds.episode_dir("template")
     record = json.loads((template / "episode.json").read_text())
-    shared = [p for p in sorted(template.iterdir()) if p.name != "episode.json"]
+    sources = [p for p in sorted(template.iterdir()) if p.name != "episode.json"]
     keys = [f"ep-{i:06d}" for i in range(count)]
     for key in keys:
         dst = ds.episode_dir(key)
         dst.mkdir()
-        for src in shared:
+        for i, src in enumerate(sources):
             try:
                 os.link(src, dst / src.name)
-            except OSError:
+            except OSError:  # no links here, or the file has as many as it can (ext4: 65,000)
                 shutil.copy2(src, dst / src.name)
+                sources[i] = dst / src.name  # the next episodes link to the copy
         (dst / "episode.json").write_text(json.dumps(record | {"key": key, "identity": f"identity-{key}"}))
     shutil.rmtree(template)
     write_json(ds.work / "order.json", keys)

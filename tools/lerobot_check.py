@@ -2,8 +2,10 @@
 
 Run with the interpreter of ``.venv-lerobot`` (see the Makefile), which has lerobot but not
 skelpipe: ``python tools/lerobot_check.py DATASET...``. For every dataset it checks the frame and
-episode counts, keypoints and ``source_timestamp`` against the data parquet, decoded video frames
-against PyAV, and ``delta_timestamps`` windows with their padding masks. Prints one line per check
+episode counts, that LeRobot reads every ``meta/episodes`` file in order, keypoints and
+``source_timestamp`` against the data parquet files, decoded video frames against PyAV (each
+from the file and offset its episode's row names, the first frame of later video files
+included), and ``delta_timestamps`` windows with their padding masks. Prints one line per check
 and ``N passed, N failed``; exits 1 on any failure.
 """
 
@@ -19,6 +21,7 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 import av
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 import torch
 
@@ -51,10 +54,18 @@ def check_dataset(root: Path) -> None:
     ds = LeRobotDataset(f"skelpipe/{name}", root=root, video_backend="pyav")
     check(f"{name}: episodes and frames", (ds.num_episodes, ds.num_frames) == (info["total_episodes"], info["total_frames"]),
           f"{ds.num_episodes}, {ds.num_frames}")
-    table = pq.read_table(sorted((root / "data").rglob("*.parquet"))[0])
+    episodes = pa.concat_tables(pq.read_table(f) for f in sorted((root / "meta" / "episodes").glob("*/*.parquet")))
+    check(f"{name}: every meta/episodes file, in order", list(ds.meta.episodes["episode_index"]) == list(range(info["total_episodes"])),
+          f"{len(episodes)} rows in {len(list((root / 'meta' / 'episodes').glob('*/*.parquet')))} files")
+    table = pa.concat_tables(pq.read_table(f) for f in sorted((root / "data").rglob("*.parquet")))  # in index order
     kp = np.stack(table.column("observation.keypoints").to_numpy(zero_copy_only=False))
     last = min(len(ds), len(kp)) - 1
-    for i in (0, last // 2, last):
+    rows = episodes.to_pylist()
+    video_keys = [k for k, f in info["features"].items() if f["dtype"] == "video"]
+    # besides the first, middle and last frame: the first frame of each later video file (up to 3)
+    firsts = [r["dataset_from_index"] for r in rows if video_keys and r[f"videos/{video_keys[0]}/from_timestamp"] == 0
+              and (r[f"videos/{video_keys[0]}/chunk_index"], r[f"videos/{video_keys[0]}/file_index"]) != (0, 0)][:3]
+    for i in sorted({0, last // 2, last, *firsts}):
         item = ds[i]
         check(f"{name}[{i}]: keypoints", np.array_equal(item["observation.keypoints"].numpy(), kp[i]))
         if "source_timestamp" in table.column_names:
@@ -64,7 +75,10 @@ def check_dataset(root: Path) -> None:
         for key in (k for k, f in info["features"].items() if f["dtype"] == "video"):
             img = item[key]
             h, w = info["features"][key]["shape"][:2]
-            ref = _frame(root / info["video_path"].format(video_key=key, chunk_index=0, file_index=0), i)
+            ep = next(r for r in rows if r["dataset_from_index"] <= i < r["dataset_to_index"])
+            path = root / info["video_path"].format(video_key=key, chunk_index=ep[f"videos/{key}/chunk_index"],
+                                                    file_index=ep[f"videos/{key}/file_index"])
+            ref = _frame(path, round(ep[f"videos/{key}/from_timestamp"] * fps) + i - ep["dataset_from_index"])
             diff = float(np.abs(img.permute(1, 2, 0).numpy() * 255.0 - ref).mean())
             check(f"{name}[{i}]: {key} frame", tuple(img.shape) == (3, h, w) and diff < 1.0, f"shape {tuple(img.shape)}, diff {diff:.2f}")
     deltas = {"observation.keypoints": [-1 / fps, 0.0, 1 / fps], "observation.images.rgb": [-1 / fps, 0.0]}
