@@ -233,6 +233,24 @@ def _manifest_entry(ds: Dataset, key: str, record: dict[str, Any], videos: dict[
                                       {v: _identity(videos[v]) for v in ds.spec.video_keys if v != RGB_FEATURE}]))
 
 
+def pack_keys(path: Path) -> list[str]:
+    """The episode keys of a ``pack.json``, in order ([] if it is unreadable), decoding one episode
+    entry at a time (the whole manifest as Python objects would take ~0.4 KiB per episode)."""
+    try:
+        text = path.read_text()
+        decoder, keys = json.JSONDecoder(), []
+        i = text.index("[", text.index('"episodes":')) + 1
+        while True:
+            while text[i] in " \n\r\t,":
+                i += 1
+            if text[i] == "]":
+                return keys
+            entry, i = decoder.raw_decode(text, i)
+            keys.append(entry[0])
+    except (OSError, ValueError, KeyError, TypeError, IndexError):
+        return []
+
+
 def _identity(video_record: dict[str, Any]) -> str | None:
     return video_record.get("identity") if isinstance(video_record, dict) else None
 

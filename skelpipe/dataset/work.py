@@ -37,7 +37,7 @@ from ..keypoints import KEYPOINTS_FEATURE, from_flat, valid_points, validity_gat
 from ..threads import Sink, prefetch
 from ..video import VideoWriter
 from .files import FRAME_BATCH, write_json
-from .pack import EPISODES_FILES_SIZE_IN_MB, Progress, current_pack, pack
+from .pack import EPISODES_FILES_SIZE_IN_MB, Progress, current_pack, pack, pack_keys
 from .schema import RGB_FEATURE, SCHEMA_VERSION, WORK_DIR, DatasetSpec, Feature
 from .stats import ImageStats, KeypointStats, VectorStats
 
@@ -168,10 +168,7 @@ class Dataset:
             if each is not None:
                 each(key, rec)
         live = current_pack(self)
-        try:
-            live_keys = [e[0] for e in json.loads((live / "pack.json").read_text())["episodes"]] if live else []
-        except (OSError, ValueError, KeyError, TypeError, IndexError):
-            live_keys = []
+        live_keys = pack_keys(live / "pack.json") if live else []
         finished = set(keys)
         lost = [k for k in live_keys if k not in finished]
         if lost:
