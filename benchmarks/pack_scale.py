@@ -92,11 +92,18 @@ def section(rows: list[dict], base: dict) -> str:
     def per_ep(r: dict, key: str) -> float:
         return 1000 * (r[key] - base[key]) / r["episodes"]
 
-    body = [[f"{r['episodes']:,}", round(r["wall_s"], 1), round(r["cpu_s"], 1), round(per_ep(r, "wall_s"), 2),
-             round(per_ep(r, "cpu_s"), 2), round(r["rss_mib"]), r["episodes_files"], r["data_files"],
+    def share(r: dict) -> str:
+        return f"{100 * r['cpu_s'] / r['wall_s']:.0f} %"
+
+    body = [[f"{r['episodes']:,}", f"{r['wall_s']:,.1f}", f"{r['cpu_s']:,.1f}", f"{per_ep(r, 'wall_s'):.2f}",
+             f"{per_ep(r, 'cpu_s'):.2f}", share(r), round(r["rss_mib"]), r["episodes_files"], r["data_files"],
              round(r["mib"], 1), round(r["load"], 1)] for r in rows]
-    body.insert(0, ["0 (start-up)", round(base["wall_s"], 1), round(base["cpu_s"], 1), "", "",
+    body.insert(0, ["0 (start-up)", f"{base['wall_s']:.1f}", f"{base['cpu_s']:.1f}", "", "", share(base),
                     round(base["rss_mib"]), 1, 0, round(base["mib"], 2), round(base["load"], 1)])
+    shares = [r["cpu_s"] / r["wall_s"] for r in [base] + rows]
+    contended = (f" During these runs the pack got as little as {100 * min(shares):.0f} % of a core (CPU / wall: other "
+                 "processes ran at a higher priority), so its wall times here measure the machine's load, not the pack."
+                 if min(shares) < 0.5 else "")
     big, bigger = rows[-2], rows[-1]
     ratio = bigger["rss_mib"] / big["rss_mib"]
     cpu = [per_ep(r, "cpu_s") for r in rows]
@@ -116,7 +123,7 @@ def section(rows: list[dict], base: dict) -> str:
         "of the empty dataset). Load: the machine's 1-minute load average after the run, on "
         f"{cores} cores.",
         "",
-        table(["episodes", "wall s", "CPU s", "wall ms / episode", "CPU ms / episode", "peak RSS MiB",
+        table(["episodes", "wall s", "CPU s", "wall ms / episode", "CPU ms / episode", "CPU / wall", "peak RSS MiB",
                "meta/episodes files", "data files", "packed MiB", "load"], body),
         "",
         f"Peak RSS from {big['episodes']:,} to {bigger['episodes']:,} episodes: **{ratio:.2f}x** "
@@ -135,7 +142,7 @@ def section(rows: list[dict], base: dict) -> str:
         "Before the pack streamed it held every episode's parsed record: 1,460 MiB at 10,000 episodes and "
         "127 KiB (5.5 ms) more per added episode (x86_64, 2 cores; issue 23): 100,000 would have taken "
         "~12.5 GiB. Wall time depends on what else runs (a load above the core count means other "
-        "processes competed for the CPUs); CPU time is the pack's own cost.",
+        "processes competed for the CPUs); CPU time is the pack's own cost." + contended,
         "",
         f"Machine: {machine()}; measured {datetime.date.today().isoformat()}. "
         "Run: `.venv/bin/python benchmarks/pack_scale.py`.",
