@@ -106,6 +106,7 @@ def section(rows: list[dict], base: dict) -> str:
                  if min(shares) < 0.5 else "")
     big, bigger = rows[-2], rows[-1]
     ratio = bigger["rss_mib"] / big["rss_mib"]
+    growth = (bigger["rss_mib"] - big["rss_mib"]) * 1024 / (bigger["episodes"] - big["episodes"])
     cpu = [per_ep(r, "cpu_s") for r in rows]
     per_file = 100 * 1024 / bigger["row_kib"]
     rolled = [r["episodes"] for r in rows if r["episodes_files"] > 1]
@@ -138,7 +139,9 @@ def section(rows: list[dict], base: dict) -> str:
         f"filled (these episodes' statistics make rows of {bigger['row_kib']:.1f} KiB: a file holds "
         f"~{per_file:,.0f} episodes, {fill}), the open data file's row-group metadata (about 6 KiB per episode "
         "until the file closes, so a data file also rolls over at 10,000 episodes), and the episode keys "
-        "(about 0.1 KiB each). Past one full `meta/episodes` file nothing grows with N but the keys. "
+        "(the order read from `order.json`, the packable keys and their set). Past one full `meta/episodes` "
+        "file what grows with N is the keys and the allocator's spread around them: "
+        f"{growth:.2f} KiB of peak RSS per added episode from {big['episodes']:,} to {bigger['episodes']:,} here. "
         "Before the pack streamed it held every episode's parsed record: 1,460 MiB at 10,000 episodes and "
         "127 KiB (5.5 ms) more per added episode (x86_64, 2 cores; issue 23): 100,000 would have taken "
         "~12.5 GiB. Wall time depends on what else runs (a load above the core count means other "
