@@ -320,6 +320,7 @@ class PackConfig(StageConfig):
     """Options of ``skelpipe pack``."""
 
     dataset: Path = option(help="Dataset folder.", argument=True)
+    quiet: bool = option(False, QUIET_HELP, short="-q")
 
 
 class StatsConfig(StageConfig):

@@ -13,16 +13,17 @@ from ..dataset.stats import ActionNorm, KeypointStats, keypoint_stats_of
 from ..dataset.validate import validate
 from ..dataset.work import Dataset
 from ..errors import BadConfig, BadDataset
-from ..progress import echo
+from ..progress import echo, phase_progress
 from .configs import ConfigSchemaConfig, PackConfig, StatsConfig, ValidateConfig, ViewConfig
 
 
-def pack_dataset(root: Path) -> bool:
-    """Re-pack a dataset from its finished episodes. Returns False when already up to date."""
+def pack_dataset(root: Path, quiet: bool = False) -> bool:
+    """Re-pack a dataset from its finished episodes, with a progress bar on stderr unless ``quiet``.
+    Returns False when already up to date."""
     ds = Dataset.open(root)
-    with ds.lock():
+    with ds.lock(), phase_progress(quiet) as progress:
         ds.clean_tmp()  # debris of interrupted (or sharded) runs
-        return ds.pack()
+        return ds.pack(progress)
 
 
 def validate_dataset(root: Path) -> list[str]:
@@ -43,8 +44,8 @@ def run_validate(cfg: ValidateConfig) -> int:
 
 def run_pack(cfg: PackConfig) -> bool:
     """``skelpipe pack``: re-pack and say whether anything changed."""
-    changed = pack_dataset(cfg.dataset)
-    echo(f"{cfg.dataset}: {'packed' if changed else 'already up to date'}", markup=False)
+    changed = pack_dataset(cfg.dataset, quiet=cfg.quiet)
+    echo(f"{cfg.dataset}: {'packed' if changed else 'already up to date'}", cfg.quiet, markup=False)
     return changed
 
 
