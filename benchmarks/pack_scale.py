@@ -130,7 +130,9 @@ def section(rows: list[dict], base: dict) -> str:
         f"Peak RSS from {big['episodes']:,} to {bigger['episodes']:,} episodes: **{ratio:.2f}x** "
         f"({big['rss_mib']:.0f} -> {bigger['rss_mib']:.0f} MiB). CPU time per episode: "
         + ", ".join(f"{c:.2f} ms at {r['episodes']:,}" for c, r in zip(cpu, rows))
-        + " (the episode parsing, statistics, one parquet row group and one remuxed mp4 each: the same at any N).",
+        + (": it does not rise with N" if cpu[-1] <= 1.25 * min(cpu) else ": it RISES with N")
+        + " (the work per episode, its parsing, statistics, one parquet row group and one remuxed mp4, is the same "
+        "at any N; the machine's other load moves the CPU time it takes).",
         "",
         "Reading. The pack streams (`skelpipe/dataset/pack.py`): one pass reads the episodes in order and "
         "appends each to the open data parquet, the open mp4 of each video and the open `meta/episodes` "
