@@ -126,6 +126,17 @@ def current_pack(ds: Dataset) -> Path | None:
     return (ds.work / os.readlink(link)) if link.is_symlink() else None
 
 
+def is_up_to_date(ds: Dataset) -> bool:
+    """Whether the live pack holds exactly the finished episodes (its ``pack.json`` is the one a
+    pack now would write), read in one streaming pass over the records."""
+    live = current_pack(ds)
+    if live is None:
+        return False
+    survey = _Survey(ds, None)
+    survey.close(ds.packable_keys(survey.add))
+    return _sha256_of(live / "pack.json") == survey.manifest_sha256
+
+
 def pack(ds: Dataset, progress: Progress | None = None,
          episodes_file_mb: float = EPISODES_FILES_SIZE_IN_MB) -> bool:
     """Pack the finished episodes. Returns False when the live pack is already up to date.

@@ -32,9 +32,8 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import BadConfig, BadDataset, SkelpipeError
-from ..hashing import canonical_json
 from .card import CARD_NAME, with_license
-from .pack import LIVE_DIRS, current_pack, pack_manifest
+from .pack import LIVE_DIRS, current_pack, is_up_to_date
 from .validate import validate
 from .work import Dataset
 
@@ -94,8 +93,7 @@ def check_publishable(ds: Dataset) -> None:
     """BadDataset unless the live pack holds every finished episode and validates as LeRobot v3.0."""
     pack = current_pack(ds)
     if pack is not None and (pack / "pack.json").is_file():
-        manifest = json.loads(canonical_json(pack_manifest(ds, ds.packable_keys())))
-        if json.loads((pack / "pack.json").read_text()) != manifest:
+        if not is_up_to_date(ds):
             raise BadDataset(ds.root, "the live pack is not up to date with the finished episodes (after --shard "
                                       f"runs, or packed by another skelpipe version): run `skelpipe pack {ds.root}` "
                                       "first")
