@@ -92,11 +92,9 @@ def published_files(ds: Dataset) -> dict[str, Path]:
 def check_publishable(ds: Dataset) -> None:
     """BadDataset unless the live pack holds every finished episode and validates as LeRobot v3.0."""
     pack = current_pack(ds)
-    if pack is not None and (pack / "pack.json").is_file():
-        if not is_up_to_date(ds):
-            raise BadDataset(ds.root, "the live pack is not up to date with the finished episodes (after --shard "
-                                      f"runs, or packed by another skelpipe version): run `skelpipe pack {ds.root}` "
-                                      "first")
+    if pack is not None and (pack / "pack.json").is_file() and not is_up_to_date(ds):
+        raise BadDataset(ds.root, "the live pack is not up to date with the finished episodes (after --shard runs, "
+                                  f"or packed by another skelpipe version): run `skelpipe pack {ds.root}` first")
     errors = validate(ds.root)
     if errors:
         more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
