@@ -25,6 +25,7 @@ import numpy as np
 
 from ..camera import Intrinsics, intrinsics_from_camera_info, make_transform, quat_to_matrix
 from ..errors import BadInput
+from .cdr import JointStateCdr
 from .integrity import damage_error, readable_mcap_messages, recording_files, scan_recording
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
@@ -216,20 +217,32 @@ class _RosbagsReaderBag(Bag):
     def _raw_messages(self, conns: list) -> Iterator[tuple[Any, int, bytes]]:
         return self._reader.messages(connections=conns)
 
+    #: whether JointState messages are ROS 2 CDR, which :class:`JointStateCdr` reads fast
+    cdr_joint_states = False
+
     def messages(self, topics: Sequence[str] | None = None) -> Iterator[BagMessage]:
         conns = [c for c in self._reader.connections if topics is None or c.topic in topics]
         if not conns:
             return
+        fast = {c.topic: JointStateCdr() for c in conns
+                if self.cdr_joint_states and canonical_type(c.msgtype) == JOINT_STATE}
         try:
             for conn, log_ns, raw in self._raw_messages(conns):
                 msgtype = canonical_type(conn.msgtype)
+                reader = fast.get(conn.topic) if msgtype == JOINT_STATE else None
+                if reader is not None and (read := reader.read(raw)) is not None:
+                    yield BagMessage(conn.topic, int(log_ns), msgtype, JointState(*read))
+                    continue
                 try:
                     obj = self._deserialize(raw, conn.msgtype)
                 except Exception as exc:  # one bad message is counted, not fatal
                     yield BagMessage(conn.topic, int(log_ns), msgtype, None,
                                      f"does not deserialise ({exc.__class__.__name__})")
                     continue
-                yield BagMessage(conn.topic, int(log_ns), msgtype, normalise(msgtype, obj))
+                msg = normalise(msgtype, obj)
+                if reader is not None:
+                    reader.learn(raw, msg.stamp_ns, msg.names, msg.position)
+                yield BagMessage(conn.topic, int(log_ns), msgtype, msg)
         except BadInput:
             raise
         except Exception as exc:  # truncated chunk, bad index, ...
@@ -283,6 +296,7 @@ class RosbagsBag(_RosbagsReaderBag):
             raise
         self._reader.typestore = _shared_typestore(self._reader.typestore)
         self.topics = {c.topic: canonical_type(c.msgtype) for c in self._reader.connections}
+        self.cdr_joint_states = bool(self._reader.is2)
 
     def _deserialize(self, raw: bytes, msgtype: str) -> Any:
         return self._reader.deserialize(raw, msgtype)
