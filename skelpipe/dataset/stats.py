@@ -127,10 +127,22 @@ class ImageStats:
         encoder thread that calls it does not hold up the caller)."""
         import cv2  # here: the stats stage itself never draws frames
 
-        step = max(1, max(rgb.shape[0], rgb.shape[1]) // self.target)
-        sub = np.ascontiguousarray(rgb[::step, ::step])
+        grid = self.grid(rgb)
         for c in range(3):
-            self.hist[c] += cv2.calcHist([sub], [c], None, [256], [0, 256]).reshape(256).astype(np.int64)
+            self.hist[c] += cv2.calcHist([grid], [c], None, [256], [0, 256]).reshape(256).astype(np.int64)
+
+    def grid(self, rgb: np.ndarray) -> np.ndarray:
+        """The pixels on the grid (every ``step``-th row and column) as an image whose channels 0,
+        1, 2 are their R, G, B. Where the width is a multiple of the step it is a view, not a copy
+        (copying the strided grid cost more than the histograms): each grid row read as
+        ``W / step`` pixels of ``3 * step`` channels, the first three of which are the grid pixel's."""
+        step = max(1, max(rgb.shape[0], rgb.shape[1]) // self.target)
+        width = rgb.shape[1]
+        if step == 1 or width % step or rgb.strides[1:] != (3, 1):
+            return np.ascontiguousarray(rgb[::step, ::step])
+        rows = rgb[::step]
+        return np.lib.stride_tricks.as_strided(rows, (rows.shape[0], width // step, 3 * step),
+                                               (rows.strides[0], 3 * step, 1), writeable=False)
 
     def result(self) -> dict[str, list]:
         n = int(self.hist[0].sum())

@@ -55,13 +55,20 @@ def test_batched_vector_stats_equal_frame_by_frame_sums_bit_for_bit(gated):
     assert len(batched._samples) <= MAX_SAMPLES + 1
 
 
-def test_image_stats_histogram_counts_the_strided_grid():
+@pytest.mark.parametrize("height,width,flip", [(240, 320, False), (720, 1280, False), (361, 641, False),
+                                               (100, 120, False), (480, 640, True)])
+def test_image_stats_histogram_counts_the_strided_grid(height, width, flip):
+    """The grid read as a view (width a multiple of the step), copied (641 px, 120 px = step 1) or
+    from a mirrored frame (negative strides) counts exactly the grid's pixels."""
     rng = np.random.default_rng(4)
-    frames = rng.integers(0, 256, (3, 240, 320, 3), dtype=np.uint8)
+    frames = rng.integers(0, 256, (3, height, width, 3), dtype=np.uint8)
+    if flip:
+        frames = frames[:, :, ::-1]
     stats = ImageStats()
     for f in frames:
         stats.add(f)
-    grid = frames[:, ::2, ::2]                                               # 320 // 150 = every 2nd pixel
+    step = max(1, max(height, width) // 150)                                # 320 // 150 = every 2nd pixel
+    grid = frames[:, ::step, ::step]
     expected = np.stack([np.bincount(grid[..., c].ravel(), minlength=256) for c in range(3)])
     assert np.array_equal(stats.hist, expected)
     assert stats.result()["count"] == [grid[..., 0].size]
