@@ -17,6 +17,17 @@ from ..errors import BadDataset
 
 #: rows per parquet batch: frames buffered before a flush, and read per streamed batch
 FRAME_BATCH = 256
+#: the frame-table columns worth a dictionary: the per-episode constants. Every other column
+#: (float vectors, timestamps, per-frame indices) is almost all distinct values, where parquet's
+#: default dictionary attempt cost 7x the write time and left files 50 % larger (1,790 frames of a
+#: bimanual episode: 124 -> 18 ms, 2.43 -> 1.59 MB; docs/benchmarks.md)
+DICTIONARY_COLUMNS = ("episode_index", "task_index")
+
+
+def frames_writer(path: Path, schema: pa.Schema) -> pq.ParquetWriter:
+    """A parquet writer for frame tables (an episode's ``frames.parquet``, the packed ``data/``
+    files): dictionary encoding only for :data:`DICTIONARY_COLUMNS`."""
+    return pq.ParquetWriter(path, schema, use_dictionary=[c for c in DICTIONARY_COLUMNS if c in schema.names])
 
 
 def atomic_write_text(path: Path, text: str) -> None:

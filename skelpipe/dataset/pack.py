@@ -46,7 +46,7 @@ from ..hashing import canonical_json
 from ..keypoints import KEYPOINTS_FEATURE, validity_gate
 from ..video import ConcatRemux
 from .card import CARD_NAME, dataset_card
-from .files import read_episode_frames, write_json
+from .files import frames_writer, read_episode_frames, write_json
 from .schema import (
     CHUNKS_SIZE,
     CODEBASE_VERSION,
@@ -362,7 +362,7 @@ class _DataFiles:
             self.close()
             path = self.out / data_path(*where)
             path.parent.mkdir(parents=True, exist_ok=True)
-            self.writer = pq.ParquetWriter(path, table.schema)
+            self.writer = frames_writer(path, table.schema)
             self.where = where
         self.writer.write_table(table, row_group_size=max(table.num_rows, 1))
         return where

@@ -29,14 +29,13 @@ from typing import Any
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
 
 from .. import __version__
 from ..errors import BadDataset, BadInput, SkelpipeError
 from ..keypoints import KEYPOINTS_FEATURE, from_flat, valid_points, validity_gate
 from ..threads import Sink, prefetch
 from ..video import VideoWriter
-from .files import FRAME_BATCH, write_json
+from .files import FRAME_BATCH, frames_writer, write_json
 from .pack import EPISODES_FILES_SIZE_IN_MB, Progress, current_pack, pack, pack_keys
 from .schema import RGB_FEATURE, SCHEMA_VERSION, WORK_DIR, DatasetSpec, Feature
 from .stats import ImageStats, KeypointStats, VectorStats
@@ -339,7 +338,7 @@ class EpisodeWriter:
         self.images = 0
         self._features = self.spec.vector_features
         self._schema = vector_schema(self._features)
-        self._pq = pq.ParquetWriter(self.tmp / "frames.parquet", self._schema)
+        self._pq = frames_writer(self.tmp / "frames.parquet", self._schema)
         self._buffer: dict[str, list[np.ndarray]] = {f.key: [] for f in self._features}
         self._vstats = {f.key: VectorStats(f.shape[0], validity_gate() if f.key == KEYPOINTS_FEATURE else None)
                         for f in self._features}

@@ -6,7 +6,9 @@ checkpoints, the prediction and the evaluation) except the Rerun recordings, whi
 recording id and the wall clock, and the per-step ``wall_s`` of ``metrics.jsonl``. One change is
 deliberate: the dataset cards (``README.md``) gained ``license:`` in their front matter when they
 became ``huggingface_hub.DatasetCard`` s (issue 23); cards are compared without it, every other
-field and the text as they are. Running both in
+field and the text as they are. Another: frame tables (``frames.parquet``, ``data/*.parquet``) no
+longer dictionary-encode their float columns (issue 23: 7x faster writes, a third smaller files);
+parquet files are compared by schema, values and row groups. Running both in
 one folder keeps absolute paths (recorded in provenance) equal; running both here keeps the float
 results of one CPU. The commit is read from this clone's git history (skipped, with the reason,
 where it is absent, e.g. a shallow clone or a source archive).
@@ -58,7 +60,8 @@ def demo_digests(source: Path, out: Path) -> dict[str, str]:
                    capture_output=True)
     digests = {}
     for path in sorted(p for p in out.rglob("*") if p.is_file() and p.suffix != ".rrd"):
-        data = safetensors_canonical(path) if path.suffix == ".safetensors" else path.read_bytes()
+        data = (safetensors_canonical(path) if path.suffix == ".safetensors" else
+                parquet_canonical(path) if path.suffix == ".parquet" else path.read_bytes())
         if path.name == "README.md":
             data = card_without_license(data)
         if path.name == "metrics.jsonl":
@@ -68,6 +71,21 @@ def demo_digests(source: Path, out: Path) -> dict[str, str]:
         data = data.replace(str(source / "fixtures").encode(), b"<fixtures>")
         digests[str(path.relative_to(out))] = hashlib.sha256(data).hexdigest()
     return digests
+
+
+def parquet_canonical(path: Path) -> bytes:
+    """A parquet file's schema (with its metadata), values and row groups, not its encoding: frame
+    tables dropped the dictionary pages of their float columns (issue 23)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(path)
+    sink = pa.BufferOutputStream()
+    with pa.ipc.new_stream(sink, table.schema) as stream:
+        stream.write_table(table)
+    meta = pq.ParquetFile(path).metadata
+    groups = [meta.row_group(i).num_rows for i in range(meta.num_row_groups)]
+    return sink.getvalue().to_pybytes() + json.dumps(groups).encode()
 
 
 def card_without_license(data: bytes) -> bytes:
