@@ -16,7 +16,8 @@ is solved for ``fixed`` (everything but per-frame work, including the run's comm
 Start-up: ``skelpipe --help`` and the whole command on a 2 s bag, from process start.
 
 Usage: ``python benchmarks/ingest_robot.py [--durations 60 240] [--collection 200] [--work DIR]
-[--no-docs]``. Writes its section of ``docs/benchmarks.md`` between the ``ingest_robot`` markers.
+[--before REF] [--no-docs]``; ``--before`` also ingests the collection with an earlier commit's code
+in the same run (a before / after table). Writes its section of ``docs/benchmarks.md`` between the ``ingest_robot`` markers.
 """
 
 from __future__ import annotations
@@ -128,8 +129,13 @@ def _child_fixed(short: str, long: str, out: str, width: int, height: int, repea
             "samples": [[int(f), float(w)] for f, w in samples]}
 
 
-def _run_child(mode: str, bags: list[Path], out: Path, width: int, height: int, extra: str = "") -> dict:
+def _run_child(mode: str, bags: list[Path], out: Path, width: int, height: int, extra: str = "",
+               code: Path | None = None) -> dict:
+    """One measurement in a fresh process; ``code``: a folder holding another version's ``skelpipe``
+    package, imported instead of this checkout's (``--before``)."""
     env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    if code is not None:
+        env["PYTHONPATH"] = str(code)
     cmd = [sys.executable, __file__, "--child", mode, ",".join(map(str, bags)), str(out), str(width), str(height),
            extra]
     steal0, t0 = cpu_steal_s(), time.perf_counter()
@@ -155,9 +161,27 @@ def _parallel_floor(bags: list[Path], out: Path, width: int, height: int, proces
             "peak_rss_mb": max(p["peak_rss_mb"] for p in parts)}
 
 
-def collection_rows(work: Path, count: int, duration: float, size: tuple[int, int]) -> list[dict]:
+def checkout(work: Path, ref: str) -> tuple[Path, str]:
+    """The ``skelpipe`` package of git ``ref`` extracted under ``work`` (kept between runs), and the
+    commit's short hash."""
+    import tarfile
+    from io import BytesIO
+
+    sha = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--short", ref], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    dest = work / f"code_{sha}"
+    if not (dest / "skelpipe").is_dir():
+        archive = subprocess.run(["git", "-C", str(REPO), "archive", "--format=tar", sha, "skelpipe"],
+                                 capture_output=True, check=True).stdout
+        with tarfile.open(fileobj=BytesIO(archive)) as tar:
+            tar.extractall(dest, filter="data")
+    return dest, sha
+
+
+def collection_rows(work: Path, count: int, duration: float, size: tuple[int, int],
+                    before: Path | None = None) -> list[dict]:
     """Ingest ``count`` copies of one ``duration`` bag with 1 and 2 workers, each against the floor
-    over the same files in the same run."""
+    over the same files in the same run (and, with ``before``, that version's code right after)."""
     import shutil
 
     src = make_bag(work, duration)
@@ -175,6 +199,10 @@ def collection_rows(work: Path, count: int, duration: float, size: tuple[int, in
         with tempfile.TemporaryDirectory(dir=work) as tmp:
             ingest = _run_child("ingest", bags, Path(tmp) / "out", *size, extra=str(workers))
         rows.append({"workers": workers, "count": count, "duration": duration, "ingest": ingest, "floor": floor})
+        if before is not None:
+            with tempfile.TemporaryDirectory(dir=work) as tmp:
+                rows[-1]["before"] = _run_child("ingest", bags, Path(tmp) / "out", *size, extra=str(workers),
+                                                code=before)
         print(json.dumps(rows[-1]), flush=True)
     return rows
 
@@ -292,6 +320,8 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=2, help="runs of each (fastest kept)")
     ap.add_argument("--collection", type=int, default=200, help="recordings in the collection run (0: skip)")
     ap.add_argument("--collection-duration", type=float, default=10.0, help="seconds per collection recording")
+    ap.add_argument("--before", default=None, help="git ref whose code the collection is also ingested with, "
+                                                   "for a before / after table")
     ap.add_argument("--no-docs", action="store_true", help="do not update docs/benchmarks.md")
     args = ap.parse_args()
     work = args.work or Path(tempfile.gettempdir()) / "skelpipe_bench_ingest_robot"
@@ -312,17 +342,18 @@ def main() -> None:
         print(json.dumps(rows[-1]), flush=True)
     section = table(rows, tuple(args.size))
     if args.collection:
-        coll = collection_rows(work, args.collection, args.collection_duration, tuple(args.size))
+        before, sha = checkout(work, args.before) if args.before else (None, "")
+        coll = collection_rows(work, args.collection, args.collection_duration, tuple(args.size), before)
         with tempfile.TemporaryDirectory(dir=work) as tmp:
             fixed = _run_child("fixed", [make_bag(work, 2.0), make_bag(work, args.collection_duration)],
                                Path(tmp), *args.size, extra="3")
-        section += "\n\n" + collection_table(coll, fixed, startup_rows(work), tuple(args.size))
+        section += "\n\n" + collection_table(coll, fixed, startup_rows(work), tuple(args.size), sha)
     print(section)
     if not args.no_docs:
         write_section("ingest_robot", "## ingest-robot\n\n" + section)
 
 
-def collection_table(rows: list[dict], fixed: dict, startup: dict, size: tuple[int, int]) -> str:
+def collection_table(rows: list[dict], fixed: dict, startup: dict, size: tuple[int, int], before: str = "") -> str:
     r0 = rows[0]
     lines = [f"### A collection: {r0['count']} recordings of {r0['duration']:.0f} s", "",
              f"{r0['count']} copies of one generated {r0['duration']:.0f} s bag (as above), one `ingest-robot` command "
@@ -337,6 +368,16 @@ def collection_table(rows: list[dict], fixed: dict, startup: dict, size: tuple[i
         lines.append(f"| {r['workers']} | {a['frames']} | {fa:.1f} | {fb:.1f} | {fa / fb:.2f} | "
                      f"{cpu_ms(a):.2f} / {cpu_ms(b):.2f} | {steal_pct(a):.0f} / {steal_pct(b):.0f} % | "
                      f"{a['peak_rss_mb']:.0f} / {b['peak_rss_mb']:.0f} |")
+    if before:
+        lines += ["", f"Before / after: the same collection ingested by commit `{before}`'s code right after each row "
+                      "above (same files, same run, the floor of that row):", "",
+                  "| workers | before frames/s | after frames/s | after / before | ratio to floor before / after | "
+                  "CPU ms/frame before / after |", "|---|---|---|---|---|---|"]
+        for r in rows:
+            a, b, f = r["before"], r["ingest"], r["floor"]
+            fa, fb, ff = (x["frames"] / x["wall_s"] for x in (a, b, f))
+            lines.append(f"| {r['workers']} | {fa:.1f} | {fb:.1f} | {fb / fa:.2f} | {fa / ff:.2f} / {fb / ff:.2f} | "
+                         f"{cpu_ms(a):.2f} / {cpu_ms(b):.2f} |")
     lines += ["", f"Per-recording fixed cost in a warm worker (everything but per-frame work, including the run's "
                   f"probe, hashing, commit and pack): **{fixed['fixed_s']:.3f} s**; per-frame cost "
                   f"{fixed['per_frame_ms']:.2f} ms (least-squares fit over alternating 2 s and "
