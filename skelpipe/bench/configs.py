@@ -11,7 +11,7 @@ from typing import Any, ClassVar
 from pydantic import field_validator, model_validator
 
 from ..config import QUIET_HELP, StageConfig, comma_names, option
-from .rows import VARIANTS
+from .rows import DEFAULT_VARIANTS, VARIANTS
 from .world import TASKS, VARIATIONS, WorldConfig, check_names
 
 #: seconds of each sampled action chunk a learned policy executes before the next observation;
@@ -143,7 +143,8 @@ class TransferConfig(StageConfig):
     rollouts: int = option(16, "Closed-loop rollouts per task, variation, policy and seed (count).", ge=1)
     time_limit: float = option(1.5, "Rollout length as a multiple of the scripted demo's.", cli=False, gt=0)
     execute_s: float = option(EXECUTE_S, "Seconds executed per sampled action chunk.", cli=False, gt=0)
-    variants: tuple[str, ...] = option(tuple(VARIANTS), f"Comma-separated subset of {','.join(VARIANTS)}.",
+    variants: tuple[str, ...] = option(DEFAULT_VARIANTS, f"Comma-separated subset of {','.join(VARIANTS)} "
+                                       f"(default {','.join(DEFAULT_VARIANTS)}).",
                                        cli_type="str")
     oracle_keypoints: bool = option(True, "Also roll out every keypoint variant's Action Expert on the scripted "
                                           "plan's keypoints.", cli=False)

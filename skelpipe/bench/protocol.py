@@ -143,7 +143,7 @@ def encode_caches(cfg: TransferConfig, world: Path, vae: Path) -> None:
     """The latent caches of every condition the variants use, filled once."""
     out = Path(cfg.out)
     robot, human = world / "datasets" / "robot", world / "datasets" / "human"
-    conditions = sorted({VARIANTS[v][1] for v in cfg.variants}, key=lambda c: c not in ("skeleton", "overlay"))
+    conditions = sorted({VARIANTS[v].condition for v in cfg.variants}, key=lambda c: c not in ("skeleton", "overlay"))
     videos = {"overlay" if c in ("skeleton", "overlay") else "rgb": c for c in conditions}
     marker = out / "logs" / "encoded.json"
     if marker.is_file() and json.loads(marker.read_text()) == sorted(videos):
@@ -172,14 +172,14 @@ def train_runs(cfg: TransferConfig, world: Path, stats: Path, vae: Path) -> None
             run = run_dir(cfg, variant, seed)
             if (run / "model.safetensors").is_file():
                 continue
-            mode, condition = VARIANTS[variant]
+            mode, condition, ratio = VARIANTS[variant]
             resume = (run / "checkpoints" / "latest").is_file()
             if not resume and run.exists():       # interrupted before its first checkpoint: start over
                 shutil.rmtree(run)
             train = TrainConfig(robot=(world / "datasets" / "robot",), out=run, preset=cfg.preset, mode=mode,
                                 human=(world / "datasets" / "human",) if mode == "cotrain" else (),
                                 steps=cfg.steps, action_steps=cfg.action_steps if mode == "cotrain" else None,
-                                ratio=(2, 1), batch_size=cfg.batch_size, lr=cfg.lr, seed=seed, stats=stats,
+                                ratio=ratio, batch_size=cfg.batch_size, lr=cfg.lr, seed=seed, stats=stats,
                                 encoders=EncoderSpec(str(vae)), condition=condition, threads=1,
                                 checkpoint_every=CHECKPOINT_EVERY, resume=resume, quiet=True)
             jobs.append(("train:run_train", train, Path(cfg.out) / "logs" / f"train-{variant}-s{seed}.log"))

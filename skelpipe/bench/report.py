@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..dataset.files import atomic_write_text
-from .rows import ORACLE_KP, run_name
+from .rows import NO_HUMAN, ORACLE_KP, run_name
 from .world import EXTRAPOLATION
 
 BOOTSTRAP_DRAWS = 2000
@@ -30,7 +30,8 @@ LABELS = {"oracle": "scripted oracle (sanity)", "wrong_goal": "wrong-goal oracle
           "replay": "trajectory replay (sanity)", "random": "random actions (sanity)",
           "joint": "robot only (joint)", "cotrain": "cotrain (robot + human 2:1)",
           "cotrain_keypoints": "cotrain w/o overlay (keypoints)", "cotrain_overlay": "cotrain w/o keypoints (overlay)",
-          "cotrain_rgb": "cotrain w/o both (rgb)", "copy": "copy the current state forward (baseline)",
+          "cotrain_rgb": "cotrain w/o both (rgb)", NO_HUMAN: "cotrain schedule, robot clips only (1:0)",
+          "copy": "copy the current state forward (baseline)",
           "mean_demo": "mean robot demo (baseline)", "truth": "recorded future (floor)"}
 
 
@@ -281,11 +282,15 @@ def markdown_table(cfg, results: dict) -> str:
     for policy, row in table.items():
         lines.append(f"| {label(policy)} | " + " | ".join(
             f"{_fmt(row[c]['sr'])} ({_num(row[c]['psr']['mean'], 0)})" for c in cols) + " |")
-    if diffs:
-        lines += ["", "SR difference to robot only (percentage points, paired over seeds and initial states, "
-                  "95 % CI):", ""] + head("variant")
-        for variant, row in diffs.items():
-            lines.append(f"| {label(variant)} - robot only | " + " | ".join(_fmt(row.get(c)) for c in cols) + " |")
+    for base, title, rows in (("joint", "robot only", diffs),
+                              (NO_HUMAN, "the cotrain schedule without human clips (what the human clips alone "
+                                         "change)", results.get("differences_to_no_human") or {})):
+        if rows:
+            lines += ["", f"SR difference to {title} (percentage points, paired over seeds and initial states, "
+                      "95 % CI):", ""] + head("variant")
+            for variant, row in rows.items():
+                lines.append(f"| {label(variant)} - {label(base)} | " + " | ".join(_fmt(row.get(c)) for c in cols)
+                             + " |")
     metrics = [("keypoint.u", "acting-hand keypoint u error (px)", 1.0), ("keypoint.v", "v (px)", 1.0),
                ("keypoint.d", "d (mm)", 1.0), ("action.ee_position", "acting-arm action error (mm)", 1.0),
                ("video.latent_mse", "video latent MSE", 1.0)]
@@ -385,6 +390,8 @@ def write_report(cfg, timings: dict, invocations: int = 1) -> dict:
                "invocations": invocations,
                "preconditions": preconditions(cfg, table, open_loop), "robot_missing": robot_missing(cfg, table),
                "table": table, "differences": paired_differences(cfg, rollouts),
+               "differences_to_no_human": paired_differences(cfg, rollouts, NO_HUMAN) if NO_HUMAN in cfg.variants
+               else {},
                "by_block_position": by_block_position(cfg, rollouts),
                "open_loop_table": open_loop_table(cfg, open_loop), "open_loop": open_loop,
                "probe": json.loads(probe_path.read_text()) if probe_path.is_file() else None,

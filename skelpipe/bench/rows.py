@@ -3,14 +3,32 @@ oracle-keypoint rows, and the name of each trained run."""
 
 from __future__ import annotations
 
-#: variant -> (train mode, condition); the paper's rows: robot only, cotrain, and the ablations
-VARIANTS: dict[str, tuple[str, str]] = {
-    "joint": ("joint", "skeleton"),
-    "cotrain": ("cotrain", "skeleton"),
-    "cotrain_keypoints": ("cotrain", "keypoints"),   # w/o overlay
-    "cotrain_overlay": ("cotrain", "overlay"),       # w/o keypoints
-    "cotrain_rgb": ("cotrain", "rgb"),               # w/o both
+from typing import NamedTuple
+
+
+class Variant(NamedTuple):
+    """How a learned row is trained: the train mode, the condition and, for cotrain, the
+    robot:human clip ratio of its MoT stage."""
+
+    mode: str
+    condition: str
+    ratio: tuple[int, int] = (2, 1)
+
+
+#: variant -> how it is trained; the paper's rows (robot only, cotrain, the ablations) and one
+#: diagnostic row outside the default set: cotrain's two-stage schedule without the human clips
+VARIANTS: dict[str, Variant] = {
+    "joint": Variant("joint", "skeleton"),
+    "cotrain": Variant("cotrain", "skeleton"),
+    "cotrain_keypoints": Variant("cotrain", "keypoints"),   # w/o overlay
+    "cotrain_overlay": Variant("cotrain", "overlay"),       # w/o keypoints
+    "cotrain_rgb": Variant("cotrain", "rgb"),               # w/o both
+    "cotrain_no_human": Variant("cotrain", "skeleton", (1, 0)),
 }
+#: the default protocol's rows
+DEFAULT_VARIANTS = ("joint", "cotrain", "cotrain_keypoints", "cotrain_overlay", "cotrain_rgb")
+#: the diagnostic row that separates the human clips' effect from the two-stage schedule's
+NO_HUMAN = "cotrain_no_human"
 #: non-learned sanity policies (rows of the same table)
 SANITY = ("oracle", "wrong_goal", "replay", "random")
 #: suffix of the rows whose run's Action Expert acts on the scripted plan's keypoints
@@ -21,7 +39,7 @@ def has_keypoints(variant: str) -> bool:
     """Whether a variant's runs have keypoint streams (conditions skeleton / keypoints)."""
     from skelwam_model.modeling.config import Condition
 
-    return Condition(VARIANTS[variant][1]).has_keypoints
+    return Condition(VARIANTS[variant].condition).has_keypoints
 
 
 def run_name(variant: str, seed: int) -> str:
@@ -29,4 +47,4 @@ def run_name(variant: str, seed: int) -> str:
     return f"{variant}-s{seed}"
 
 
-__all__ = ["VARIANTS", "SANITY", "ORACLE_KP", "has_keypoints", "run_name"]
+__all__ = ["Variant", "VARIANTS", "DEFAULT_VARIANTS", "NO_HUMAN", "SANITY", "ORACLE_KP", "has_keypoints", "run_name"]
