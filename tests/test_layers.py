@@ -14,7 +14,8 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("skelpipe", "skelwam_model")
 #: skelpipe's data layer: the dataset format and the array conventions it is written in
 DATA_LAYER = ("skelpipe.dataset", "skelpipe.keypoints", "skelpipe.skeleton", "skelpipe.camera", "skelpipe.errors",
-              "skelpipe.hashing", "skelpipe.progress", "skelpipe.threads", "skelpipe.video", "skelpipe.rotation6d",
+              "skelpipe.hashing", "skelpipe.progress", "skelpipe.threads", "skelpipe.video", "skelpipe.video_settings",
+              "skelpipe.rotation6d",
               "skelpipe.config")
 #: the only modules that call the model package
 MODEL_CALLERS = ("skelpipe.stages", "skelpipe.bench", "skelpipe.cli")

@@ -21,7 +21,7 @@ LIMITS = (0.04, 0.012, 0.004, 8)
 
 def main(out: Path) -> None:
     write_synthetic(out, [SyntheticEpisode(3 + i % 6, i, ("wave", "clap")[i % 2]) for i in range(40)])
-    pack = import_module("skelpipe.dataset.pack")  # the module; the package exports the function as ``pack``
+    pack = import_module("skelpipe.dataset.pack")  # the module
     episodes_mb, pack.DATA_FILES_SIZE_IN_MB, pack.VIDEO_FILES_SIZE_IN_MB, pack.CHUNKS_SIZE = LIMITS
     (out / ".skelpipe" / "current").unlink()  # pack again, now into many files
     Dataset.open(out).pack(episodes_file_mb=episodes_mb)

@@ -20,11 +20,31 @@ Later stages add a video to finished episodes: ``ds.add_video_feature(key)`` the
 ``ds.add_video(episode_key, key, frames, identity, width, height)`` per episode, then ``ds.pack()``.
 """
 
-from ..video import VideoSettings
-from .pack import pack
-from .reader import DatasetReader
-from .schema import OVERLAY_FEATURE, RGB_FEATURE, DatasetSpec, Feature
-from .work import Dataset, EpisodeWriter, stage_dataset
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+#: name -> the module that defines it, imported on first use: ``skelpipe.dataset.schema`` (which a
+#: config needs) must not pull in pyarrow and PyAV, or every ``--help`` would pay for them
+_EXPORTS = {"Dataset": ".work", "EpisodeWriter": ".work", "stage_dataset": ".work", "DatasetReader": ".reader",
+            "DatasetSpec": ".schema", "Feature": ".schema", "RGB_FEATURE": ".schema", "OVERLAY_FEATURE": ".schema",
+            "VideoSettings": "..video_settings"}
+
+if TYPE_CHECKING:
+    from ..video_settings import VideoSettings
+    from .reader import DatasetReader
+    from .schema import OVERLAY_FEATURE, RGB_FEATURE, DatasetSpec, Feature
+    from .work import Dataset, EpisodeWriter, stage_dataset
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _EXPORTS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(_EXPORTS[name], __name__), name)
+    globals()[name] = value
+    return value
+
 
 __all__ = ["Dataset", "DatasetReader", "DatasetSpec", "EpisodeWriter", "Feature", "VideoSettings",
-           "RGB_FEATURE", "OVERLAY_FEATURE", "pack", "stage_dataset"]
+           "RGB_FEATURE", "OVERLAY_FEATURE", "stage_dataset"]

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from ..keypoints import FLAT_SIZE, KEYPOINTS_FEATURE, flat_names
-from ..video import VideoSettings
+from ..video_settings import VideoSettings
 
 CODEBASE_VERSION = "v3.0"
 #: Version of skelpipe's own work-area layout (``.skelpipe/``); bumped on incompatible change.

@@ -22,7 +22,7 @@ from ..human.estimators.base import EstimatorOptions
 from ..human.lift import LiftSettings
 from ..human.stream import FitWindow
 from ..skeleton import HANDS
-from ..video import VideoSettings
+from ..video_settings import VideoSettings
 
 HAND_SIZE_RANGE_M = (0.10, 0.30)
 DEFAULT_FOV_DEG = 69.0

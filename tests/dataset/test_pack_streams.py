@@ -22,7 +22,7 @@ from skelpipe.dataset import OVERLAY_FEATURE, RGB_FEATURE, Dataset, DatasetReade
 from skelpipe.dataset.validate import validate
 from skelpipe.synthetic import SyntheticEpisode, synthetic_keypoints, write_copies, write_synthetic
 
-pack_module = import_module("skelpipe.dataset.pack")  # the module (the package exports the function as ``pack``)
+pack_module = import_module("skelpipe.dataset.pack")  # the module
 EPISODES = [SyntheticEpisode(2 + i % 5, i, ("wave", "clap", "point")[i % 3]) for i in range(24)]
 #: small limits, so that 24 episodes of a few frames make several files of each kind and chunks
 EPISODES_FILE_MB = 0.04   # about 3 rows of ~14 KB of statistics each
