@@ -22,6 +22,7 @@ from pathlib import Path
 from common import machine, write_section
 from skelpipe.bench.protocol import TransferConfig, run_transfer
 from skelpipe.bench.report import groups, label, markdown_table
+from skelpipe.bench.rows import NO_HUMAN
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -65,7 +66,20 @@ def reading(cfg: TransferConfig, results: dict) -> list[str]:
         cells = [f"{label(p)} {_ci(table[p][var]['sr'])}" for p in ("joint", "cotrain", "joint_oracle_kp")
                  if p in table and var in table[p]]
         lines.append(f"- `{var}` (extrapolation): " + "; ".join(cells) + ".")
+    human = results.get("differences_to_no_human") or {}
+    if "cotrain" in human:
+        for var in list(cfg.seen) + missing:
+            schedule, clips = diffs.get(NO_HUMAN, {}).get(var), human["cotrain"].get(var)
+            if schedule and clips:
+                lines.append(f"- `{var}`, cotrain's two changes apart: the schedule alone ({label(NO_HUMAN)} - robot "
+                             f"only) {_diff(schedule)}; the human clips alone (cotrain - {label(NO_HUMAN)}) "
+                             f"{_diff(clips)}.")
     return lines
+
+
+def _diff(cell: dict) -> str:
+    lo, hi = cell["ci95"]
+    return f"{cell['mean']:+.0f} points [{lo:+.0f}, {hi:+.0f}]" + (" (the interval contains 0)" if lo <= 0 <= hi else "")
 
 
 def section(cfg: TransferConfig, results: dict, out: Path, wall_s: float, name: str) -> str:
