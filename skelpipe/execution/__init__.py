@@ -9,6 +9,7 @@ datatrove's ``PipelineStep``\\ s never see ``executor/``). Layout:
     pool.py      the spawn-based local process pool the items are made in
     local.py     the local executor (the default; also --shard I/N)
     launch.py    datatrove, Slurm and Ray (the ``cluster`` extra; engines.py holds the steps)
+    ray_local.py the keeper of a local Ray cluster (ends it when the skelpipe process dies)
     options.py   ExecutorOptions: flags or a YAML file
 
 See docs/scaling.md.

@@ -14,6 +14,8 @@ from __future__ import annotations
 import hashlib
 import os
 import shutil
+import signal
+import subprocess
 import sys
 from contextlib import nullcontext
 from pathlib import Path
@@ -124,10 +126,13 @@ def _executor(opts: ExecutorOptions, pipeline: list, tasks: int, logging_dir: Pa
 
 class _RayCluster:
     """Connect to ``address``, or start a local Ray cluster on the loopback address for this run
-    (``num_cpus`` CPUs) and shut it down afterwards."""
+    (``num_cpus`` CPUs) and shut it down afterwards. On Linux the local cluster is started by a
+    keeper process (:mod:`.ray_local`) that ends all of it, orphans included, when this process
+    ends or dies: a killed run leaves no Ray daemon or rank behind."""
 
     def __init__(self, address: str | None, num_cpus: int):
         self.address, self.num_cpus, self.started = address, num_cpus, False
+        self.keeper: subprocess.Popen | None = None
 
     def __enter__(self) -> _RayCluster:
         if not self.address:  # a local cluster listens on 127.0.0.1 only (Ray's own switch for that)
@@ -143,16 +148,51 @@ class _RayCluster:
             else:  # workers import the same skelpipe as this process
                 here = str(Path(__file__).resolve().parents[2])
                 path = os.pathsep.join(filter(None, (here, os.environ.get("PYTHONPATH"))))
-                ray.init(address="local", num_cpus=self.num_cpus, include_dashboard=False, log_to_driver=False,
-                         _node_ip_address="127.0.0.1", runtime_env={"env_vars": {"PYTHONPATH": path}})
+                try:
+                    if sys.platform.startswith("linux"):
+                        cluster = {"address": self._start_keeper(path)}
+                    else:
+                        cluster = {"address": "local", "num_cpus": self.num_cpus, "include_dashboard": False}
+                    ray.init(**cluster, log_to_driver=False, _node_ip_address="127.0.0.1",
+                             runtime_env={"env_vars": {"PYTHONPATH": path}})
+                except BaseException:
+                    self._stop_keeper()
+                    raise
             self.started = True
         return self
+
+    def _start_keeper(self, path: str) -> str:
+        """Start the keeper of a local cluster; returns its GCS address."""
+        read, write = os.pipe()
+        try:
+            self.keeper = subprocess.Popen([sys.executable, "-m", "skelpipe.execution.ray_local", str(self.num_cpus),
+                                            str(write)], stdin=subprocess.PIPE, pass_fds=(write,),
+                                           env=os.environ | {"PYTHONPATH": path}, start_new_session=True)
+        finally:
+            os.close(write)
+        with os.fdopen(read) as fh:
+            address = fh.readline().strip()
+        if not address:
+            code = self.keeper.wait()
+            self.keeper = None
+            raise SkelpipeError(None, f"could not start a local Ray cluster (exit status {code}; see above)")
+        return address
+
+    def _stop_keeper(self) -> None:
+        if self.keeper is not None:
+            try:
+                self.keeper.communicate(b"stop\n", timeout=120)
+            except subprocess.TimeoutExpired:  # its session: the keeper and the cluster it started
+                os.killpg(self.keeper.pid, signal.SIGKILL)
+                self.keeper.wait()
+            self.keeper = None
 
     def __exit__(self, *exc: Any) -> None:
         if self.started:
             import ray
 
             ray.shutdown()
+        self._stop_keeper()
 
 
 def run_on_executor(work: StageWork, opts: ExecutorOptions, quiet: bool = False) -> StageRun:

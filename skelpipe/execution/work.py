@@ -185,13 +185,15 @@ def run_rank(work: StageWork, rank: int, world_size: int, episode_workers: int, 
     It takes the dataset's shared lock (like ``--shard``) and keeps a shared flock on
     ``.skelpipe/workers.lock`` while it lives (so the pack and new runs wait for it).
     ``driver_pid``: the skelpipe process that started the executor; a rank running in a child of
-    it (datatrove's local pool) dies with it. ``episode_workers``: episodes made at once (the
-    task's CPUs).
+    it (datatrove's local pool) dies with it, and one in the pool of a Ray ``RankWorker`` actor
+    with that actor (a Ray worker whose raylet dies exits at once; its forked ranks ran on).
+    ``episode_workers``: episodes made at once (the task's CPUs).
     """
     import fcntl
 
-    if os.getpid() != driver_pid and os.getppid() == driver_pid:
-        worker_start(driver_pid, None, None)  # PR_SET_PDEATHSIG: no orphan rank keeps writing
+    parent = os.getppid()
+    if os.getpid() != driver_pid and (parent == driver_pid or os.environ.get("DATATROVE_EXECUTOR") == "RAY"):
+        worker_start(parent, None, None)  # PR_SET_PDEATHSIG: no orphan rank keeps writing
     ds = Dataset.open(work.root)
     with open(ds.worker_lock_path, "a") as worker_lock, ds.lock(shared=True):
         fcntl.flock(worker_lock, fcntl.LOCK_SH)  # released when the rank ends or dies

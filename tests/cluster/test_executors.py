@@ -1,6 +1,7 @@
 """datatrove's LocalPipelineExecutor and a local Ray cluster, started by the tests: the same bytes
 as skelpipe's local pool for any executor, task and worker count; reruns do no work; a killed
-rank, rerun, finishes the dataset; a GPU estimator gets a GPU on Slurm and Ray for its stage only."""
+run (datatrove; the driver of a local Ray cluster) leaves no process behind and, rerun, finishes
+the dataset; a GPU estimator gets a GPU on Slurm and Ray for its stage only."""
 
 from __future__ import annotations
 
@@ -95,36 +96,94 @@ from helpers import synthetic_work
 from skelpipe.execution import ExecutorOptions, run_stage
 from skelpipe.synthetic import SyntheticEpisode
 if __name__ == "__main__":
-    eps = [SyntheticEpisode(300, i) for i in range(4)]
-    run_stage(synthetic_work(Path(sys.argv[1]), eps), ExecutorOptions(executor="datatrove", tasks=2, workers=2), quiet=True)
+    eps = [SyntheticEpisode(frames, i) for i, frames in enumerate({frames!r})]
+    run_stage(synthetic_work(Path(sys.argv[1]), eps), ExecutorOptions(executor={executor!r}, tasks=2, workers=2), quiet=True)
 """
 
 
-def test_a_killed_run_leaves_no_rank_behind_and_its_rerun_finishes_the_dataset(tmp_path):
+def _name(p: psutil.Process) -> str:
+    try:
+        return p.name()
+    except psutil.NoSuchProcess:
+        return "?"
+
+
+def _running(p: psutil.Process) -> bool:
+    try:
+        return p.is_running() and p.status() != psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:
+        return False
+
+
+def _left_alive(procs: list[psutil.Process], timeout_s: float) -> list[psutil.Process]:
+    """Those of ``procs`` still running after up to ``timeout_s`` (zombies count as ended); they are killed."""
+    deadline = time.monotonic() + timeout_s
+    while (alive := [p for p in procs if _running(p)]) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    for p in alive:                                                      # never leave them running
+        p.kill()
+    return alive
+
+
+def _kill_after_first_episode(tmp_path: Path, executor: str, frames: list[int]) -> tuple[Path, Path, list[str]]:
+    """Run KILL_SCRIPT in a subprocess and SIGKILL it once a rank committed an episode; checks
+    that every process under it then ends and that the run was cut short. Returns the script,
+    the dataset and the names of those processes."""
     script = tmp_path / "run.py"
-    script.write_text(KILL_SCRIPT.format(here=str(HERE)))
+    script.write_text(KILL_SCRIPT.format(here=str(HERE), executor=executor, frames=frames))
     root = tmp_path / "d"
-    env = os.environ | {"OMP_NUM_THREADS": "1"}
-    proc = subprocess.Popen([sys.executable, str(script), str(root)], env=env)
+    proc = subprocess.Popen([sys.executable, str(script), str(root)], env=os.environ | {"OMP_NUM_THREADS": "1"})
     episodes = root / ".skelpipe" / "episodes"
     deadline = time.monotonic() + 180
-    ranks: list[psutil.Process] = []
+    procs: list[psutil.Process] = []
+    names: list[str] = []
     while time.monotonic() < deadline and proc.poll() is None:
         if episodes.is_dir() and len(list(episodes.iterdir())) >= 1:      # a rank committed an episode
-            ranks = psutil.Process(proc.pid).children(recursive=True)
+            procs = psutil.Process(proc.pid).children(recursive=True)
+            names = [_name(p) for p in procs]
             break
         time.sleep(0.02)
     assert proc.poll() is None, "the run ended before it could be killed"
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    gone, alive = psutil.wait_procs(ranks, timeout=15)
-    for p in alive:                                                      # never leave them running
-        p.kill()
-    assert alive == [], [p.cmdline()[:3] for p in alive]
-    assert len(list(episodes.iterdir())) < 4                            # the run really was cut short
-    subprocess.run([sys.executable, str(script), str(root)], env=env, check=True, timeout=300)
+    alive = _left_alive(procs, 15)
+    assert alive == [], [(p.pid, _name(p)) for p in alive]
+    assert len(list(episodes.iterdir())) < len(frames)                 # the run really was cut short
+    return script, root, names
+
+
+def test_a_killed_run_leaves_no_rank_behind_and_its_rerun_finishes_the_dataset(tmp_path):
+    script, root, _ = _kill_after_first_episode(tmp_path, "datatrove", [300] * 4)
+    subprocess.run([sys.executable, str(script), str(root)], env=os.environ | {"OMP_NUM_THREADS": "1"}, check=True,
+                   timeout=300)
     ref = local_pool_dataset(tmp_path / "ref", [SyntheticEpisode(300, i) for i in range(4)])
     assert tree_digest(root) == tree_digest(ref.root)
+
+
+RAY_KILL_FRAMES = [300, 300, 6000, 6000]  # each of the 2 ranks: a quick episode, then a slow one (~3 s)
+
+
+def test_a_killed_ray_driver_leaves_no_ray_process_behind_and_its_rerun_finishes_the_dataset(tmp_path):
+    """SIGKILL of the driver of a local Ray cluster once a rank committed an episode: every
+    process of the cluster (daemons, agents, workers, their ranks) ends with it; the rerun makes
+    only the missing episodes and gives the local pool's bytes, a valid dataset."""
+    pytest.importorskip("ray", reason="the 'cluster' extra is not installed")
+    from skelpipe.dataset.validate import validate
+
+    started = time.time()
+    _, root, names = _kill_after_first_episode(tmp_path, "ray", RAY_KILL_FRAMES)
+    assert {"gcs_server", "raylet"} <= set(names) and any(n.startswith("ray::RankWorker") for n in names), names
+    before = episode_mtimes(root)
+    assert set(before) <= {"ep-00", "ep-01"}                            # killed while both slow episodes ran
+    eps = [SyntheticEpisode(frames, i) for i, frames in enumerate(RAY_KILL_FRAMES)]
+    again = run_stage(synthetic_work(root, eps), ExecutorOptions(executor="ray", tasks=2, workers=2), quiet=True)
+    assert again.ranks_to_run == (0, 1)
+    assert [r.key for r in again.results if not r.skipped] == [f"ep-{i:02d}" for i in range(4) if f"ep-{i:02d}" not in before]
+    after = episode_mtimes(root)
+    assert {k: after[k] for k in before} == before and len(after) == 4
+    assert tree_digest(root) == tree_digest(local_pool_dataset(tmp_path / "ref", eps, workers=2).root)
+    assert validate(root) == []
+    assert _ray_processes(started) == []
 
 
 def test_options_come_from_yaml_then_flags(tmp_path):
