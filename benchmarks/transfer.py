@@ -68,7 +68,7 @@ def reading(cfg: TransferConfig, results: dict) -> list[str]:
         lines.append(f"- `{var}` (extrapolation): " + "; ".join(cells) + ".")
     human = results.get("differences_to_no_human") or {}
     if "cotrain" in human:
-        for var in list(cfg.seen) + missing:
+        for var in (*cfg.seen, *missing):
             schedule, clips = diffs.get(NO_HUMAN, {}).get(var), human["cotrain"].get(var)
             if schedule and clips:
                 lines.append(f"- `{var}`, cotrain's two changes apart: the schedule alone ({label(NO_HUMAN)} - robot "
@@ -92,7 +92,7 @@ def section(cfg: TransferConfig, results: dict, out: Path, wall_s: float, name: 
                 f"{cfg.action_steps or cfg.steps} Action-Expert steps), batch {cfg.batch_size}, lr {cfg.lr:g}; seeds "
                 f"0-{cfg.seeds - 1}; {cfg.rollouts} rollouts per variation, policy and seed, time limit "
                 f"{cfg.time_limit:g} x the scripted plan's length, {cfg.execute_s:g} s executed per sampled chunk; "
-                f"{cfg.workers} parallel processes, 1 torch thread each")
+                f"{cfg.workers} parallel processes, 1 torch thread each; variants {', '.join(f'`{v}`' for v in cfg.variants)}")
     timing = ", ".join(f"{k} {v / 60:.1f} min" for k, v in t.items())
     if results.get("invocations", 1) > 1:
         timing += f", summed over {results['invocations']} invocations (interrupted and resumed)"

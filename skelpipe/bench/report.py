@@ -283,8 +283,8 @@ def markdown_table(cfg, results: dict) -> str:
         lines.append(f"| {label(policy)} | " + " | ".join(
             f"{_fmt(row[c]['sr'])} ({_num(row[c]['psr']['mean'], 0)})" for c in cols) + " |")
     for base, title, rows in (("joint", "robot only", diffs),
-                              (NO_HUMAN, "the cotrain schedule without human clips (what the human clips alone "
-                                         "change)", results.get("differences_to_no_human") or {})):
+                              (NO_HUMAN, "the cotrain schedule without human clips, i.e. what the human clips "
+                                         "alone change", results.get("differences_to_no_human") or {})):
         if rows:
             lines += ["", f"SR difference to {title} (percentage points, paired over seeds and initial states, "
                       "95 % CI):", ""] + head("variant")
