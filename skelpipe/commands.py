@@ -56,9 +56,10 @@ class OneLineUsageErrors(typer.core.TyperGroup):
         sys.exit(code if isinstance(code, int) else 0)
 
 
-def user_errors(fn: Callable) -> Callable:
+def user_errors(fn: Callable, config: type[StageConfig] = StageConfig) -> Callable:
     """Turn SkelpipeError into ``skelpipe: <file>: <problem>`` and exit code 2 (no traceback);
-    so is an OSError (read-only folder, name too long, disk full, a folder where a file goes)."""
+    so is an OSError (read-only folder, name too long, disk full, a folder where a file goes).
+    Ctrl-C: exit code 130 and the command's ``config.on_interrupt``."""
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         try:
@@ -72,7 +73,7 @@ def user_errors(fn: Callable) -> Callable:
             typer.echo(f"skelpipe: error: {where + ': ' if where else ''}{what}", err=True)
             raise typer.Exit(2) from None
         except KeyboardInterrupt:
-            typer.echo("skelpipe: interrupted; finished episodes are kept and a rerun resumes", err=True)
+            typer.echo(f"skelpipe: interrupted; {config.on_interrupt}", err=True)
             raise typer.Exit(130) from None
     return wrapper
 
@@ -215,11 +216,12 @@ def entry_point(path: str) -> Callable[[Any], Any]:
 
 
 def config_command(app: typer.Typer, name: str, config: type[StageConfig], run: str | Callable[[Any], Any],
-                   help: str, wrap: Callable[[Callable], Callable] | None = None) -> Callable:
+                   help: str, wrap: Callable[[Callable, type[StageConfig]], Callable] | None = None) -> Callable:
     """Register ``name`` on ``app``: its options are ``config``'s fields; it builds the config
     and calls ``run(config)`` (``run``: a function or its ``"module:function"`` path). A run that
     returns an int exits with it as status (``validate``: 1 when the dataset is invalid).
-    ``wrap``: a decorator applied around the command (:func:`user_errors` in the CLI)."""
+    ``wrap(command, config)``: a decorator applied around the command (:func:`user_errors` in the
+    CLI)."""
     run = entry_point(run) if isinstance(run, str) else run
     params = _parameters(config, optional=config.config_flag is not None)
     if config.config_flag:                      # the whole config from a YAML file, flags winning
@@ -244,7 +246,7 @@ def config_command(app: typer.Typer, name: str, config: type[StageConfig], run: 
     command.__annotations__ = {n: p.annotation for n, p in params}
     command.__doc__ = help
     command.__name__ = name.replace("-", "_") + "_cmd"
-    handler = functools.wraps(command)(wrap(command)) if wrap is not None else command
+    handler = functools.wraps(command)(wrap(command, config)) if wrap is not None else command
     return app.command(name, help=help)(handler)
 
 

@@ -82,6 +82,8 @@ class StageConfig(BaseModel):
     config_flag: ClassVar[str | None] = None
     config_name: ClassVar[str] = "config"
     config_help: ClassVar[str] = "config options"
+    #: what the user is told after Ctrl-C (``skelpipe: interrupted; <this>``)
+    on_interrupt: ClassVar[str] = "finished episodes are kept and a rerun resumes"
 
     def __init__(self, *args: Any, **values: Any) -> None:
         names = list(type(self).model_fields)

@@ -7,6 +7,9 @@ import pytest
 from typer.testing import CliRunner
 
 from skelpipe.cli import app
+from skelpipe.commands import user_errors
+from skelpipe.stages.configs import IngestRobotConfig, PushConfig
+from skelwam_model.training.config import TrainConfig
 
 runner = CliRunner()
 
@@ -89,3 +92,20 @@ def test_dataset_of_another_schema_version(stage_datasets):
     for argv in (["render-overlay", str(robot)], ["pack", str(robot)], ["encode", str(robot)]):
         assert_one_line_error(runner.invoke(app, argv), "schema version 7")
     assert digest(robot) == before
+
+
+@pytest.mark.parametrize("config,needle", [(PushConfig, "files already committed stay on the Hub"),
+                                           (TrainConfig, "rerun with --resume"),
+                                           (IngestRobotConfig, "finished episodes are kept")])
+def test_ctrl_c_is_exit_130_with_what_the_command_keeps(config, needle, capsys):
+    """Ctrl-C in a command: exit status 130 and one line saying what a rerun does for that command."""
+    import typer
+
+    def interrupted() -> None:
+        raise KeyboardInterrupt
+
+    with pytest.raises(typer.Exit) as exit_info:
+        user_errors(interrupted, config)()
+    assert exit_info.value.exit_code == 130
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("skelpipe: interrupted; ") and needle in err[0]

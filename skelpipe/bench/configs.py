@@ -111,6 +111,7 @@ class TransferConfig(StageConfig):
     config_flag: ClassVar[str | None] = "--config"
     config_name: ClassVar[str] = "transfer"
     config_help: ClassVar[str] = "benchmark options (keys: the field names, e.g. seeds, steps, rollouts)"
+    on_interrupt: ClassVar[str] = "finished steps, runs and rollouts are kept; a rerun resumes (a run from its last checkpoint)"
     cli_inputs: ClassVar[dict[str, Any]] = {
         "quick": option(False, "The shorter protocol: 1 seed, robot only and cotrain, fewer demos and steps "
                                "(docs/benchmark-transfer.md).", cli_type="bool"),

@@ -11,7 +11,7 @@ import math
 import re
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 from pydantic import field_validator, model_validator
 
@@ -377,6 +377,9 @@ class DemoConfig(StageConfig):
 class PushConfig(StageConfig):
     """Options of ``skelpipe push`` (formats in each field's help). The token is never an option:
     it comes from the user's Hugging Face login (``hf auth login``) or ``HF_TOKEN``."""
+
+    on_interrupt: ClassVar[str] = ("files already committed stay on the Hub and the dataset's metadata goes last; "
+                                   "a rerun uploads the rest")
 
     dataset: Path = option(help="Dataset folder: a packed skelpipe dataset (validated before anything is sent).",
                            argument=True)

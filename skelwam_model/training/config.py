@@ -41,6 +41,8 @@ class TrainConfig(StageConfig):
     """Options of ``skelpipe train`` (units in each field's help). ``identity_json``: what a
     resumed run must match (threads, loader workers, checkpoints and output are not part of it)."""
 
+    on_interrupt: ClassVar[str] = "the checkpoints written so far are kept; rerun with --resume to continue"
+
     config_flag: ClassVar[str | None] = "--config"
     config_name: ClassVar[str] = "train"
     config_help: ClassVar[str] = "train options (keys: the field names, e.g. steps, batch_size, lr)"
