@@ -11,7 +11,7 @@ from typing import Any, ClassVar
 from pydantic import field_validator, model_validator
 
 from ..config import QUIET_HELP, StageConfig, comma_names, option
-from .rows import DEFAULT_VARIANTS, VARIANTS
+from .rows import DEFAULT_VARIANTS, NO_HUMAN, VARIANTS
 from .world import TASKS, VARIATIONS, WorldConfig, check_names
 
 #: seconds of each sampled action chunk a learned policy executes before the next observation;
@@ -145,7 +145,7 @@ class TransferConfig(StageConfig):
     time_limit: float = option(1.5, "Rollout length as a multiple of the scripted demo's.", cli=False, gt=0)
     execute_s: float = option(EXECUTE_S, "Seconds executed per sampled action chunk.", cli=False, gt=0)
     variants: tuple[str, ...] = option(DEFAULT_VARIANTS, f"Comma-separated subset of {','.join(VARIANTS)} "
-                                       f"(default {','.join(DEFAULT_VARIANTS)}).",
+                                       f"({NO_HUMAN}: a diagnostic row, docs/benchmark-transfer.md).",
                                        cli_type="str")
     oracle_keypoints: bool = option(True, "Also roll out every keypoint variant's Action Expert on the scripted "
                                           "plan's keypoints.", cli=False)
