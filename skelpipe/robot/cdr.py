@@ -6,8 +6,9 @@ message with its normalisation); a recording publishes the same joint names in e
 :class:`JointStateCdr` checks the names' bytes against the previous message's with one comparison
 and reads the positions straight from the buffer. It only ever returns what rosbags would: the
 first message of each topic is checked against the generic path, any message it cannot read
-exactly (another byte order, different names, a short buffer) goes to the generic path, and a
-topic whose first message disagrees is never read fast again.
+exactly (another byte order, new names, a short buffer) goes to the generic path (a message with
+new names teaches the reader them), and a topic where the two ever disagree is never read fast
+again.
 
 CDR layout (XCDR1; alignment counted from the end of the 4-byte encapsulation header)::
 
@@ -81,17 +82,20 @@ class JointStateCdr:
         return sec * 1_000_000_000 + nanosec, self.names, position
 
     def learn(self, raw: bytes, stamp_ns: int, names: list[str], position: np.ndarray) -> None:
-        """Take the topic's names from a message the generic path read, and trust the fast path
-        only if it reads that same message to the same values."""
-        if self.names is not None or raw[:2] != CDR_LE:
+        """Take the topic's names from a message the generic path read (its first, or one whose
+        names changed), and trust the fast path only if it reads that same message to the same
+        values. A message whose positions do not match its names (malformed) teaches nothing."""
+        if not self.trusted or raw[:2] != CDR_LE or self.names == list(names):
             return
         try:
             names_at = _align(_string_end(raw, HEADER_BYTES + 8), 4)
             end = names_at + 4
             for _ in range(_U32.unpack_from(raw, names_at)[0]):
                 end = _string_end(raw, end)
+            count = _float64_sequence(raw, end)[0]
         except struct.error:
-            self.trusted = False
+            return
+        if count != len(names):
             return
         self.names, self._names_bytes = list(names), bytes(raw[names_at:end])
         fast = self.read(raw)

@@ -114,6 +114,12 @@ def test_the_fast_path_reads_a_topic_after_its_first_message_and_hands_back_what
     hand_reader.learn(hand[0], ref.stamp_ns, ref.names, ref.position)
     assert hand_reader.read(hand[39]) is not None
     assert hand_reader.read(hand[40]) is None                           # the names changed
+    new = _generic(store, "/hand/joint_states", hand[40])
+    hand_reader.learn(hand[40], new.stamp_ns, new.names, new.position)  # ... and are learned
+    assert hand_reader.trusted and hand_reader.read(hand[41])[1] == new.names
+    bad = _generic(store, "/hand/joint_states", hand[50])                # 3 positions for 13 names
+    hand_reader.learn(hand[50], bad.stamp_ns, bad.names, bad.position)
+    assert hand_reader.trusted and hand_reader.read(hand[50]) is None   # teaches nothing, stays generic
     assert hand_reader.read(hand[20][:-9]) is None                      # short buffer
     big_endian = b"\x00\x00" + hand[20][2:]
     assert hand_reader.read(big_endian) is None
