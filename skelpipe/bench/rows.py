@@ -15,6 +15,8 @@ class Variant(NamedTuple):
     ratio: tuple[int, int] = (2, 1)
 
 
+#: the diagnostic row that separates the human clips' effect from the two-stage schedule's
+NO_HUMAN = "cotrain_no_human"
 #: variant -> how it is trained; the paper's rows (robot only, cotrain, the ablations) and one
 #: diagnostic row outside the default set: cotrain's two-stage schedule without the human clips
 VARIANTS: dict[str, Variant] = {
@@ -23,12 +25,10 @@ VARIANTS: dict[str, Variant] = {
     "cotrain_keypoints": Variant("cotrain", "keypoints"),   # w/o overlay
     "cotrain_overlay": Variant("cotrain", "overlay"),       # w/o keypoints
     "cotrain_rgb": Variant("cotrain", "rgb"),               # w/o both
-    "cotrain_no_human": Variant("cotrain", "skeleton", (1, 0)),
+    NO_HUMAN: Variant("cotrain", "skeleton", (1, 0)),
 }
 #: the default protocol's rows
 DEFAULT_VARIANTS = ("joint", "cotrain", "cotrain_keypoints", "cotrain_overlay", "cotrain_rgb")
-#: the diagnostic row that separates the human clips' effect from the two-stage schedule's
-NO_HUMAN = "cotrain_no_human"
 #: non-learned sanity policies (rows of the same table)
 SANITY = ("oracle", "wrong_goal", "replay", "random")
 #: suffix of the rows whose run's Action Expert acts on the scripted plan's keypoints
